@@ -1,0 +1,1 @@
+"""Episodes, shards, the synthetic world, Bridge readers, curation and the Lightning DataModule."""
