@@ -25,7 +25,7 @@ fi
 "$VENV/bin/python" -m pip install -q --upgrade pip
 # shellcheck disable=SC2086
 "$VENV/bin/python" -m pip install -q $TORCH_SPEC
-torch_version=$("$VENV/bin/python" -c 'import torch; print(torch.__version__.split("+")[0])')
+torch_version=$("$VENV/bin/python" -W ignore -c 'import torch; print(torch.__version__.split("+")[0])')
 echo "torch==${torch_version}" > "$VENV/torch-constraint.txt"
 "$VENV/bin/python" -m pip install -q -c "$VENV/torch-constraint.txt" -e ".[dev]"
 echo "md3d installed in $VENV (torch ${torch_version})"
