@@ -10,7 +10,14 @@ import pytest
 
 from md3d.data.episode import REQUIRED_META, Episode, make_key
 from md3d.errors import DataError, InputError
-from md3d.geometry import as_intrinsics, crop_intrinsics, project, scale_intrinsics, unproject, unproject_pixel
+from md3d.geometry import (
+    as_intrinsics,
+    crop_intrinsics,
+    project,
+    scale_intrinsics,
+    unproject,
+    unproject_pixel,
+)
 from md3d.io import read_image, read_video, write_image, write_video
 from md3d.io.video import decode_video, encode_video
 from md3d.utils.atomic import atomic_dir, atomic_path
