@@ -1,0 +1,31 @@
+"""Trajectory-to-latent conditioning (paper: 3D-to-2D trajectory representation), shared by training and sampling.
+
+Spheres around the object and the gripper are projected to circles at latent resolution, pooled latent
+vectors are painted into those circles on top of the first-frame latent, and the result is aligned in time
+with the backbone's latent layout (identity for SVD, 49 -> 13 pooling for CogVideoX).
+"""
+
+from md3d.latent_edit.edit import (
+    GripperLatentConfig,
+    build_edited_latent,
+    condition_masks,
+    gripper_vectors,
+)
+from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
+from md3d.latent_edit.projection import circle_masks, project_spheres
+from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames, unpad_latent_frames
+
+__all__ = [
+    "GripperLatentConfig",
+    "build_edited_latent",
+    "circle_masks",
+    "cogvideox_temporal_pool",
+    "condition_masks",
+    "gripper_vectors",
+    "pad_latent_frames",
+    "pool_object_vector",
+    "pool_region_vector",
+    "project_spheres",
+    "resize_mask",
+    "unpad_latent_frames",
+]

@@ -1,0 +1,157 @@
+"""The edited latent video: first-frame latent with object and gripper vectors painted along the trajectory."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from md3d.errors import InputError
+from md3d.latent_edit.pooling import pool_region_vector
+from md3d.latent_edit.projection import _as_tensor, circle_masks, project_spheres
+
+OBJECT_LABEL = 1
+GRIPPER_LABEL = 2
+
+
+@dataclass
+class GripperLatentConfig:
+    """Where the gripper vector and its open/closed biases come from (fixed vectors: no new parameters).
+
+    vector_file: a (C,) .npy file with a stored gripper vector; None pools the first frame's gripper circle.
+    bias_scale: default biases are +bias_scale (open) and -bias_scale (closed) in every channel.
+    open_bias_file / closed_bias_file: (C,) .npy files overriding the default biases.
+    """
+
+    vector_file: str | None = None
+    bias_scale: float = 0.5
+    open_bias_file: str | None = None
+    closed_bias_file: str | None = None
+
+
+def _load_vector(path: str, channels: int, like: torch.Tensor) -> torch.Tensor:
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"latent vector file {p} not found")
+    v = np.load(p, allow_pickle=False).astype(np.float32).reshape(-1)
+    if v.shape != (channels,):
+        raise InputError(f"latent vector file {p}: expected {channels} values, got {v.shape[0]}")
+    return torch.as_tensor(v, dtype=like.dtype, device=like.device)
+
+
+def trajectory_masks(
+    height: int,
+    width: int,
+    K: object,
+    spatial_factor: int,
+    gripper_xyz: object,
+    object_xyz: object,
+    object_radius: float,
+    gripper_radius: float,
+    device: torch.device | None = None,
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Object and gripper circle masks (T, height, width) bool at latent resolution, one per frame."""
+    g = _as_tensor(gripper_xyz, device=device)
+    o = _as_tensor(object_xyz, device=device)
+    if g.shape != o.shape:
+        raise InputError(f"gripper_xyz {tuple(g.shape)} and object_xyz {tuple(o.shape)} must have the same shape")
+    o_uv, o_r = project_spheres(o, float(object_radius), K, spatial_factor)
+    g_uv, g_r = project_spheres(g, float(gripper_radius), K, spatial_factor)
+    return circle_masks(o_uv, o_r, height, width), circle_masks(g_uv, g_r, height, width)
+
+
+def gripper_vectors(
+    first_latent: torch.Tensor,
+    K: object,
+    spatial_factor: int,
+    gripper_xyz0: object,
+    gripper_radius: float,
+    config: GripperLatentConfig | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Gripper vector, open bias and closed bias, each (C,), for a first-frame latent (C, h, w).
+
+    The vector is pooled from the gripper's circle in the first frame (the whole-frame mean when the
+    gripper projects outside the image) unless the config names a stored vector file.
+    """
+    cfg = config or GripperLatentConfig()
+    c, h, w = first_latent.shape
+    if cfg.vector_file:
+        vec = _load_vector(cfg.vector_file, c, first_latent)
+    else:
+        g0 = _as_tensor(gripper_xyz0, device=first_latent.device).reshape(1, 3)
+        uv, r = project_spheres(g0, float(gripper_radius), K, spatial_factor)
+        region = circle_masks(uv, r, h, w)[0]
+        vec = pool_region_vector(first_latent, region) if region.any() else first_latent.mean(dim=(-2, -1))
+    ones = torch.ones(c, dtype=first_latent.dtype, device=first_latent.device)
+    open_b = _load_vector(cfg.open_bias_file, c, first_latent) if cfg.open_bias_file else cfg.bias_scale * ones
+    closed_b = (
+        _load_vector(cfg.closed_bias_file, c, first_latent) if cfg.closed_bias_file else -cfg.bias_scale * ones
+    )
+    return vec, open_b, closed_b
+
+
+def build_edited_latent(
+    first_latent: torch.Tensor,
+    K: object,
+    spatial_factor: int,
+    gripper_xyz: object,
+    object_xyz: object,
+    closed: object,
+    object_radius: float,
+    gripper_radius: float,
+    object_vector: torch.Tensor,
+    gripper_vector: torch.Tensor,
+    open_bias: torch.Tensor,
+    closed_bias: torch.Tensor,
+) -> torch.Tensor:
+    """Edited latent video (T, C, h, w): frame 0 is `first_latent`; later frames paint object then gripper.
+
+    K is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
+    `spatial_factor`. The gripper colour is `gripper_vector + (closed_bias if closed[t] else open_bias)`.
+    """
+    if first_latent.ndim != 3:
+        raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
+    c, h, w = first_latent.shape
+    dev, dt = first_latent.device, first_latent.dtype
+    obj_m, grip_m = trajectory_masks(
+        h, w, K, spatial_factor, gripper_xyz, object_xyz, object_radius, gripper_radius, device=dev
+    )
+    t = obj_m.shape[0]
+    cl = _as_tensor(closed, dtype=torch.bool, device=dev).reshape(-1)
+    if cl.shape[0] != t:
+        raise InputError(f"closed: expected {t} values, got {cl.shape[0]}")
+    for name, v in (("object_vector", object_vector), ("gripper_vector", gripper_vector),
+                    ("open_bias", open_bias), ("closed_bias", closed_bias)):
+        if tuple(v.shape) != (c,):
+            raise InputError(f"{name}: expected ({c},), got {tuple(v.shape)}")
+    obj_v = object_vector.to(device=dev, dtype=dt).view(1, c, 1, 1)
+    grip_v = (gripper_vector.to(device=dev, dtype=dt)
+              + torch.where(cl[:, None], closed_bias.to(device=dev, dtype=dt), open_bias.to(device=dev, dtype=dt)))
+    out = first_latent.unsqueeze(0).expand(t, c, h, w)
+    out = torch.where(obj_m[:, None], obj_v, out)
+    out = torch.where(grip_m[:, None], grip_v.view(t, c, 1, 1), out)
+    out = out.clone()
+    out[0] = first_latent
+    return out
+
+
+def condition_masks(
+    height: int,
+    width: int,
+    K: object,
+    spatial_factor: int,
+    gripper_xyz: object,
+    object_xyz: object,
+    object_radius: float,
+    gripper_radius: float,
+) -> np.ndarray:
+    """The painted regions as uint8 labels (T, height, width): 0 none, 1 object, 2 gripper (frame 0 all 0)."""
+    obj_m, grip_m = trajectory_masks(height, width, K, spatial_factor, gripper_xyz, object_xyz,
+                                     object_radius, gripper_radius)
+    lab = torch.zeros(obj_m.shape, dtype=torch.uint8)
+    lab[obj_m] = OBJECT_LABEL
+    lab[grip_m] = GRIPPER_LABEL
+    lab[0] = 0
+    return lab.numpy()
