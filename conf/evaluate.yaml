@@ -1,0 +1,29 @@
+# python evaluate.py generated=DIR reference=SHARDS [out_dir=DIR] [tracker=cotracker tracker.checkpoint=F]
+# generated: a folder (<key>.mp4, <key>/video.mp4 from `sample.py batch=...`, or episode shards), a list of
+# folders, or {method_name: folder, ...}; one results row per method.
+defaults:
+  - tracker: color
+  - override hydra/job_logging: stdout   # log to the console, leave no evaluate.log in the working dir
+  - _self_
+
+generated: ???
+reference: ???              # reference episode shards (folder or pattern), matched by episode key
+generated_format: auto      # auto | videos | shards
+against: reference          # reference: the reference episode's 3D tracks (paper); plan: the conditioning plan
+include_reference: true     # add the reference videos as a row: the tracker's error floor
+max_episodes: null
+psnr_cap_db: 100.0          # identical frames have infinite PSNR; each frame is capped here
+progress: true
+fvd:
+  i3d: null                 # path to an I3D TorchScript (i3d_torchscript.pt); null: FVD skipped
+  required: false           # true: a missing file is an error instead of a skip
+  device: cpu
+  batch_size: 4
+out_dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

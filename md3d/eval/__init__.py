@@ -1,0 +1,1 @@
+"""Evaluation: PSNR / SSIM / FVD / trajectory error, trackers, and the results report."""
