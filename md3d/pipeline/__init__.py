@@ -1,0 +1,19 @@
+"""The inference pipeline (paper overview): image + instruction + clicks -> occupancy -> plan -> edited latent
+-> generated video, with every intermediate result written so a user can see and trust what happened.
+
+`md3d.pipeline.cli.main(cfg)` is what `sample.py` runs; `run_job` runs one job, `run_batch` a jobs file.
+"""
+
+from md3d.pipeline.control import Motion, carry_object, motion_from_plan, motion_from_trajectory
+from md3d.pipeline.inputs import SampleInputs, demo_inputs, load_inputs, make_inputs
+
+__all__ = [
+    "Motion",
+    "SampleInputs",
+    "carry_object",
+    "demo_inputs",
+    "load_inputs",
+    "make_inputs",
+    "motion_from_plan",
+    "motion_from_trajectory",
+]

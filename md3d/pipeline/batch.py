@@ -1,0 +1,173 @@
+"""Batch synthesis: many jobs from a jobs.jsonl, resumable, failures recorded, episodes written as shards.
+
+Each line of the jobs file is one JSON object with the single-run keys (image, prompt, object, target,
+gripper, grasp, gripper_xyz, box, seed, trajectory, num_frames) and optionally a per-job point-map source:
+`depth`, `intrinsics`, `depth_scale` (merged into `scene`, switching to scene=depth when the configured
+source has no depth) or a whole `scene` mapping; `id` names the job folder. Relative paths are relative to
+the jobs file. A job's folder appears only when the job has finished (atomic rename), so a rerun skips
+exactly the finished jobs; a failing job is written to failures.jsonl with its reason and the rest go on.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from md3d.errors import InputError, Md3dError
+from md3d.pipeline.run import is_done, run_job
+from md3d.utils.atomic import atomic_dir, write_text_atomic
+
+JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "seed",
+            "trajectory", "num_frames")
+SCENE_KEYS = ("depth", "intrinsics", "depth_scale")
+PATH_KEYS = ("image", "trajectory", "depth")
+DEPTH_SOURCE = {"_target_": "md3d.perception.sources.DepthSource", "depth": None, "intrinsics": None,
+                "depth_scale": 1000.0}
+
+
+@dataclass
+class BatchSummary:
+    """What a batch run did."""
+
+    out_dir: Path
+    ran: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+    num_episodes: int = 0
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+def read_jobs(path: str | Path) -> list[dict[str, Any]]:
+    """Parse a jobs.jsonl (blank lines and '#' comments skipped); InputError names a malformed line."""
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"batch: no such jobs file {p}")
+    jobs: list[dict[str, Any]] = []
+    for number, line in enumerate(p.read_text().splitlines(), start=1):
+        text = line.strip()
+        if not text or text.startswith("#"):
+            continue
+        try:
+            job = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise InputError(f"batch: {p.name} line {number}: not JSON ({exc.msg})") from exc
+        if not isinstance(job, dict):
+            raise InputError(f"batch: {p.name} line {number}: expected a JSON object, got {type(job).__name__}")
+        unknown = sorted(set(job) - set(JOB_KEYS) - set(SCENE_KEYS) - {"id", "scene"})
+        if unknown:
+            raise InputError(f"batch: {p.name} line {number}: unknown keys {unknown}")
+        job["_line"] = number
+        jobs.append(job)
+    if not jobs:
+        raise InputError(f"batch: {p.name} has no jobs")
+    ids = [job_id(j, i) for i, j in enumerate(jobs)]
+    dup = sorted({i for i in ids if ids.count(i) > 1})
+    if dup:
+        raise InputError(f"batch: {p.name}: duplicate job ids {dup}")
+    return jobs
+
+
+def job_id(job: dict[str, Any], index: int) -> str:
+    """The job's folder name: its `id` (letters, digits, '-', '_'), else its position, zero-padded."""
+    raw = job.get("id")
+    return f"{index:05d}" if raw is None else re.sub(r"[^A-Za-z0-9_-]", "_", str(raw))
+
+
+def job_config(cfg: Any, job: dict[str, Any], base_dir: Path) -> Any:
+    """The run config of one job: `cfg` with the job's keys (paths resolved against `base_dir`)."""
+    from omegaconf import OmegaConf
+
+    def resolve(value: Any) -> Any:
+        return value if value is None or Path(str(value)).is_absolute() else str(base_dir / str(value))
+
+    job_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    job_cfg.batch = None
+    overrides = {k: (resolve(job[k]) if k in PATH_KEYS else job[k]) for k in JOB_KEYS if k in job}
+    overrides.setdefault("image", None)
+    if overrides["image"] is None:
+        raise InputError("image: every batch job needs an image")
+    scene = dict(job.get("scene") or {})
+    scene.update({k: job[k] for k in SCENE_KEYS if k in job})
+    if "depth" in scene:
+        scene["depth"] = resolve(scene["depth"])
+        if isinstance(scene.get("intrinsics"), str):
+            scene["intrinsics"] = resolve(scene["intrinsics"])
+        if "depth" not in job_cfg.scene or "Synthetic" in str(job_cfg.scene.get("_target_", "")):
+            job_cfg.scene = OmegaConf.create(DEPTH_SOURCE)
+    job_cfg = OmegaConf.merge(job_cfg, {**overrides, "scene": scene})
+    return job_cfg
+
+
+def _inputs(job_cfg: Any) -> Any:
+    from md3d.pipeline.cli import inputs_from_config
+
+    return inputs_from_config(job_cfg)
+
+
+def run_batch(cfg: Any, generator: Any, settings_yaml: str = "") -> BatchSummary:
+    """Run every unfinished job of `cfg.batch` into `cfg.out_dir/jobs/<id>`, then write the shards."""
+    from omegaconf import OmegaConf
+    from tqdm import tqdm
+
+    from md3d.pipeline.timing import StageTimer
+
+    jobs_file = Path(str(cfg.batch))
+    jobs = read_jobs(jobs_file)
+    out = Path(str(cfg.out_dir))
+    summary = BatchSummary(out_dir=out)
+    timer = StageTimer()
+    failures: list[dict[str, Any]] = []
+    bar = tqdm(list(enumerate(jobs)), desc="md3d batch", unit="job")
+    for index, job in bar:
+        name = job_id(job, index)
+        folder = out / "jobs" / name
+        if is_done(folder):
+            summary.skipped.append(name)
+            continue
+        bar.set_postfix_str(name)
+        try:
+            job_cfg = job_config(cfg, job, jobs_file.parent)
+            run_job(job_cfg, _inputs(job_cfg), generator, folder, OmegaConf.to_yaml(job_cfg), timer)
+            summary.ran.append(name)
+        except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept
+            reason = _one_line(exc)
+            summary.failed[name] = reason
+            failures.append({"id": name, "line": job["_line"], "image": job.get("image"), "reason": reason})
+            write_text_atomic(out / "failures.jsonl", "".join(json.dumps(f) + "\n" for f in failures))
+            bar.write(f"job {name} (line {job['_line']}) failed: {reason}")
+    if not failures and (out / "failures.jsonl").exists():
+        (out / "failures.jsonl").unlink()
+    with timer.stage("shards"):
+        summary.num_episodes = write_batch_shards(out, [job_id(j, i) for i, j in enumerate(jobs)])
+    summary.timings = dict(timer.seconds)
+    write_text_atomic(out / "batch.json", json.dumps({
+        "jobs_file": str(jobs_file), "jobs": len(jobs), "ran": summary.ran, "skipped": summary.skipped,
+        "failed": summary.failed, "episodes_in_shards": summary.num_episodes, "timings": summary.timings,
+    }, indent=1) + "\n")
+    return summary
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, Md3dError):
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+    place = f" at {Path(where.filename).name}:{where.lineno}" if where else ""
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}{place}"
+
+
+def write_batch_shards(out: Path, names: list[str]) -> int:
+    """Write every finished job (in jobs-file order) as episodes into `out/shards` (replaced as a whole)."""
+    from md3d.data.shards import write_shards
+    from md3d.pipeline.episode_io import episode_from_folder
+
+    done = [out / "jobs" / n for n in names if is_done(out / "jobs" / n)]
+    if not done:
+        return 0
+    with atomic_dir(out / "shards") as tmp:
+        write_shards((episode_from_folder(f) for f in done), tmp, split="train",
+                     generator={"tool": "sample.py batch", "jobs": len(names)})
+    return len(done)

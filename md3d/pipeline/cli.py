@@ -1,0 +1,72 @@
+"""The `sample.py` command: one job or a batch from the Hydra config, with the timing table at the end."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+from md3d.pipeline.inputs import CLICK_KEYS, SampleInputs, demo_inputs, load_inputs
+from md3d.utils.cli import reports_errors
+
+
+def inputs_from_config(cfg: Any) -> SampleInputs:
+    """The job described by the config: `image=...` with its prompt and clicks, or the demo scene."""
+    clicks = {k: cfg.get(k) for k in CLICK_KEYS}
+    seed = cfg.get("seed", 0)
+    if cfg.get("image") is None:
+        return demo_inputs(cfg.get("prompt"), seed, clicks)
+    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed)
+
+
+def check_trajectory_file(cfg: Any) -> None:
+    """Fail fast (before loading any model) on a trajectory file that cannot be read or has the wrong shape."""
+    from md3d.errors import InputError
+    from md3d.pipeline.control import read_trajectory_file
+
+    if not cfg.get("trajectory"):
+        return
+    pts = read_trajectory_file(cfg.trajectory)["points"]
+    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) < 2:
+        raise InputError(f"trajectory: {cfg.trajectory}: expected (N, 3) camera points or (N, 2) pixels with "
+                         f"N >= 2, got shape {pts.shape}")
+
+
+def sample_main(cfg: Any) -> Path:
+    """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
+    from omegaconf import OmegaConf
+
+    from md3d.pipeline.generator import load_generator
+    from md3d.pipeline.timing import StageTimer, print_timings
+
+    settings = OmegaConf.to_yaml(cfg, resolve=True)
+    timer = StageTimer()
+    if cfg.get("batch"):
+        from md3d.pipeline.batch import read_jobs, run_batch
+
+        read_jobs(cfg.batch)  # a malformed jobs file stops here, before any model is loaded
+        with timer.stage("loading"):
+            generator = load_generator(cfg)
+        summary = run_batch(cfg, generator, settings)
+        print_timings({**timer.seconds, **summary.timings}, title="md3d batch: time per stage (all jobs)")
+        print(f"batch: {len(summary.ran)} ran, {len(summary.skipped)} skipped (already done), "
+              f"{len(summary.failed)} failed; {summary.num_episodes} episodes in shards", file=sys.stderr)
+        print(summary.out_dir, flush=True)
+        if summary.failed:
+            print(f"error: {len(summary.failed)} job(s) failed, reasons in {summary.out_dir / 'failures.jsonl'}",
+                  file=sys.stderr)
+            raise SystemExit(1)
+        return summary.out_dir
+    from md3d.pipeline.run import run_job
+
+    inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
+    check_trajectory_file(cfg)
+    with timer.stage("loading"):
+        generator = load_generator(cfg)
+    result = run_job(cfg, inputs, generator, Path(str(cfg.out_dir)), settings, timer)
+    print_timings(result.timings)
+    print(result.out_dir, flush=True)
+    return result.out_dir
+
+
+main = reports_errors(sample_main)

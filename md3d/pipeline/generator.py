@@ -1,0 +1,39 @@
+"""The video generator of a sampling run: the backbone loaded once, on the chosen device and dtype."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from md3d.errors import CheckpointError
+from md3d.pipeline.device import resolve_device, resolve_dtype
+
+
+def load_generator(cfg: Any) -> Any:
+    """Load `cfg.backbone` (weights from `cfg.ckpt` when given), move it to `cfg.device` / `cfg.dtype`, and
+    optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only)."""
+    from md3d.models import load_backbone
+
+    ckpt = cfg.get("ckpt")
+    if ckpt is not None and not Path(str(ckpt)).is_dir():
+        raise CheckpointError(f"ckpt: no such directory {ckpt} (give the folder train.py exported)")
+    device = resolve_device(cfg.get("device", "auto"))
+    dtype = resolve_dtype(cfg.get("dtype", "auto"), device)
+    module = load_backbone(cfg.backbone, None if ckpt is None else str(ckpt))
+    module.eval()
+    if cfg.get("cpu_offload") and device.startswith("cuda"):
+        module.to(dtype=dtype)
+        _offload(module, device)
+    else:
+        module.to(device=device, dtype=dtype)
+    return module
+
+
+def _offload(module: Any, device: str) -> None:
+    """Keep weights on the CPU and move each part to `device` only while it runs."""
+    if hasattr(module, "enable_cpu_offload"):
+        module.enable_cpu_offload(device)
+        return
+    from accelerate import cpu_offload
+
+    cpu_offload(module, execution_device=device)

@@ -1,0 +1,74 @@
+"""What one sampling job starts from: the image, the instruction and the clicks, validated up front."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError
+
+CLICK_KEYS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box")
+DEMO_PROMPT = "put the object on the target"
+
+
+@dataclass
+class SampleInputs:
+    """A validated job: RGB image, instruction, clicks (md3d.perception Clicks) and its seed."""
+
+    image: np.ndarray  # (H, W, 3) uint8
+    prompt: str
+    clicks: Any  # md3d.perception.objects.Clicks
+    seed: int = 0
+    image_path: str | None = None  # None for the built-in demo scene
+
+    def click_dict(self) -> dict[str, list[float] | None]:
+        """The clicks as a JSON-friendly dict (as given to perception)."""
+        return self.clicks.as_dict()
+
+
+def make_inputs(
+    image: np.ndarray, prompt: Any, clicks: dict[str, Any], seed: Any = 0, image_path: str | None = None
+) -> SampleInputs:
+    """Validate a job before any work: an RGB image, a non-empty prompt, clicks inside the image, a seed."""
+    from md3d.perception.objects import Clicks
+
+    img = np.asarray(image)
+    if img.dtype != np.uint8 or img.ndim != 3 or img.shape[-1] != 3:
+        raise InputError(f"image: expected uint8 RGB (H, W, 3), got {img.dtype} {img.shape}")
+    if prompt is None or not str(prompt).strip():
+        raise InputError('prompt: empty instruction; give one, e.g. prompt="put the carrot on the plate"')
+    given = {k: v for k, v in clicks.items() if k in CLICK_KEYS and v is not None}
+    try:
+        seed = int(seed)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"seed: expected an integer, got {seed!r}") from exc
+    return SampleInputs(img, str(prompt).strip(), Clicks.from_any(given, img.shape), seed, image_path)
+
+
+def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, Any], seed: Any = 0) -> SampleInputs:
+    """Read the image (InputError if missing or unreadable) and validate the job."""
+    from md3d.io import read_image
+
+    path = Path(image_path)
+    return make_inputs(read_image(path), prompt, clicks, seed, image_path=str(path))
+
+
+def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:
+    """The built-in demo: the synthetic world's fixed demo scene with its own clicks and instruction."""
+    from md3d.data.synthetic import demo_scene
+
+    demo = demo_scene()
+    get = demo.get if isinstance(demo, dict) else lambda k, d=None: getattr(demo, k, d)
+    demo_clicks = dict(get("clicks", None) or {})
+    for name in CLICK_KEYS:  # also accept clicks exposed as attributes (demo.object, ...)
+        if demo_clicks.get(name) is None and get(name, None) is not None:
+            demo_clicks[name] = get(name)
+    for name, value in (clicks or {}).items():
+        if value is not None:
+            demo_clicks[name] = value
+    text = prompt if prompt is not None else (get("instruction", None) or get("prompt", None) or DEMO_PROMPT)
+    return make_inputs(np.asarray(get("rgb"), dtype=np.uint8), text, demo_clicks, seed)

@@ -1,0 +1,158 @@
+"""One sampling job end to end: perception -> motion (plan or given trajectory) -> generation -> outputs.
+
+Every file goes into a temporary folder beside `out_dir` that is renamed into place only when the job has
+finished, so a failed or interrupted job never leaves a folder that looks complete.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError
+from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
+from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.timing import StageTimer
+from md3d.utils.atomic import atomic_dir
+from md3d.utils.seed import seed_everything
+
+DONE_MARKER = "done.json"
+
+
+@dataclass
+class JobResult:
+    """Where a finished job's files are and what it took."""
+
+    out_dir: Path
+    timings: dict[str, float]
+    motion: Motion
+    num_frames: int
+
+
+def _get(cfg: Any, key: str, default: Any = None) -> Any:
+    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
+    return default if value is None else value
+
+
+def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
+    """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
+    scene = cfg.scene
+    target = str(_get(scene, "_target_", ""))
+    if inputs.image_path is not None and target.endswith("SyntheticSource") and _get(scene, "depth") is None:
+        raise InputError(
+            f"image={inputs.image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
+            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
+        )
+    return scene
+
+
+def perceive_scene(cfg: Any, inputs: SampleInputs) -> Any:
+    """Stage 1: the image's occupancy, object mask and 3D object/target/grasp/gripper (md3d.perception)."""
+    from md3d.perception import perceive
+
+    return perceive(inputs.image, scene_config(cfg, inputs), inputs.clicks, cfg.get("grid"), cfg.get("segmenter"))
+
+
+def plan_motion(cfg: Any, scene: Any, num_frames: int | None) -> Motion:
+    """Stage 2: the 3D motion: the three-stage planner (keypoint/affordance control) or a trajectory file."""
+    if cfg.get("trajectory"):
+        motion = motion_from_trajectory(cfg.trajectory, scene.points, scene.object_centre, scene.grasp_point,
+                                        scene.place_point)
+        if num_frames is not None and motion.num_frames != num_frames:
+            raise InputError(f"trajectory: {cfg.trajectory} has {motion.num_frames} points but {num_frames} frames "
+                             f"are asked for; give one point per frame (or leave num_frames unset)")
+        return motion
+    from md3d.planning import make_config, plan_pick_and_place
+
+    plan = plan_pick_and_place(
+        scene.grid,
+        start=scene.gripper_start,
+        grasp=scene.grasp_point,
+        place=scene.place_point,
+        num_frames=int(num_frames),
+        object_voxels=scene.object_voxels,
+        config=make_config(cfg.get("planner"), cfg.get("velocity")),
+    )
+    return motion_from_plan(plan)
+
+
+def gripper_radius(cfg: Any, scene: Any) -> float:
+    """The gripper sphere's radius in scene units: `gripper_radius` if set, else `gripper_radius_vox` voxels."""
+    if cfg.get("gripper_radius") is not None:
+        return float(cfg.gripper_radius)
+    return float(_get(cfg, "gripper_radius_vox", 1.5)) * float(scene.grid.voxel_size)
+
+
+def generate_video(generator: Any, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion,
+                   radius: float) -> Any:
+    """Stage 3+4: edited latent from the motion, then the backbone's sampling loop (module.generate)."""
+    return generator.generate(
+        image=inputs.image,
+        K=scene.K,
+        gripper_xyz=motion.gripper_xyz,
+        object_xyz=motion.object_xyz,
+        closed=motion.closed,
+        object_mask=scene.object_mask,
+        object_radius=float(scene.object_radius),
+        gripper_radius=radius,
+        prompt=inputs.prompt,
+        seed=inputs.seed,
+        num_inference_steps=cfg.get("num_inference_steps"),
+        guidance_scale=cfg.get("guidance_scale"),
+    )
+
+
+def split_generation_time(wall: float, model_timings: dict[str, float] | None) -> dict[str, float]:
+    """Split generate()'s wall time into 'editing' (the model's edit timings) and 'generation' (the rest),
+    keeping the model's own breakdown as 'generation/<part>' rows."""
+    parts = {k: float(v) for k, v in (model_timings or {}).items()}
+    editing = sum(v for k, v in parts.items() if "edit" in k.lower())
+    out = {"editing": editing, "generation": max(wall - editing, 0.0)}
+    out.update({f"generation/{k}": v for k, v in parts.items() if "edit" not in k.lower()})
+    return out
+
+
+def run_job(cfg: Any, inputs: SampleInputs, generator: Any, out_dir: str | Path,
+            settings_yaml: str = "", timer: StageTimer | None = None) -> JobResult:
+    """Run one job into `out_dir` (atomically) and return its timings; raises md3d errors on bad input."""
+    from md3d.perception import save_scene
+    from md3d.pipeline.writer import write_outputs
+
+    timer = timer or StageTimer()
+    out_dir = Path(out_dir)
+    seed_everything(inputs.seed)
+    with atomic_dir(out_dir) as tmp:
+        with timer.stage("perception"):
+            scene = perceive_scene(cfg, inputs)
+        with timer.stage("outputs"):
+            save_scene(scene, tmp, inputs.image)
+        num_frames = cfg.get("num_frames") or getattr(generator, "num_frames", None)
+        with timer.stage("planning"):
+            motion = plan_motion(cfg, scene, None if cfg.get("trajectory") and not cfg.get("num_frames")
+                                 else num_frames)
+        radius = gripper_radius(cfg, scene)
+        start = time.perf_counter()
+        result = generate_video(generator, cfg, inputs, scene, motion, radius)
+        for name, sec in split_generation_time(time.perf_counter() - start, getattr(result, "timings", None)).items():
+            timer.add(name, sec)
+        with timer.stage("outputs"):
+            write_outputs(tmp, cfg, inputs, scene, motion, result, radius, timer.seconds, settings_yaml)
+    return JobResult(out_dir, dict(timer.seconds), motion, motion.num_frames)
+
+
+def is_done(folder: Path) -> bool:
+    """True when `folder` holds a finished job (its done marker is written last, inside the atomic folder)."""
+    return (Path(folder) / DONE_MARKER).is_file()
+
+
+def first_frame_mask(mask: np.ndarray, frames_shape: tuple[int, ...]) -> np.ndarray:
+    """The object mask resized (nearest) to the generated frames' resolution."""
+    h, w = frames_shape[1:3]
+    m = np.asarray(mask, dtype=bool)
+    rows = np.minimum((np.arange(h) * m.shape[0]) // h, m.shape[0] - 1)
+    cols = np.minimum((np.arange(w) * m.shape[1]) // w, m.shape[1] - 1)
+    return m[rows][:, cols]

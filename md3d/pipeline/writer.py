@@ -1,0 +1,140 @@
+"""Write every file of a finished job into its (temporary) output folder, the done marker last."""
+
+from __future__ import annotations
+
+import datetime as _dt
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.io import write_image, write_video
+from md3d.pipeline.control import Motion
+from md3d.pipeline.episode_io import episode_meta
+from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.outputs import (
+    STAGE_NAMES,
+    condition_video,
+    overlay_video,
+    plan_arrays,
+    plan_summary,
+    video_intrinsics,
+    write_json,
+    write_plan_npz,
+)
+from md3d.utils.atomic import write_text_atomic
+from md3d.viz.report import scene_payload, write_report
+
+OUTPUT_FILES = ("video.mp4", "overlay.mp4", "condition.mp4", "plan.npz", "plan.json", "occupancy.npz",
+                "scene.ply", "plan_3d.png", "velocity.png", "report.html")
+
+
+def _first_frame_image(image: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """The input image at the generated frames' resolution (what frame 0 is conditioned on)."""
+    from PIL import Image
+
+    h, w = frames.shape[1:3]
+    if image.shape[:2] == (h, w):
+        return image
+    return np.asarray(Image.fromarray(image).resize((w, h), Image.BILINEAR))
+
+
+def write_plots(folder: Path, scene: Any, motion: Motion) -> None:
+    """plan_3d.png (occupancy with the A* and optimised paths) and velocity.png (speed per frame)."""
+    from md3d.viz.planning import plot_motion_3d, plot_speeds
+
+    plot_motion_3d(folder / "plan_3d.png", scene.grid, motion.gripper_xyz, motion.object_xyz, plan=motion.plan,
+                   object_voxels=scene.object_voxels)
+    plot_speeds(folder / "velocity.png", motion.gripper_xyz, plan=motion.plan)
+
+
+def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
+    """The 3D payload of report.html: occupancy, per-frame tracks, the planner's paths, the key points."""
+    paths: dict[str, np.ndarray] = {"gripper": motion.gripper_xyz, "object": motion.object_xyz}
+    plan = motion.plan
+    if plan is not None:
+        for kind, arrays in (("initial", plan.initial_paths), ("optimized", plan.optimized_paths)):
+            for name, pts in zip(STAGE_NAMES, arrays, strict=False):
+                paths[f"{kind} {name}"] = np.asarray(pts)
+    points = {"start": scene.gripper_start, "grasp": scene.grasp_point, "place": scene.place_point}
+    return scene_payload(scene.grid.occupied, scene.grid.origin, scene.grid.voxel_size, paths, points,
+                         object_voxels=scene.object_voxels)
+
+
+def _name(group: Any) -> str:
+    if group is None:
+        return "none"
+    return str(group.get("name") or group.get("_target_") or "custom")
+
+
+def estimators(cfg: Any, motion: Motion) -> dict[str, str]:
+    """Which parts produced the episode's labels and video (for meta.json)."""
+    import md3d
+
+    return {
+        "scene": _name(cfg.get("scene")),
+        "segmenter": _name(cfg.get("segmenter")),
+        "motion": "planner:" + _name(cfg.get("planner")) if motion.source == "planner" else "trajectory_file",
+        "velocity": _name(cfg.get("velocity")) if motion.source == "planner" else "given",
+        "backbone": _name(cfg.get("backbone")),
+        "ckpt": str(cfg.get("ckpt") or "none"),
+        "md3d": md3d.__version__,
+    }
+
+
+def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, result: Any,
+                  gripper_radius: float, timings: dict[str, float], settings_yaml: str) -> None:
+    """Videos, plan.npz/json, plots, config.yaml and report.html into `folder`; done.json last."""
+    from md3d.pipeline.run import DONE_MARKER
+
+    folder = Path(folder)
+    frames = np.asarray(result.frames, dtype=np.uint8)
+    fps = float(cfg.get("fps") or 8)
+    K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
+    first = _first_frame_image(inputs.image, frames)
+    overlay = overlay_video(frames, motion, K_video)
+    condition = condition_video(first, np.asarray(result.condition_masks))
+    write_video(folder / "video.mp4", frames, fps=fps)
+    write_video(folder / "overlay.mp4", overlay, fps=fps)
+    write_video(folder / "condition.mp4", condition, fps=fps)
+    if inputs.image_path is None:  # the demo scene: keep its image so the run can be repeated by hand
+        write_image(folder / "image.png", inputs.image)
+    radii = {"object_radius": float(scene.object_radius), "gripper_radius": float(gripper_radius)}
+    write_plan_npz(folder / "plan.npz", motion, plan_arrays(motion, scene.K, K_video))
+    summary = plan_summary(motion, scene.K, K_video, timings, radii)
+    summary.update(prompt=inputs.prompt, seed=inputs.seed, image=inputs.image_path or "demo",
+                   clicks=inputs.click_dict(), fps=fps)
+    write_json(folder / "plan.json", summary)
+    h, w = frames.shape[1:3]
+    write_json(folder / "meta.json", episode_meta(
+        inputs.prompt, fps, motion.grasp_frame, motion.release_frame, scene.object_radius, gripper_radius,
+        (w, h), estimators(cfg, motion), seed=inputs.seed, image=inputs.image_path or "demo",
+        metric=bool(getattr(scene, "metric", True)),
+    ))
+    write_plots(folder, scene, motion)
+    write_text_atomic(folder / "config.yaml", settings_yaml)
+    info = {
+        "prompt": inputs.prompt,
+        "image": inputs.image_path or "built-in demo scene",
+        "motion": "planned (A* + optimisation + retiming)" if motion.source == "planner"
+        else f"given trajectory ({motion.meta.get('file')})",
+        "frames": f"{len(frames)} at {frames.shape[2]}x{frames.shape[1]}, {fps:g} fps",
+        "grasp / release frame": f"{motion.grasp_frame} / {motion.release_frame}",
+        "object radius": f"{scene.object_radius:.4f}",
+        "gripper radius": f"{gripper_radius:.4f}",
+        "seed": inputs.seed,
+        "adjustments": "; ".join(getattr(motion.plan, "adjustments", []) or []) or "none",
+    }
+    write_report(
+        folder / "report.html",
+        title=f"md3d sample: {inputs.prompt}",
+        videos={"video": frames, "overlay (planned tracks)": overlay, "condition (what the model was told)": condition},
+        scene=report_scene(scene, motion),
+        timings=timings,
+        settings=settings_yaml,
+        info=info,
+        images={name: name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
+                if (folder / name).is_file()},
+    )
+    write_json(folder / DONE_MARKER, {"finished": _dt.datetime.now(_dt.timezone.utc).isoformat(),
+                                      "seed": inputs.seed, "motion": motion.source, "files": list(OUTPUT_FILES)})
