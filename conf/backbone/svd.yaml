@@ -1,0 +1,50 @@
+# Stable Video Diffusion (img2vid) with the edited latent video in place of the repeated first-frame latent.
+# pretrained: a local folder in the Hugging Face layout of stabilityai/stable-video-diffusion-img2vid(-xt):
+#   unet/ vae/ image_encoder/ feature_extractor/ (scheduler/ is not read: EDM settings are below).
+name: svd
+pretrained: ???
+tiny: null
+seed: 0
+height: 320
+width: 512
+num_frames: 14
+fps_default: 5
+motion_bucket_id: 127
+noise_aug_strength: 0.02
+vae_chunk: 8
+decode_chunk: 8
+scheduler:            # EDMEulerScheduler: SVD's v-prediction preconditioning, sigma_data 1
+  sigma_min: 0.002
+  sigma_max: 700.0
+  sigma_data: 1.0
+  prediction_type: v_prediction
+  sigma_schedule: karras
+  rho: 7.0
+edm:                  # training noise levels: log sigma ~ N(p_mean, p_std^2)
+  p_mean: 0.7
+  p_std: 1.6
+sampling:
+  num_inference_steps: 25
+  guidance_scale: 3.0       # per-frame ramp from min_guidance_scale to this, as SVD's pipeline
+  min_guidance_scale: 1.0
+  fps: 5
+gripper_latent:
+  vector_file: null         # (C,) .npy; null pools the first frame's gripper circle
+  bias_scale: 0.5           # open = +bias_scale, closed = -bias_scale (fixed, no new parameters)
+  open_bias_file: null
+  closed_bias_file: null
+train:
+  mode: temporal            # full | temporal | lora
+  lora_rank: 16
+  lora_alpha: 16
+  lora_targets: [to_q, to_k, to_v, to_out.0]
+  lr: 1.0e-5
+  betas: [0.9, 0.999]
+  weight_decay: 0.01
+  warmup_steps: 500
+  ema_decay: null
+  cond_dropout: 0.1         # drop image latent + CLIP embedding together, for classifier-free guidance
+  gradient_checkpointing: true
+val:
+  num_videos: 2
+  num_inference_steps: 25
