@@ -96,8 +96,9 @@ def _plan_from_dir(folder: Path) -> dict[str, np.ndarray]:
     npz = folder / "plan.npz"
     if npz.is_file():
         with np.load(npz, allow_pickle=False) as z:
-            for ours, theirs in (("gripper", "gripper_xyz"), ("object", "object_xyz"), ("K", "K")):
-                if theirs in z.files:
+            # sample.py stores K at the planning image's resolution and K_video at the video's.
+            for ours, theirs in (("gripper", "gripper_xyz"), ("object", "object_xyz"), ("K", "K_video"), ("K", "K")):
+                if theirs in z.files and ours not in out:
                     out[ours] = np.asarray(z[theirs], dtype=np.float64)
     meta = folder / "plan.json"
     if "K" not in out and meta.is_file():
@@ -138,7 +139,8 @@ def load_generated(path: str | os.PathLike, fmt: str = "auto") -> dict[str, Gene
     if fmt in ("auto", "videos"):
         for f in sorted(root.glob("*.mp4")):
             out[f.stem] = Generated(key=f.stem, frames=read_video(f))
-        for f in sorted(root.glob("*/video.mp4")):
+        # `sample.py batch=... out_dir=DIR` writes DIR/jobs/<id>/video.mp4; single runs DIR/<id>/video.mp4.
+        for f in sorted(root.glob("*/video.mp4")) + sorted(root.glob("jobs/*/video.mp4")):
             key = _job_key(f.parent)
             plan = _plan_from_dir(f.parent)
             out[key] = Generated(key=key, frames=read_video(f), gripper=plan.get("gripper"),
@@ -234,6 +236,15 @@ def evaluate_episode(frames: np.ndarray, ref: Episode, tracker: Tracker, against
                          traj_error=traj, per_frame=per_frame, visible=visible, notes=notes)
 
 
+def match_key(key: str, references: Mapping[str, Any]) -> str:
+    """The reference key a generated key answers: itself, or itself without a `<source>-` prefix
+    (sample.py names a generated episode `md3d_sample-<job id>`; the job id is the reference key)."""
+    if key in references:
+        return key
+    rest = key.split("-", 1)[-1]
+    return rest if rest in references else key
+
+
 def evaluate_method(method: str, generated: Mapping[str, Generated], references: Mapping[str, Episode],
                     tracker: Tracker, fvd_features: metrics.I3DFeatures | None = None, against: str = "reference",
                     source: str = "", psnr_cap_db: float = metrics.PSNR_CAP_DB,
@@ -241,6 +252,7 @@ def evaluate_method(method: str, generated: Mapping[str, Generated], references:
     """Evaluate one method's generated videos against the reference episodes with the same keys."""
     from tqdm.auto import tqdm
 
+    generated = {match_key(k, references): g for k, g in generated.items()}
     keys = [k for k in generated if k in references]
     missing = sorted(k for k in references if k not in generated)
     if not keys:

@@ -49,36 +49,43 @@ def _check_frames(frames: np.ndarray) -> np.ndarray:
 class ColorTracker:
     """Tracks a uniquely coloured part (synthetic episodes' `gripper_rgb`, `object_rgb`) frame by frame.
 
-    Each frame, pixels within `tolerance` (RGB L2 distance, after dividing out shading when `shading` is
-    on) of the query colour are split into connected blobs; the blob whose centroid is nearest the previous
-    position wins (blobs closer than `merge_radius` pixels count as one). With `anchor` the offset between the query point and the blob centroid in frame 0 is
-    kept, so the track follows the queried point (e.g. the finger midpoint) rather than the blob's
-    centroid; like any point tracker it then trusts frame 0 (the conditioning image of a generated video).
-    A frame with no blob keeps the previous position and is marked not visible.
+    Each frame, pixels of the query colour are split into connected blobs (blobs closer than
+    `merge_radius` pixels count as one) and the blob whose centroid is nearest the previous position
+    wins. Colour match: in `space="chroma"` (default) the pixel's chromaticity rgb / (r + g + b) lies
+    within `tolerance` of the target's and its brightness within `brightness` times the target's, which is
+    what Lambertian shading (a scale on the albedo) leaves unchanged; `space="rgb"` uses the plain RGB
+    distance. With `anchor` the frame-0 offset between the query point and the blob centroid is kept, so
+    the track follows the queried point (e.g. the finger midpoint) rather than the blob's centroid; like
+    any point tracker it then trusts frame 0 (the conditioning image of a generated video). A frame with
+    no blob keeps the previous position and is marked not visible.
     """
 
-    def __init__(self, tolerance: float = 60.0, min_pixels: int = 2, shading: bool = True,
+    def __init__(self, space: str = "chroma", tolerance: float | None = None,
+                 brightness: tuple[float, float] = (0.3, 1.2), min_pixels: int = 2,
                  max_jump: float | None = None, anchor: bool = True, merge_radius: int = 2) -> None:
+        if space not in ("chroma", "rgb"):
+            raise InputError(f"color tracker: space must be chroma or rgb, got {space!r}")
+        tolerance = (0.05 if space == "chroma" else 40.0) if tolerance is None else float(tolerance)
         if tolerance <= 0 or min_pixels < 1:
             raise InputError("color tracker: tolerance must be > 0 and min_pixels >= 1")
-        self.tolerance = float(tolerance)
+        self.space = space
+        self.tolerance = tolerance
+        self.brightness = (float(brightness[0]), float(brightness[1]))
         self.min_pixels = int(min_pixels)
-        self.shading = bool(shading)
         self.max_jump = None if max_jump is None else float(max_jump)
         self.anchor = bool(anchor)
         self.merge_radius = int(merge_radius)
 
     def _colour_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
         f = frame.astype(np.float32)
-        if self.shading:
-            # Lambertian shading scales a colour: compare each pixel with the target colour at the
-            # pixel's best-fitting brightness, within a plausible shading range.
-            scale = np.clip((f @ rgb) / max(float(rgb @ rgb), 1.0), 0.35, 1.6)[..., None]
-            target = scale * rgb
-            dist = np.linalg.norm(f - target, axis=-1)
-        else:
-            dist = np.linalg.norm(f - rgb, axis=-1)
-        return dist <= self.tolerance
+        if self.space == "rgb":
+            return np.linalg.norm(f - rgb, axis=-1) <= self.tolerance
+        total = f.sum(axis=-1)
+        ref_total = max(float(rgb.sum()), 1.0)
+        chroma = f / np.maximum(total, 1.0)[..., None]
+        close = np.linalg.norm(chroma - rgb / ref_total, axis=-1) <= self.tolerance
+        lo, hi = self.brightness
+        return close & (total >= lo * ref_total) & (total <= hi * ref_total)
 
     def _blob_centroids(self, mask: np.ndarray) -> np.ndarray:
         from scipy import ndimage

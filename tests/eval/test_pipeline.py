@@ -56,13 +56,15 @@ def test_against_plan_uses_the_conditioning_tracks():
 def test_load_generated_reads_mp4_files_and_job_folders(tmp_path):
     a, b = make_episode("disc-a"), make_episode("disc-b", seed=1)
     write_video(tmp_path / "disc-a.mp4", a.frames)
-    (tmp_path / "job7").mkdir()
-    write_video(tmp_path / "job7" / "video.mp4", b.frames)
-    (tmp_path / "job7" / "job.json").write_text(json.dumps({"key": "disc-b"}))
-    np.savez(tmp_path / "job7" / "plan.npz", gripper_xyz=b.gripper, object_xyz=b.object, K=b.K)
+    job = tmp_path / "jobs" / "job7"  # the layout of `sample.py batch=... out_dir=DIR`
+    job.mkdir(parents=True)
+    write_video(job / "video.mp4", b.frames)
+    (job / "job.json").write_text(json.dumps({"key": "disc-b"}))
+    np.savez(job / "plan.npz", gripper_xyz=b.gripper, object_xyz=b.object, K=b.K * 4, K_video=b.K)
     gen = pipeline.load_generated(tmp_path)
     assert sorted(gen) == ["disc-a", "disc-b"]
     assert gen["disc-a"].gripper is None and np.allclose(gen["disc-b"].gripper, b.gripper)
+    assert np.allclose(gen["disc-b"].K, b.K)
     assert gen["disc-b"].frames.shape == b.frames.shape
     with pytest.raises(InputError, match="no such folder"):
         pipeline.load_generated(tmp_path / "missing")
@@ -75,6 +77,10 @@ def test_unmatched_keys_are_reported(tmp_path):
     refs = {e.key: e for e in (make_episode("disc-a"), make_episode("disc-b", seed=1))}
     gen = {"disc-a": pipeline.Generated("disc-a", refs["disc-a"].frames)}
     res = pipeline.evaluate_method("m", gen, refs, ColorTracker(), progress=False)
+    assert res.missing == ["disc-b"]
+    prefixed = {"md3d_sample-disc-b": pipeline.Generated("md3d_sample-disc-b", refs["disc-b"].frames)}
+    assert [e.key for e in pipeline.evaluate_method("m", prefixed, refs, ColorTracker(), progress=False).episodes] == [
+        "disc-b"]
     assert res.missing == ["disc-b"] and "FVD skipped" in res.fvd_note
     with pytest.raises(InputError, match="no generated video matches"):
         pipeline.evaluate_method("m", {"x": gen["disc-a"]}, refs, ColorTracker(), progress=False)
