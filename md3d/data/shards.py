@@ -1,0 +1,368 @@
+"""WebDataset shards of episodes: encode/decode samples, atomic seeded-shuffle writer, manifest, robust reader."""
+
+from __future__ import annotations
+
+import glob
+import io
+import json
+import logging
+import multiprocessing
+import os
+import random
+import tarfile
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.data.episode import SCHEMA_VERSION, Episode
+from md3d.errors import DataError, InputError
+from md3d.utils.atomic import atomic_path, write_text_atomic
+
+log = logging.getLogger(__name__)
+
+MANIFEST = "manifest.json"
+REQUIRED_MEMBERS = ("video.mp4", "gripper.npy", "object.npy", "closed.npy", "mask.png", "k.npy", "meta.json")
+DEFAULT_MAX_BYTES = 256 * 2**20
+DEFAULT_MAX_COUNT = 1000
+LATENT_PREFIX = "latents."
+
+
+# ----------------------------------------------------------------------------------------- sample codec
+def _npy_bytes(a: np.ndarray) -> bytes:
+    buf = io.BytesIO()
+    np.save(buf, np.ascontiguousarray(a), allow_pickle=False)
+    return buf.getvalue()
+
+
+def _npy_load(data: bytes, name: str) -> np.ndarray:
+    try:
+        return np.load(io.BytesIO(data), allow_pickle=False)
+    except (ValueError, OSError, EOFError) as exc:
+        raise DataError(f"{name}: not a valid .npy ({exc})") from exc
+
+
+def _png_bytes(mask: np.ndarray) -> bytes:
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.where(mask, 255, 0).astype(np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _png_mask(data: bytes) -> np.ndarray:
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(io.BytesIO(data)) as im:
+            return np.asarray(im.convert("L")) > 127
+    except (UnidentifiedImageError, OSError, ValueError) as exc:
+        raise DataError(f"mask.png: not a readable PNG ({exc})") from exc
+
+
+def episode_to_sample(ep: Episode) -> dict[str, Any]:
+    """Encode an episode as a WebDataset sample dict: `__key__` plus the DESIGN section 4 members as bytes."""
+    from md3d.io.video import encode_video
+
+    ep.validate()
+    sample: dict[str, Any] = {
+        "__key__": ep.key,
+        "video.mp4": encode_video(ep.frames, fps=float(ep.meta["fps"])),
+        "gripper.npy": _npy_bytes(ep.gripper.astype(np.float32)),
+        "object.npy": _npy_bytes(ep.object.astype(np.float32)),
+        "closed.npy": _npy_bytes(ep.closed.astype(np.uint8)),
+        "mask.png": _png_bytes(ep.mask),
+        "K.npy": _npy_bytes(ep.K.astype(np.float32)),
+        "meta.json": json.dumps(ep.meta, sort_keys=True).encode("utf-8"),
+    }
+    for backbone, lat in sorted(ep.latents.items()):
+        if "." in backbone or backbone != backbone.lower():
+            raise DataError(f"{ep.key}: latent backbone name {backbone!r} must be lower case without dots")
+        sample[f"{LATENT_PREFIX}{backbone}.npy"] = _npy_bytes(np.asarray(lat))
+    return sample
+
+
+def sample_to_episode(sample: dict[str, Any], decode_frames: bool = True) -> Episode:
+    """Decode a sample dict (bytes members) into an Episode; raises DataError on a missing or corrupt member.
+
+    With `decode_frames=False` the video is not decoded and `frames` is a (T, H, W, 3) zero array of the
+    size meta.json records (cheap label-only reads).
+    """
+    from md3d.io.video import decode_video
+
+    key = str(sample.get("__key__", "?"))
+    # WebDataset lower-cases member extensions ("K.npy" arrives as "k.npy"): look members up case-blind.
+    sample = {k if k.startswith("__") else k.lower(): v for k, v in sample.items()}
+    missing = [m for m in REQUIRED_MEMBERS if m not in sample]
+    if missing:
+        raise DataError(f"{key}: sample lacks {', '.join(m.replace('k.npy', 'K.npy') for m in missing)}")
+    try:
+        meta = json.loads(bytes(sample["meta.json"]).decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise DataError(f"{key}: meta.json is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise DataError(f"{key}: meta.json must hold an object")
+    gripper = _npy_load(sample["gripper.npy"], f"{key}: gripper.npy")
+    if decode_frames:
+        frames = decode_video(bytes(sample["video.mp4"]))
+    else:
+        h, w = meta.get("image_size", (1, 1))
+        frames = np.zeros((len(gripper), int(h), int(w), 3), np.uint8)
+    latents = {
+        name[len(LATENT_PREFIX):-len(".npy")]: _npy_load(data, f"{key}: {name}")
+        for name, data in sample.items() if name.startswith(LATENT_PREFIX) and name.endswith(".npy")
+    }
+    return Episode(
+        key=key,
+        frames=frames,
+        gripper=gripper,
+        object=_npy_load(sample["object.npy"], f"{key}: object.npy"),
+        closed=_npy_load(sample["closed.npy"], f"{key}: closed.npy"),
+        mask=_png_mask(sample["mask.png"]),
+        K=_npy_load(sample["k.npy"], f"{key}: K.npy"),
+        meta=meta,
+        latents=latents,
+    )
+
+
+# ----------------------------------------------------------------------------------------- writing
+def _sample_size(sample: dict[str, Any]) -> int:
+    return sum(len(v) + 1024 for k, v in sample.items() if not k.startswith("__"))
+
+
+class ShardWriter:
+    """Streams samples into `{split}-%06d.tar` shards (count and byte limits), each written atomically.
+
+    Samples pass through a seeded shuffle buffer of `shuffle_buffer` encoded samples (the whole split when
+    it fits), so the shards are shuffled without holding decoded videos in memory. Tar headers carry no
+    time stamps or owners, so equal inputs give byte-identical shards.
+    """
+
+    def __init__(self, out_dir: str | os.PathLike, split: str = "train", max_count: int = DEFAULT_MAX_COUNT,
+                 max_bytes: int = DEFAULT_MAX_BYTES, shuffle_seed: int | None = 0,
+                 shuffle_buffer: int = 4096) -> None:
+        if not split or any(c in split for c in "/.-"):
+            raise InputError(f"split: expected a plain name like 'train', got {split!r}")
+        if max_count < 1 or max_bytes < 1:
+            raise InputError(f"shard limits: max_count and max_bytes must be >= 1, got {max_count}, {max_bytes}")
+        self.out_dir, self.split = Path(out_dir), split
+        self.max_count, self.max_bytes = int(max_count), int(max_bytes)
+        self.rng = random.Random(shuffle_seed) if shuffle_seed is not None else None
+        self.buffer_size = max(1, int(shuffle_buffer))
+        self._buffer: list[dict[str, Any]] = []
+        self._pending: list[dict[str, Any]] = []
+        self._pending_bytes = 0
+        self.shards: list[dict[str, Any]] = []
+        self.keys: list[str] = []
+        self._seen: set[str] = set()
+        self.out_dir.mkdir(parents=True, exist_ok=True)
+
+    def write(self, item: Episode | dict[str, Any]) -> None:
+        """Add one episode (or an already-encoded sample dict)."""
+        sample = episode_to_sample(item) if isinstance(item, Episode) else item
+        key = sample["__key__"]
+        if key in self._seen:
+            raise DataError(f"duplicate episode key {key!r} in split {self.split!r}")
+        self._seen.add(key)
+        if self.rng is None:
+            self._emit(sample)
+            return
+        self._buffer.append(sample)
+        if len(self._buffer) >= self.buffer_size:
+            self._emit(self._buffer.pop(self.rng.randrange(len(self._buffer))))
+
+    def _emit(self, sample: dict[str, Any]) -> None:
+        size = _sample_size(sample)
+        if self._pending and (len(self._pending) >= self.max_count or self._pending_bytes + size > self.max_bytes):
+            self._flush()
+        self._pending.append(sample)
+        self._pending_bytes += size
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        name = f"{self.split}-{len(self.shards):06d}.tar"
+        with atomic_path(self.out_dir / name) as tmp, tarfile.open(tmp, "w", format=tarfile.USTAR_FORMAT) as tar:
+            for sample in self._pending:
+                for member in sorted(k for k in sample if not k.startswith("__")):
+                    data = sample[member]
+                    info = tarfile.TarInfo(f"{sample['__key__']}.{member}")
+                    info.size, info.mode, info.mtime = len(data), 0o644, 0
+                    tar.addfile(info, io.BytesIO(data))
+        self.shards.append({"name": name, "count": len(self._pending), "bytes": (self.out_dir / name).stat().st_size})
+        self.keys += [s["__key__"] for s in self._pending]
+        self._pending, self._pending_bytes = [], 0
+
+    def close(self) -> dict[str, Any]:
+        """Flush everything, remove stale shards of this split from earlier runs, return the split summary."""
+        if self.rng is not None:
+            self.rng.shuffle(self._buffer)
+        for sample in self._buffer:
+            self._emit(sample)
+        self._buffer = []
+        self._flush()
+        fresh = {s["name"] for s in self.shards}
+        for old in self.out_dir.glob(f"{self.split}-[0-9][0-9][0-9][0-9][0-9][0-9].tar"):
+            if old.name not in fresh:
+                old.unlink()
+        return {"num_episodes": len(self.keys), "shards": self.shards, "keys": self.keys}
+
+    def __enter__(self) -> ShardWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if exc[0] is None:
+            self.close()
+
+
+def write_manifest(out_dir: str | os.PathLike, splits: dict[str, dict[str, Any]],
+                   generator: dict[str, Any] | None = None, merge: bool = True) -> dict[str, Any]:
+    """Write `manifest.json` atomically (last, so its presence marks a complete dataset); merge other splits."""
+    path = Path(out_dir) / MANIFEST
+    manifest: dict[str, Any] = {"schema_version": SCHEMA_VERSION, "splits": {}, "generator": {}}
+    if merge and path.is_file():
+        old = read_manifest(out_dir)
+        manifest["splits"].update(old.get("splits", {}))
+        manifest["generator"].update(old.get("generator", {}))
+    manifest["splits"].update(splits)
+    manifest["generator"].update(generator or {})
+    manifest["counts"] = {s: v["num_episodes"] for s, v in sorted(manifest["splits"].items())}
+    write_text_atomic(path, json.dumps(manifest, indent=1, sort_keys=True, default=_json_default) + "\n")
+    return manifest
+
+
+def _json_default(o: object) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def read_manifest(out_dir: str | os.PathLike) -> dict[str, Any]:
+    """Load `manifest.json` from a shard folder; raises DataError when absent or unreadable."""
+    path = Path(out_dir) / MANIFEST
+    if not path.is_file():
+        raise DataError(f"{path}: no manifest (the shard folder is missing or was not written completely)")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise DataError(f"{path}: corrupt manifest ({exc})") from exc
+
+
+def write_shards(episodes: Iterable[Episode], out_dir: str | os.PathLike, split: str = "train",
+                 max_count: int = DEFAULT_MAX_COUNT, max_bytes: int = DEFAULT_MAX_BYTES,
+                 shuffle_seed: int | None = 0, generator: dict[str, Any] | None = None,
+                 shuffle_buffer: int = 4096) -> dict[str, Any]:
+    """Write episodes as shuffled `{split}-%06d.tar` shards in out_dir, then the manifest; return the manifest."""
+    with ShardWriter(out_dir, split, max_count, max_bytes, shuffle_seed, shuffle_buffer) as writer:
+        for ep in episodes:
+            writer.write(ep)
+    summary = writer.close()
+    return write_manifest(out_dir, {split: summary}, generator)
+
+
+# ----------------------------------------------------------------------------------------- reading
+def resolve_shards(spec: str | os.PathLike | Sequence[str | os.PathLike], split: str | None = None) -> list[str]:
+    """Expand a shard spec to a sorted list of tar paths.
+
+    `spec` is a folder (its manifest's shards of `split`, or all `{split}-*.tar`), a glob, a brace pattern
+    (`train-{000000..000009}.tar`), a single tar, or a list of any of these.
+    """
+    import braceexpand
+
+    if isinstance(spec, (list, tuple)):
+        return [p for s in spec for p in resolve_shards(s, split)]
+    spec = str(spec)
+    p = Path(spec)
+    if p.is_dir():
+        if (p / MANIFEST).is_file():
+            splits = read_manifest(p).get("splits", {})
+            names = [s["name"] for k, v in sorted(splits.items()) if split in (None, k) for s in v["shards"]]
+            return [str(p / n) for n in names]
+        return sorted(str(x) for x in p.glob(f"{split or '*'}-*.tar"))
+    out: list[str] = []
+    for pat in braceexpand.braceexpand(spec):
+        out += sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if Path(pat).is_file() else [])
+    if not out:
+        raise DataError(f"shards: nothing matches {spec!r}")
+    return out
+
+
+class SkipCounter:
+    """Counts skipped corrupt samples/shards across DataLoader worker processes (a shared integer)."""
+
+    def __init__(self) -> None:
+        self._value = multiprocessing.get_context("spawn").Value("l", 0)
+
+    @property
+    def count(self) -> int:
+        """Samples (or shard read errors) skipped so far, over all processes."""
+        return int(self._value.value)
+
+    def reset(self) -> None:
+        """Set the count back to zero."""
+        with self._value.get_lock():
+            self._value.value = 0
+
+    def __call__(self, exc: BaseException) -> bool:
+        """WebDataset handler: warn, count, continue."""
+        with self._value.get_lock():
+            self._value.value += 1
+        log.warning("skipping corrupt sample: %s", exc)
+        import warnings
+
+        warnings.warn(f"md3d.data: skipping corrupt sample ({exc})", stacklevel=2)
+        return True
+
+
+def _safe_map(fn: Callable[[dict], Any], counter: SkipCounter) -> Callable[[Iterable[dict]], Iterator[Any]]:
+    def stage(src: Iterable[dict]) -> Iterator[Any]:
+        for sample in src:
+            try:
+                yield fn(sample)
+            except (DataError, ValueError, KeyError, OSError) as exc:
+                counter(DataError(f"{sample.get('__key__', '?')} from {sample.get('__url__', '?')}: {exc}"))
+    return stage
+
+
+def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = None,
+                     transform: Callable[[Episode], Any] | None = None, shuffle_shards: bool = False,
+                     shuffle_buffer: int = 0, resampled: bool = False, epoch_size: int | None = None,
+                     seed: int = 0, counter: SkipCounter | None = None, decode_frames: bool = True):  # noqa: ANN201
+    """A WebDataset pipeline yielding decoded episodes (or `transform(episode)`), split by node and worker.
+
+    Corrupt or incomplete samples (and unreadable shards) are skipped with a warning and counted in
+    `counter`. `resampled=True` draws shards with replacement (use it under DDP so every rank gets data)
+    and then needs `epoch_size`, the samples each worker yields per epoch.
+    """
+    import webdataset as wds
+
+    urls = resolve_shards(shards, split)
+    counter = counter or SkipCounter()
+    if resampled and not epoch_size:
+        raise InputError("epoch_size: resampled shards are infinite; give the samples per worker per epoch")
+    ds = wds.WebDataset(
+        urls, handler=counter, resampled=resampled,
+        shardshuffle=(len(urls) if shuffle_shards else False) if not resampled else False,
+        nodesplitter=wds.split_by_node, workersplitter=wds.split_by_worker,
+        empty_check=False, seed=seed, detshuffle=True,
+    )
+    if shuffle_buffer > 0:
+        ds = ds.shuffle(shuffle_buffer, seed=seed)
+    decode = (lambda s: sample_to_episode(s, decode_frames)) if transform is None else (
+        lambda s: transform(sample_to_episode(s, decode_frames)))
+    ds = ds.compose(_safe_map(decode, counter))
+    if epoch_size:
+        ds = ds.with_epoch(int(epoch_size))
+    ds.skip_counter = counter
+    return ds
+
+
+def read_episodes(spec: str | os.PathLike | Sequence, split: str | None = None,
+                  counter: SkipCounter | None = None, decode_frames: bool = True) -> Iterator[Episode]:
+    """Iterate the episodes of shards in order (no shuffling), skipping and counting corrupt samples."""
+    yield from episode_pipeline(spec, split, counter=counter, decode_frames=decode_frames)
