@@ -1,0 +1,210 @@
+"""From a filtered point map to the occupancy grid: bounds, voxelising, densifying, and the unknown space."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError, PerceptionError
+from md3d.perception.pointmap import PointMap
+
+
+@dataclass
+class GridConfig:
+    """Settings of the `grid:` config block (lengths in voxels unless named otherwise)."""
+
+    shape: tuple[int, int, int] = (64, 64, 64)
+    bounds: Sequence[Sequence[float]] | None = None  # [[xmin, ymin, zmin], [xmax, ymax, zmax]], camera metres
+    margin: float = 0.1  # fraction of the robust extent added on each side
+    percentile: tuple[float, float] = (1.0, 99.0)
+    densify: str = "extrude"  # extrude | poisson | none
+    extrude: int = 4  # voxels filled behind each surface voxel along its camera ray
+    edge_threshold: float | None = 0.03  # flying-pixel test: relative depth jump in a 3x3 window
+    min_confidence: float = 0.0
+    plane_distance: float = 0.5  # RANSAC inlier distance
+    plane_iterations: int = 500
+    num_planes: int = 3
+    up_hint: tuple[float, float, float] = (0.0, -1.0, 0.0)
+    max_tilt_deg: float = 60.0
+    poisson_depth: int = 8
+    poisson_density_quantile: float = 0.05
+    seed: int = 0
+
+    @classmethod
+    def from_any(cls, cfg: GridConfig | Mapping[str, Any] | None) -> GridConfig:
+        """Build from a dict/DictConfig (unknown keys are an InputError), a GridConfig, or None (defaults)."""
+        if cfg is None:
+            return cls()
+        if isinstance(cfg, cls):
+            return cfg
+        if not isinstance(cfg, Mapping):
+            from omegaconf import DictConfig, OmegaConf
+
+            if not isinstance(cfg, DictConfig):
+                raise InputError(f"grid: expected a mapping, got {type(cfg).__name__}")
+            cfg = OmegaConf.to_container(cfg, resolve=True)
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(cfg) - names)
+        if unknown:
+            raise InputError(f"grid: unknown keys {unknown}; known: {sorted(names)}")
+        out = cls(**dict(cfg))
+        out.shape = tuple(int(s) for s in out.shape)  # type: ignore[assignment]
+        if len(out.shape) != 3 or min(out.shape) < 2:
+            raise InputError(f"grid.shape: expected three sizes >= 2, got {out.shape}")
+        if out.densify not in ("extrude", "poisson", "none"):
+            raise InputError(f"grid.densify: expected extrude, poisson or none, got {out.densify!r}")
+        if out.extrude < 0:
+            raise InputError(f"grid.extrude: expected >= 0 voxels, got {out.extrude}")
+        return out
+
+
+def grid_frame(
+    points: np.ndarray,
+    shape: Sequence[int] = (64, 64, 64),
+    bounds: Sequence[Sequence[float]] | None = None,
+    margin: float = 0.1,
+    percentile: Sequence[float] = (1.0, 99.0),
+) -> tuple[np.ndarray, float]:
+    """Grid origin (3,) and cubic voxel size covering `bounds` or the points' robust box plus a margin."""
+    shape_arr = np.asarray(shape, dtype=np.float64)
+    if bounds is not None:
+        b = np.asarray(bounds, dtype=np.float64)
+        if b.shape != (2, 3) or not np.all(b[1] > b[0]):
+            raise InputError(f"grid.bounds: expected [[xmin,ymin,zmin],[xmax,ymax,zmax]] with max > min, got {bounds}")
+        lo, hi = b
+    else:
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(pts) == 0:
+            raise PerceptionError("occupancy: no valid point left after filtering")
+        lo, hi = np.percentile(pts, list(percentile), axis=0)
+        pad = margin * (hi - lo)
+        lo, hi = lo - pad, hi + pad
+    voxel_size = float(np.max((hi - lo) / shape_arr))
+    if not np.isfinite(voxel_size) or voxel_size <= 0:
+        raise PerceptionError("occupancy: the scene's points have no extent (all at one spot)")
+    origin = (lo + hi) / 2 - voxel_size * shape_arr / 2
+    return origin, voxel_size
+
+
+def voxelise(
+    points: np.ndarray,
+    origin: np.ndarray,
+    voxel_size: float,
+    shape: Sequence[int],
+    mask: np.ndarray | None = None,
+) -> np.ndarray:
+    """Boolean grid marking every voxel that holds at least one point of `points` (..., 3) [where `mask`]."""
+    from md3d.perception._kernels import voxelise_flat
+
+    flat = np.ascontiguousarray(points).reshape(-1, 3)
+    if flat.dtype not in (np.float32, np.float64):
+        flat = flat.astype(np.float64)
+    keep = np.ones(len(flat), dtype=bool) if mask is None else np.ascontiguousarray(mask).reshape(-1)
+    nx, ny, nz = (int(s) for s in shape)
+    return voxelise_flat(flat, keep, np.asarray(origin, dtype=flat.dtype), 1.0 / voxel_size, nx, ny, nz)
+
+
+def voxel_centres(ijk: np.ndarray, origin: np.ndarray, voxel_size: float) -> np.ndarray:
+    """World coordinates (..., 3) of the centres of voxels (..., 3)."""
+    return origin + (np.asarray(ijk, dtype=np.float64) + 0.5) * voxel_size
+
+
+def extrude(surface: np.ndarray, origin: np.ndarray, voxel_size: float, k: int) -> np.ndarray:
+    """Surface voxels plus `k` voxels behind each one along its camera ray (the camera is at the origin)."""
+    out = surface.copy()
+    if k <= 0:
+        return out
+    ijk = np.argwhere(surface)
+    centres = voxel_centres(ijk, origin, voxel_size)
+    rays = centres / np.maximum(np.linalg.norm(centres, axis=1, keepdims=True), 1e-12)
+    # Half-voxel steps so a diagonal ray cannot skip a voxel it crosses.
+    for t in np.arange(1, 2 * k + 1) * 0.5:
+        out |= voxelise(centres + rays * (t * voxel_size), origin, voxel_size, surface.shape)
+    return out
+
+
+def unknown_space(
+    depth: np.ndarray,
+    K: np.ndarray,
+    origin: np.ndarray,
+    voxel_size: float,
+    shape: Sequence[int],
+    behind: float,
+) -> np.ndarray:
+    """Voxels the camera cannot see: more than `behind` metres past the observed surface, or with no depth.
+
+    Voxels outside the image or behind the camera count as unknown too.
+    """
+    h, w = depth.shape
+    x = (origin[0] + (np.arange(shape[0]) + 0.5) * voxel_size)[:, None, None]
+    y = (origin[1] + (np.arange(shape[1]) + 0.5) * voxel_size)[None, :, None]
+    z = (origin[2] + (np.arange(shape[2]) + 0.5) * voxel_size)[None, None, :]
+    safe_z = np.where(z > 1e-9, z, 1e-9)
+    u = np.rint(K[0, 0] * x / safe_z + K[0, 2]).astype(np.int64)  # (X, 1, Z)
+    v = np.rint(K[1, 1] * y / safe_z + K[1, 2]).astype(np.int64)  # (1, Y, Z)
+    u, v = np.broadcast_arrays(u, v)
+    seen = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 0)
+    surf = np.zeros(u.shape, dtype=np.float32)
+    surf[seen] = depth[v[seen], u[seen]]
+    zz = np.broadcast_to(z, u.shape)
+    return ~seen | (surf <= 0) | (zz > surf + behind)
+
+
+def poisson_points(
+    points: np.ndarray,
+    voxel_size: float,
+    depth: int = 8,
+    density_quantile: float = 0.05,
+    num_samples: int | None = None,
+    seed: int = 0,
+) -> np.ndarray:
+    """Points resampled from an Open3D Poisson surface of the cloud (low-density, extrapolated parts trimmed)."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    pcd = pcd.voxel_down_sample(voxel_size / 2)
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_size, max_nn=30))
+    pcd.orient_normals_towards_camera_location(np.zeros(3))
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        mesh, densities = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(pcd, depth=depth)
+    densities = np.asarray(densities)
+    if len(densities) == 0:
+        return np.asarray(pcd.points)
+    mesh.remove_vertices_by_mask(densities < np.quantile(densities, density_quantile))
+    n = num_samples or max(len(pcd.points), 1)
+    if len(mesh.triangles) == 0:
+        return np.asarray(pcd.points)
+    return np.asarray(mesh.sample_points_uniformly(number_of_points=n).points)
+
+
+@dataclass
+class Occupancy:
+    """Occupied and unknown voxels of one view, on a grid placed at `origin` with cubic `voxel_size`."""
+
+    occupied: np.ndarray
+    unknown: np.ndarray
+    origin: np.ndarray
+    voxel_size: float
+
+
+def occupancy_from_pointmap(pm: PointMap, valid: np.ndarray, cfg: GridConfig) -> Occupancy:
+    """Grid bounds, occupied voxels densified as `cfg.densify` says, and the unknown space behind surfaces."""
+    flat = pm.points.reshape(-1, 3)
+    idx = np.flatnonzero(valid)
+    if len(idx) < 10:
+        raise PerceptionError(f"occupancy: only {len(idx)} valid points after filtering; check the depth input")
+    step = max(1, len(idx) // 50000)  # percentiles of a strided subsample are as robust and much cheaper
+    origin, vs = grid_frame(flat[idx[::step]], cfg.shape, cfg.bounds, cfg.margin, cfg.percentile)
+    occupied = voxelise(pm.points, origin, vs, cfg.shape, valid)
+    if cfg.densify == "extrude":
+        occupied = extrude(occupied, origin, vs, cfg.extrude)
+    elif cfg.densify == "poisson":
+        resampled = poisson_points(flat[idx], vs, cfg.poisson_depth, cfg.poisson_density_quantile, seed=cfg.seed)
+        occupied |= voxelise(resampled, origin, vs, cfg.shape)
+    behind = (cfg.extrude + 0.5) * vs
+    unknown = unknown_space(np.where(valid, pm.points[..., 2], 0.0), pm.K, origin, vs, cfg.shape, behind)
+    return Occupancy(occupied=occupied, unknown=unknown & ~occupied, origin=origin, voxel_size=vs)

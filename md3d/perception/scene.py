@@ -1,0 +1,202 @@
+"""`perceive`: one image (+ depth or a network) and clicks -> occupancy, object, target and gripper in 3D."""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError, PerceptionError
+from md3d.perception.filtering import filter_pointmap
+from md3d.perception.objects import Clicks, object_box, surface_point
+from md3d.perception.occupancy import GridConfig, extrude, occupancy_from_pointmap, voxelise
+from md3d.perception.plane import Plane, support_plane
+from md3d.perception.pointmap import PointMap, build
+from md3d.planning.grid import OccupancyGrid
+from md3d.utils.atomic import atomic_path, write_text_atomic
+
+DEFAULT_SEGMENTER = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
+
+
+@dataclass
+class SceneEstimate:
+    """Everything perception recovers from one view, in the camera frame (metres when the source is metric)."""
+
+    points: np.ndarray  # (H, W, 3)
+    confidence: np.ndarray  # (H, W)
+    K: np.ndarray  # (3, 3)
+    valid: np.ndarray  # (H, W) pixels kept after filtering
+    grid: OccupancyGrid
+    unknown: np.ndarray  # bool grid, space hidden behind surfaces or out of view
+    plane: Plane
+    object_mask: np.ndarray  # (H, W) bool
+    object_voxels: np.ndarray  # bool grid
+    object_centre: np.ndarray
+    object_radius: float
+    object_sides: np.ndarray
+    grasp_point: np.ndarray
+    place_point: np.ndarray
+    gripper_start: np.ndarray
+    clicks: Clicks
+    metric: bool = True
+    timings: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def plane_normal(self) -> np.ndarray:
+        """Unit normal of the support plane ("up")."""
+        return self.plane.normal
+
+    @property
+    def object_height(self) -> float:
+        """Object height above the support plane."""
+        return float(self.object_sides[2])
+
+
+def perceive(
+    image: np.ndarray,
+    scene_cfg: Any,
+    clicks: Clicks | Mapping[str, Any],
+    grid_cfg: GridConfig | Mapping[str, Any] | None = None,
+    segmenter_cfg: Any = None,
+) -> SceneEstimate:
+    """Reconstruct the scene of `image`: point map (from `scene_cfg`), occupancy, support plane, object mask and
+    3D object/target/grasp/gripper points.
+
+    `scene_cfg` and `segmenter_cfg` are `_target_` configs (conf/scene, conf/segmenter) or ready objects;
+    `clicks` holds object, target, gripper (or gripper_xyz), optional grasp and box, in pixels.
+    """
+    image = _as_image(image)
+    clicks = Clicks.from_any(clicks, image.shape)
+    cfg = GridConfig.from_any(grid_cfg)
+    t: dict[str, float] = {}
+
+    t0 = time.perf_counter()
+    pm: PointMap = build(scene_cfg, "scene")(image)
+    pm.check_image(image)
+    t["pointmap"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    valid = filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence)
+    occ = occupancy_from_pointmap(pm, valid, cfg)
+    origin, vs, occupied = occ.origin, occ.voxel_size, occ.occupied
+    t["occupancy"] = time.perf_counter() - t0
+
+    object_pt = surface_point(pm.points, valid, clicks.object, "object")
+    t0 = time.perf_counter()
+    plane = support_plane(pm, valid, cfg, vs, above=object_pt)
+    t["plane"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
+    mask = np.asarray(
+        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs, box=clicks.box),
+        dtype=bool,
+    )
+    if mask.shape != valid.shape:
+        raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {valid.shape} image")
+    on_object = mask & valid & (plane.distance(pm.points) > cfg.plane_distance * vs)
+    if on_object.sum() < 3:
+        raise PerceptionError(
+            f"object: the click ({clicks.object[0]:g}, {clicks.object[1]:g}) segments nothing standing on the table"
+        )
+    obj_pts = pm.points[on_object]
+    box = object_box(obj_pts, plane)
+    object_voxels = extrude(voxelise(obj_pts, origin, vs, cfg.shape), origin, vs, cfg.extrude) & occupied
+    t["segment"] = time.perf_counter() - t0
+
+    place = surface_point(pm.points, valid, clicks.target, "target") + plane.normal * box.height / 2
+    grasp = box.centre if clicks.grasp is None else surface_point(pm.points, valid, clicks.grasp, "grasp")
+    if clicks.gripper_xyz is not None:
+        gripper = np.asarray(clicks.gripper_xyz, dtype=np.float64)
+    else:
+        gripper = surface_point(pm.points, valid, clicks.gripper, "gripper")  # type: ignore[arg-type]
+
+    return SceneEstimate(
+        points=pm.points,
+        confidence=pm.confidence,
+        K=pm.K,
+        valid=valid,
+        grid=OccupancyGrid(occupied, origin, vs, extras={"object_voxels": object_voxels, "unknown": occ.unknown}),
+        unknown=occ.unknown,
+        plane=plane,
+        object_mask=mask,
+        object_voxels=object_voxels,
+        object_centre=box.centre,
+        object_radius=box.radius,
+        object_sides=box.sides,
+        grasp_point=grasp,
+        place_point=place,
+        gripper_start=gripper,
+        clicks=clicks,
+        metric=pm.metric,
+        timings=t,
+    )
+
+
+def _as_image(image: np.ndarray) -> np.ndarray:
+    arr = np.asarray(image)
+    if arr.ndim != 3 or arr.shape[2] != 3 or arr.dtype != np.uint8:
+        raise InputError(f"image: expected uint8 (H, W, 3) RGB, got {arr.dtype} {arr.shape}")
+    return arr
+
+
+def scene_summary(scene: SceneEstimate) -> dict[str, Any]:
+    """The scene.json content: 3D points in camera coordinates (metres if metric) plus grid and camera."""
+
+    def vec(a: np.ndarray) -> list[float]:
+        return [float(x) for x in np.asarray(a).reshape(-1)]
+
+    h, w = scene.valid.shape
+    return {
+        "object_centre": vec(scene.object_centre),
+        "object_radius": float(scene.object_radius),
+        "object_sides": vec(scene.object_sides),
+        "grasp_point": vec(scene.grasp_point),
+        "place_point": vec(scene.place_point),
+        "gripper_start": vec(scene.gripper_start),
+        "plane_normal": vec(scene.plane.normal),
+        "plane_offset": float(scene.plane.offset),
+        "grid_origin": vec(scene.grid.origin),
+        "voxel_size": float(scene.grid.voxel_size),
+        "grid_shape": [int(s) for s in scene.grid.occupied.shape],
+        "K": [vec(row) for row in scene.K],
+        "image_size": [int(w), int(h)],
+        "metric": bool(scene.metric),
+        "clicks": scene.clicks.as_dict(),
+        "timings": {k: round(float(v), 6) for k, v in scene.timings.items()},
+    }
+
+
+def save_scene(scene: SceneEstimate, out_dir: str | os.PathLike, image: np.ndarray) -> dict[str, Path]:
+    """Write occupancy.npz, scene.ply, mask.png, scene.json, overlay.png and occupancy.png into `out_dir`.
+
+    Each file is written atomically; returns the paths by name.
+    """
+    import open3d as o3d
+
+    from md3d.io import write_image
+    from md3d.viz.occupancy import render_overlay, render_scene_occupancy
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = {
+        name: out / name
+        for name in ("occupancy.npz", "scene.ply", "mask.png", "scene.json", "overlay.png", "occupancy.png")
+    }
+    scene.grid.save(paths["occupancy.npz"])  # extras: object_voxels, unknown
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(scene.points[scene.valid].astype(np.float64)))
+    pcd.colors = o3d.utility.Vector3dVector(np.asarray(image)[scene.valid].astype(np.float64) / 255.0)
+    with atomic_path(paths["scene.ply"]) as tmp:
+        if not o3d.io.write_point_cloud(str(tmp), pcd):
+            raise PerceptionError(f"cannot write {paths['scene.ply']}")
+    write_image(paths["mask.png"], (scene.object_mask * 255).astype(np.uint8))
+    write_text_atomic(paths["scene.json"], json.dumps(scene_summary(scene), indent=2) + "\n")
+    write_image(paths["overlay.png"], render_overlay(image, scene.object_mask, scene.clicks))
+    write_image(paths["occupancy.png"], render_scene_occupancy(scene))
+    return paths

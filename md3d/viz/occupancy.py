@@ -1,0 +1,107 @@
+"""Perception figures: the object mask and clicks over the image, and a view of the occupancy grid."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+CLICK_COLORS = {
+    "object": (64, 160, 255),
+    "target": (80, 220, 80),
+    "gripper": (255, 64, 64),
+    "grasp": (250, 200, 40),
+}
+
+
+def render_overlay(image: np.ndarray, mask: np.ndarray, clicks: object) -> np.ndarray:
+    """The image with the object mask tinted and the clicks (object, target, gripper, grasp) marked."""
+    from md3d.viz.overlay import draw_points, overlay_masks
+
+    tinted = overlay_masks(image, mask.astype(bool), colors=(CLICK_COLORS["object"],))[0]
+    pts = {k: getattr(clicks, k, None) for k in CLICK_COLORS} if not isinstance(clicks, Mapping) else dict(clicks)
+    return draw_points(tinted, {k: v for k, v in pts.items() if v is not None}, CLICK_COLORS)
+
+
+def render_occupancy(
+    occupied: np.ndarray,
+    origin: np.ndarray,
+    voxel_size: float,
+    object_voxels: np.ndarray | None = None,
+    unknown: np.ndarray | None = None,
+    markers: Mapping[str, Sequence[float]] | None = None,
+    up: Sequence[float] = (0.0, -1.0, 0.0),
+    max_points: int = 12000,
+    seed: int = 0,
+) -> np.ndarray:
+    """A PNG-ready uint8 figure: 3D scatter of occupied voxels (object highlighted, markers for the 3D points)
+    beside a top-down view with occupied / object / unknown columns."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    occ = np.asarray(occupied, dtype=bool)
+    obj = np.zeros_like(occ) if object_voxels is None else np.asarray(object_voxels, dtype=bool)
+    unk = np.zeros_like(occ) if unknown is None else np.asarray(unknown, dtype=bool)
+    centres = lambda m: origin + (np.argwhere(m) + 0.5) * voxel_size  # noqa: E731
+    rng = np.random.default_rng(seed)
+    scene_pts = centres(occ & ~obj)
+    if len(scene_pts) > max_points:
+        scene_pts = scene_pts[rng.choice(len(scene_pts), max_points, replace=False)]
+    obj_pts = centres(obj)
+
+    # Plot in a right-handed frame with z up (camera x, camera z, up) so the scene is upright.
+    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
+    fwd = np.array([0.0, 0.0, 1.0]) - up[2] * up
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, up)
+    frame = np.stack([right, fwd, up])
+
+    fig = plt.figure(figsize=(11, 5), dpi=100)
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    if len(scene_pts):
+        p = scene_pts @ frame.T
+        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1.5, c=p[:, 2], cmap="viridis", alpha=0.5, linewidths=0)
+    if len(obj_pts):
+        p = obj_pts @ frame.T
+        ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=4, c="tab:red", label="object", linewidths=0)
+    for (name, xyz), color in zip((markers or {}).items(), ("tab:blue", "tab:green", "tab:orange", "k"), strict=False):
+        p = np.asarray(xyz, dtype=np.float64) @ frame.T
+        ax.scatter([p[0]], [p[1]], [p[2]], s=60, c=color, marker="*", label=name, depthshade=False)
+    ax.set_xlabel("right")
+    ax.set_ylabel("forward")
+    ax.set_zlabel("up")
+    ax.legend(loc="upper left", fontsize=8)
+    ax.set_title(f"occupancy {occ.shape[0]}x{occ.shape[1]}x{occ.shape[2]}, voxel {voxel_size:.3g}")
+
+    # Top-down: collapse the grid axis closest to "up".
+    axis = int(np.argmax(np.abs(up)))
+    top = np.ones(occ.shape[:axis] + occ.shape[axis + 1 :] + (3,), dtype=np.float32)
+    top[unk.mean(axis=axis) > 0.5] = (0.8, 0.8, 0.92)  # mostly hidden columns
+    top[occ.any(axis=axis)] = (0.35, 0.35, 0.35)
+    top[obj.any(axis=axis)] = (0.85, 0.15, 0.15)
+    ax2 = fig.add_subplot(1, 2, 2)
+    ax2.imshow(np.swapaxes(top, 0, 1), origin="lower", interpolation="nearest")
+    ax2.set_title("top view: occupied (grey), object (red), mostly unknown (blue-grey)")
+    ax2.set_xlabel("grid axis 0 (x)")
+    ax2.set_ylabel(f"grid axis {2 if axis != 2 else 1}")
+    fig.tight_layout()
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img
+
+
+def render_scene_occupancy(scene: object) -> np.ndarray:
+    """`render_occupancy` for a perception SceneEstimate (markers: object centre, place, gripper start)."""
+    grid = scene.grid  # type: ignore[attr-defined]
+    markers = {
+        "object centre": scene.object_centre,  # type: ignore[attr-defined]
+        "place": scene.place_point,  # type: ignore[attr-defined]
+        "gripper start": scene.gripper_start,  # type: ignore[attr-defined]
+    }
+    return render_occupancy(
+        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers,  # type: ignore[attr-defined]
+        up=scene.plane.normal,  # type: ignore[attr-defined]
+    )

@@ -1,0 +1,153 @@
+"""perceive + save_scene end to end: a ray-cast box on a table with known geometry, and the real TUM desk."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import depth_cfg
+
+from md3d.errors import InputError, PerceptionError
+from md3d.perception import perceive, save_scene
+from md3d.perception.plane import Plane, choose_support_plane, fit_planes
+from md3d.planning.grid import OccupancyGrid
+
+
+@pytest.fixture(scope="module")
+def box_estimate(box_scene):
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9]}
+    return perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks, {"shape": [48, 48, 48]})
+
+
+def test_support_plane_normal_points_up_towards_the_camera(box_scene, box_estimate):
+    assert box_estimate.plane.normal @ box_scene.up > 0.999
+    assert box_estimate.plane.offset == pytest.approx(box_scene.offset, abs=0.01)
+
+
+def test_choose_support_plane_prefers_the_nearest_plane_below_the_object():
+    up = np.array([0.0, -1.0, 0.0])
+    floor, desk = Plane(up, 1.5, 900), Plane(up, 0.8, 300)
+    wall = Plane(np.array([0.0, 0.0, -1.0]), 3.0, 2000)
+    obj = np.array([0.0, 0.6, 2.0])  # 0.2 m above the desk, 0.9 m above the floor
+    assert choose_support_plane([wall, floor, desk], above=obj) is desk
+    assert choose_support_plane([wall, floor, desk]) is floor  # no reference: the largest up-facing plane
+
+
+def test_fit_planes_finds_the_table(box_scene):
+    from md3d.perception.pointmap import PointMap
+
+    pm = PointMap.from_depth(box_scene.depth, box_scene.K)
+    planes = fit_planes(pm.points[pm.valid], distance=0.01)
+    assert abs(planes[0].normal @ box_scene.up) > 0.999
+
+
+def test_object_centre_radius_and_voxels(box_scene, box_estimate):
+    s = box_estimate
+    vs = s.grid.voxel_size
+    assert np.linalg.norm(s.object_centre - box_scene.box_centre) < 1.5 * vs
+    assert s.object_height == pytest.approx(box_scene.box_sides[2], abs=vs)
+    assert s.object_radius == pytest.approx(box_scene.box_sides.max(), abs=vs)  # the box's largest side
+    assert s.object_voxels.any() and not (s.object_voxels & ~s.grid.occupied).any()
+    box_px = (box_scene.image == (200, 40, 40)).all(-1)
+    assert (s.object_mask & box_px).sum() > 0.6 * box_px.sum()
+    assert (s.object_mask & ~box_px).sum() < 0.05 * s.object_mask.sum()
+    np.testing.assert_allclose(s.grasp_point, s.object_centre)  # no grasp click: the centre
+
+
+def test_place_point_is_half_the_object_height_above_the_target_click(box_scene, box_estimate):
+    s = box_estimate
+    expected = box_scene.target_xyz + box_scene.up * s.object_height / 2
+    np.testing.assert_allclose(s.place_point, expected, atol=1e-3)
+    np.testing.assert_allclose(s.gripper_start, [0.1, -0.3, 0.9])
+
+
+def test_gripper_and_grasp_clicks_are_surface_points(box_scene):
+    u, v = box_scene.object_px
+    clicks = {"object": (u, v), "target": box_scene.target_px, "gripper": (10, 100), "grasp": (u, v - 3)}
+    s = perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks, {"shape": [32, 32, 32]})
+    np.testing.assert_allclose(s.gripper_start, s.points[100, 10])
+    np.testing.assert_allclose(s.grasp_point, s.points[v - 3, u])
+
+
+def test_save_scene_writes_every_output(tmp_path, box_scene, box_estimate):
+    paths = save_scene(box_estimate, tmp_path / "out", box_scene.image)
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert names == sorted(["occupancy.npz", "scene.ply", "mask.png", "scene.json", "overlay.png", "occupancy.png"])
+    with np.load(paths["occupancy.npz"]) as z:
+        assert set(z.files) >= {"occupied", "origin", "voxel_size", "object_voxels", "unknown"}
+        np.testing.assert_array_equal(z["occupied"], box_estimate.grid.occupied)
+    grid = OccupancyGrid.load(paths["occupancy.npz"])
+    np.testing.assert_array_equal(grid.extras["object_voxels"], box_estimate.object_voxels)
+    meta = json.loads(paths["scene.json"].read_text())
+    for key in ("object_centre", "object_radius", "grasp_point", "place_point", "gripper_start", "plane_normal"):
+        assert key in meta
+    np.testing.assert_allclose(meta["object_centre"], box_estimate.object_centre)
+    from md3d.io import read_image
+
+    mask = read_image(paths["mask.png"])[..., 0]
+    assert set(np.unique(mask)) <= {0, 255}
+    np.testing.assert_array_equal(mask > 0, box_estimate.object_mask)
+    assert read_image(paths["overlay.png"]).shape == box_scene.image.shape
+    import open3d as o3d
+
+    assert len(o3d.io.read_point_cloud(str(paths["scene.ply"])).points) == int(box_estimate.valid.sum())
+
+
+# The real TUM desk frame: the yellow foam die on the left of the desk. Hand-checked in the image:
+# the die spans about u 124..171, v 197..243 (640x480); the desk top around it is at v ~ 215..250.
+DIE_CLICK = (148, 222)
+DIE_BOX = (124, 197, 171, 243)
+
+
+def test_tum_click_on_the_die_masks_the_die_not_the_desk(tum):
+    clicks = {"object": DIE_CLICK, "target": (470, 235), "gripper": (300, 120)}
+    s = perceive(tum["image"], depth_cfg(tum["depth"], tum["K"], tum["scale"]), clicks)
+    u0, v0, u1, v1 = DIE_BOX
+    inside = np.zeros(s.object_mask.shape, bool)
+    inside[v0 : v1 + 1, u0 : u1 + 1] = True
+    core = np.zeros_like(inside)
+    core[v0 + 6 : v1 - 5, u0 + 6 : u1 - 5] = True
+    m = s.object_mask
+    assert (m & core).sum() > 0.9 * core.sum()  # covers the die
+    assert (m & ~inside).sum() < 0.03 * m.sum()  # and not the desk or anything else
+    assert not m[248:262, 60:300].any()  # the desk's front edge under the die
+    # Its size: a ~15 cm foam die.
+    assert 0.1 < s.object_radius < 0.25 and s.metric
+
+
+def test_click_on_the_table_segments_nothing(box_scene):
+    clicks = {"object": box_scene.target_px, "target": box_scene.target_px, "gripper_xyz": [0, 0, 1]}
+    with pytest.raises(PerceptionError, match="nothing above the support plane"):
+        perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks)
+
+
+@pytest.mark.parametrize(
+    "clicks, match",
+    [
+        ({"object": (500, 10), "target": (5, 5), "gripper_xyz": [0, 0, 1]}, "outside the 160x120 image"),
+        ({"object": (80, 40), "target": (5, 5), "gripper": (-1, 3)}, "gripper: click"),
+        ({"object": (80, 40), "target": (5, 5)}, "gripper_xyz"),
+        ({"object": (80, 40), "gripper_xyz": [0, 0, 1]}, "target"),
+        ({"object": (80, 40), "target": (5, 5), "gripper_xyz": [0, 1]}, "3 finite numbers"),
+    ],
+)
+def test_bad_clicks_are_input_errors(box_scene, clicks, match):
+    with pytest.raises(InputError, match=match):
+        perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks)
+
+
+def test_click_on_pixels_without_depth(box_scene):
+    depth = box_scene.depth.copy()
+    depth[:20, :20] = 0
+    clicks = {"object": box_scene.object_px, "target": (5, 5), "gripper_xyz": [0, 0, 1]}
+    with pytest.raises(InputError, match="target: click .* no depth"):
+        perceive(box_scene.image, depth_cfg(depth, box_scene.K), clicks)
+
+
+def test_image_depth_size_mismatch_and_empty_depth(box_scene):
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0, 0, 1]}
+    with pytest.raises(InputError, match="must match"):
+        perceive(box_scene.image[:100], depth_cfg(box_scene.depth, box_scene.K), clicks)
+    with pytest.raises(InputError, match="every pixel"):
+        perceive(box_scene.image, depth_cfg(np.full_like(box_scene.depth, np.nan), box_scene.K), clicks)
+    with pytest.raises(InputError, match="intrinsics"):
+        perceive(box_scene.image, depth_cfg(box_scene.depth, [1.0, 2.0]), clicks)
