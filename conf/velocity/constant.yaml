@@ -1,0 +1,2 @@
+# Constant speed along each stage (frames equally spaced in arc length).
+name: constant
