@@ -26,6 +26,16 @@ class Rejected(Exception):
         super().__init__(f"{reason}: {detail}" if detail else reason)
         self.reason = reason
         self.detail = detail
+        self.seconds: dict[str, float] = {}
+
+    def __reduce__(self) -> tuple:  # keep reason/detail/seconds across worker processes
+        return (_rebuild, (self.reason, self.detail, self.seconds))
+
+
+def _rebuild(reason: str, detail: str, seconds: dict[str, float]) -> Rejected:
+    rej = Rejected(reason, detail)
+    rej.seconds = seconds
+    return rej
 
 
 @dataclass

@@ -51,19 +51,20 @@ class ColorFingerDetector:
     """Fingers of a gripper of known colour (synthetic episodes: `meta['gripper_rgb']`).
 
     Pixels whose colour points the same way as the gripper's in RGB space (shading scales colours, so
-    the direction survives it) form the gripper mask; the fingers are its lowest `finger_frac` rows
-    (they hang below the palm in a camera looking down at the table), split into the two largest
-    connected parts, or into left and right halves where they touch.
+    the direction survives it) form the gripper mask. The palm is its band of fullest rows (rows with at least
+    `palm_frac` of the fullest row's pixels); the fingers hang below it in a camera looking down at the table, so
+    the mask below the palm is split into its two largest connected parts (or into left and right halves
+    where they touch). With nothing visible below the palm, its lowest rows stand in for the fingers.
     """
 
     name = "color"
 
     def __init__(self, rgb: tuple[int, int, int] | None = None, min_cos: float = 0.995,
-                 min_brightness: float = 0.25, finger_frac: float = 0.4, min_pixels: int = 2) -> None:
+                 min_brightness: float = 0.25, palm_frac: float = 0.7, min_pixels: int = 2) -> None:
         self.rgb = None if rgb is None else tuple(int(c) for c in rgb)
         self.min_cos = float(min_cos)
         self.min_brightness = float(min_brightness)
-        self.finger_frac = float(finger_frac)
+        self.palm_frac = float(palm_frac)
         self.min_pixels = int(min_pixels)
 
     def gripper_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
@@ -79,12 +80,15 @@ class ColorFingerDetector:
         from scipy import ndimage
 
         mask = self.gripper_mask(frame, rgb)
-        rows = np.flatnonzero(mask.any(1))
-        if rows.size == 0 or mask.sum() < 2 * self.min_pixels:
+        if mask.sum() < 2 * self.min_pixels:
             return []
-        cut = rows[-1] - max(1, int(round(self.finger_frac * (rows[-1] - rows[0] + 1)))) + 1
+        width = mask.sum(1)
+        palm = np.flatnonzero(width >= self.palm_frac * width.max())
         low = mask.copy()
-        low[:cut] = False
+        low[: palm[-1] + 1] = False
+        if low.sum() < 2 * self.min_pixels:  # fingers hidden: the palm's lowest rows
+            low = mask.copy()
+            low[: max(palm[0], palm[-1] - 1)] = False
         labels, n = ndimage.label(low)
         sizes = ndimage.sum(low, labels, index=np.arange(1, n + 1)) if n else np.array([])
         order = np.argsort(sizes)[::-1]

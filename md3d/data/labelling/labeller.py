@@ -62,7 +62,8 @@ class BridgeLabeller:
 
     def __init__(self, pointmap: Any, gripper: Any, grounding: Any, segmenter: Any,
                  quality: QualityConfig | Mapping[str, Any] | None = None, gripper_radius: float = 0.03,
-                 lift_window: int = 2, grid_size: int = 64, nominal_depth: float = 0.75) -> None:
+                 lift_window: int = 2, grid_size: int = 64,
+                 nominal_depth: float = 0.75) -> None:
         self.pointmap = pointmap
         self.gripper = gripper
         self.grounding = grounding
@@ -75,12 +76,14 @@ class BridgeLabeller:
         self.stats = LabelStats()
 
     @contextmanager
-    def _timed(self, stage: str) -> Iterator[None]:
+    def _timed(self, stage: str, seconds: dict[str, float]) -> Iterator[None]:
         t0 = time.perf_counter()
         try:
             yield
         finally:
-            self.stats.seconds[stage] += time.perf_counter() - t0
+            dt = time.perf_counter() - t0
+            seconds[stage] = seconds.get(stage, 0.0) + dt
+            self.stats.seconds[stage] += dt
 
     def estimators(self) -> dict[str, str]:
         """Which component produced each label (recorded in meta.json)."""
@@ -104,32 +107,42 @@ class BridgeLabeller:
         return out
 
     def label(self, ep: BridgeEpisode) -> Episode:
-        """Label `ep` or raise Rejected naming the failed filter."""
+        """Label `ep` or raise Rejected naming the failed filter (with the seconds spent per stage)."""
+        seconds: dict[str, float] = {}
+        try:
+            return self._label(ep, seconds)
+        except Rejected as rej:
+            rej.seconds = seconds
+            raise
+
+    def _label(self, ep: BridgeEpisode, seconds: dict[str, float]) -> Episode:
         q = self.quality
         T = ep.num_steps
         if T < q.min_steps:
             raise Rejected(filters.TOO_SHORT, f"{T} frames (min {q.min_steps})")
-        with self._timed("events"):
+        with self._timed("events", seconds):
             opening = None if ep.state is None else ep.state[:, 6]
             grasp, release = events.find_events(ep.gripper_command, opening, T, q.require_release,
                                                 q.check_gripper_state, q.min_state_drop)
-        with self._timed("pointmap"):
+        with self._timed("pointmap", seconds):
             geometry = self.pointmap(ep)
-        with self._timed("gripper"):
+        with self._timed("gripper", seconds):
             track = track_gripper(self.gripper(ep), geometry, self.lift_window, q.max_gap, q.max_missing_frac,
                                   q.max_jump)
-        with self._timed("object"):
+        with self._timed("object", seconds):
             name = parse_object_name(ep.instruction)
             mask, centre, radius = self.ground_object(ep.frames[0], geometry, name, track.xyz[grasp])
             obj = relatively_static_track(centre, track.xyz, grasp, release)
-        with self._timed("validation"):
+        with self._timed("validation", seconds):
             alignment = None
             if ep.state is not None:
                 alignment = umeyama(track.xyz, ep.state[:, :3])
                 limit = q.max_alignment_rmse
                 if alignment is not None and limit is not None and alignment.rmse > limit:
                     raise Rejected(filters.ALIGNMENT, f"RMSE {alignment.rmse:.4f} > {limit}")
-        return self._episode(ep, geometry, track, obj, mask, name, radius, grasp, release, alignment)
+        episode = self._episode(ep, geometry, track, obj, mask, name, radius, grasp, release, alignment)
+        episode.meta["label_seconds"] = {k: round(v, 6) for k, v in seconds.items()}
+        return episode
 
     def ground_object(self, image: np.ndarray, geometry: ClipGeometry, name: str,
                       gripper_at_grasp: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -146,8 +159,8 @@ class BridgeLabeller:
         pts = points[valid]
         if len(pts) < 3:
             raise Rejected(filters.NO_GEOMETRY, "first frame has fewer than 3 valid points")
-        lo, hi = np.percentile(pts, [1, 99], axis=0)
-        voxel = float((hi - lo).max()) / self.grid_size
+        # Segmentation scale from the scene's depth, not its extent (a far wall would coarsen it).
+        voxel = geometry.median_depth / self.grid_size
         pm = PointMap(points=points, confidence=geometry.confidence[0], K=geometry.K, metric=geometry.metric)
         try:
             plane = choose_support_plane(fit_planes(pts, distance=voxel), above=np.asarray(gripper_at_grasp))

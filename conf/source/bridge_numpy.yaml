@@ -1,0 +1,10 @@
+# BridgeData's numpy format: out.npy files (lists of trajectory dicts) from bridgedata_raw_to_numpy.py,
+# unpickled with md3d's restricted unpickler.
+defaults:
+  - /curate/labeller@labeller: bridge
+  - _self_
+_target_: md3d.data.labelling.source.BridgeSource
+reader: numpy
+path: ???
+camera: 0
+limit: null
