@@ -108,7 +108,7 @@ def _inputs(job_cfg: Any) -> Any:
     return inputs_from_config(job_cfg)
 
 
-def run_batch(cfg: Any, generator: Any, settings_yaml: str = "") -> BatchSummary:
+def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummary:
     """Run every unfinished job of `cfg.batch` into `cfg.out_dir/jobs/<id>`, then write the shards."""
     from omegaconf import OmegaConf
     from tqdm import tqdm
@@ -131,7 +131,7 @@ def run_batch(cfg: Any, generator: Any, settings_yaml: str = "") -> BatchSummary
         bar.set_postfix_str(name)
         try:
             job_cfg = job_config(cfg, job, jobs_file.parent)
-            run_job(job_cfg, _inputs(job_cfg), generator, folder, OmegaConf.to_yaml(job_cfg), timer)
+            run_job(job_cfg, _inputs(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept
             reason = _one_line(exc)

@@ -36,19 +36,18 @@ def sample_main(cfg: Any) -> Path:
     """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.generator import load_generator
+    from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.timing import StageTimer, print_timings
 
     settings = OmegaConf.to_yaml(cfg, resolve=True)
-    timer = StageTimer()
     if cfg.get("batch"):
         from md3d.pipeline.batch import read_jobs, run_batch
 
         read_jobs(cfg.batch)  # a malformed jobs file stops here, before any model is loaded
-        with timer.stage("loading"):
-            generator = load_generator(cfg)
-        summary = run_batch(cfg, generator, settings)
-        print_timings({**timer.seconds, **summary.timings}, title="md3d batch: time per stage (all jobs)")
+        generators = LazyGenerator(cfg)
+        generators.check()
+        summary = run_batch(cfg, generators, settings)
+        print_timings(summary.timings, title="md3d batch: time per stage (all jobs)")
         print(f"batch: {len(summary.ran)} ran, {len(summary.skipped)} skipped (already done), "
               f"{len(summary.failed)} failed; {summary.num_episodes} episodes in shards", file=sys.stderr)
         print(summary.out_dir, flush=True)
@@ -61,9 +60,9 @@ def sample_main(cfg: Any) -> Path:
 
     inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
     check_trajectory_file(cfg)
-    with timer.stage("loading"):
-        generator = load_generator(cfg)
-    result = run_job(cfg, inputs, generator, Path(str(cfg.out_dir)), settings, timer)
+    generators = LazyGenerator(cfg)
+    generators.check()
+    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer())
     print_timings(result.timings)
     print(result.out_dir, flush=True)
     return result.out_dir

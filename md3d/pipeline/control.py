@@ -66,21 +66,17 @@ def motion_from_plan(plan: Any) -> Motion:
 
 
 def carry_object(gripper_xyz: np.ndarray, closed: np.ndarray, object_centre: np.ndarray) -> np.ndarray:
-    """Object track by the relatively-static assumption: rest, rigid offset while closed, rest after."""
-    g = np.asarray(gripper_xyz, dtype=np.float64)
+    """Object track by the relatively-static assumption (the curation's own function): at rest until the
+    first closed frame, a rigid offset from the gripper while closed, at rest after the release."""
+    from md3d.data.labelling.objects import relatively_static_track
+
     closed = np.asarray(closed, dtype=bool)
-    obj = np.empty_like(g)
-    pos = np.asarray(object_centre, dtype=np.float64).copy()
-    offset = None
-    for t in range(len(g)):
-        if closed[t]:
-            if offset is None:  # the grasp: fix the gripper-to-object offset
-                offset = pos - g[t]
-            pos = g[t] + offset
-        else:
-            offset = None
-        obj[t] = pos
-    return obj.astype(np.float32)
+    idx = np.flatnonzero(closed)
+    if not len(idx):
+        return np.repeat(np.asarray(object_centre, dtype=np.float32)[None], len(closed), axis=0)
+    reopened = np.flatnonzero(~closed[idx[0] :])
+    release = int(idx[0] + reopened[0]) if len(reopened) else None
+    return relatively_static_track(object_centre, gripper_xyz, int(idx[0]), release)
 
 
 def infer_closed(gripper_xyz: np.ndarray, grasp_point: np.ndarray, place_point: np.ndarray | None) -> np.ndarray:

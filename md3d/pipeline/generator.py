@@ -14,9 +14,8 @@ def load_generator(cfg: Any) -> Any:
     optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only)."""
     from md3d.models import load_backbone
 
+    LazyGenerator(cfg).check()
     ckpt = cfg.get("ckpt")
-    if ckpt is not None and not Path(str(ckpt)).is_dir():
-        raise CheckpointError(f"ckpt: no such directory {ckpt} (give the folder train.py exported)")
     device = resolve_device(cfg.get("device", "auto"))
     dtype = resolve_dtype(cfg.get("dtype", "auto"), device)
     module = load_backbone(cfg.backbone, None if ckpt is None else str(ckpt))
@@ -37,3 +36,27 @@ def _offload(module: Any, device: str) -> None:
     from accelerate import cpu_offload
 
     cpu_offload(module, execution_device=device)
+
+
+class LazyGenerator:
+    """Loads the backbone on first use (after perception and planning succeeded) and keeps it for later jobs."""
+
+    def __init__(self, cfg: Any, module: Any = None) -> None:
+        self.cfg = cfg
+        self.module = module
+
+    def get(self, timer: Any = None) -> Any:
+        """The loaded module; the first call loads it (timed as stage 'loading' on `timer`)."""
+        if self.module is None:
+            if timer is None:
+                self.module = load_generator(self.cfg)
+            else:
+                with timer.stage("loading"):
+                    self.module = load_generator(self.cfg)
+        return self.module
+
+    def check(self) -> None:
+        """Fail fast on a checkpoint directory that does not exist (before any other work)."""
+        ckpt = self.cfg.get("ckpt")
+        if self.module is None and ckpt is not None and not Path(str(ckpt)).is_dir():
+            raise CheckpointError(f"ckpt: no such directory {ckpt} (give the folder train.py exported)")

@@ -24,6 +24,7 @@ class SampleInputs:
     clicks: Any  # md3d.perception.objects.Clicks
     seed: int = 0
     image_path: str | None = None  # None for the built-in demo scene
+    scene_arrays: dict[str, Any] | None = None  # the demo's exact depth and K for scene=synthetic
 
     def click_dict(self) -> dict[str, list[float] | None]:
         """The clicks as a JSON-friendly dict (as given to perception)."""
@@ -71,4 +72,6 @@ def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None
         if value is not None:
             demo_clicks[name] = value
     text = prompt if prompt is not None else (get("instruction", None) or get("prompt", None) or DEMO_PROMPT)
-    return make_inputs(np.asarray(get("rgb"), dtype=np.uint8), text, demo_clicks, seed)
+    inputs = make_inputs(np.asarray(get("rgb"), dtype=np.uint8), text, demo_clicks, seed)
+    inputs.scene_arrays = {"depth": np.asarray(get("depth"), dtype=np.float32), "K": np.asarray(get("K"))}
+    return inputs

@@ -48,20 +48,22 @@ def plan_arrays(motion: Motion, K: np.ndarray, K_video: np.ndarray) -> dict[str,
 
 
 def write_plan_npz(path: Path, motion: Motion, extra: Mapping[str, np.ndarray]) -> None:
-    """plan.npz: the planner's Plan.save content unchanged (when planned) plus `extra`; else the tracks."""
-    arrays: dict[str, np.ndarray] = {}
+    """plan.npz in md3d.planning's Plan.save layout (Plan.load reads it) plus `extra` arrays (K, pixels).
+
+    A planned motion is saved through the planner's own Plan.save; a given trajectory gets the same keys
+    (no A* / optimised paths, speeds from the trajectory itself)."""
     if motion.plan is not None:
-        with atomic_path(path.with_name("planner_plan.npz")) as tmp:
-            motion.plan.save(tmp)
-            with np.load(tmp, allow_pickle=False) as z:
-                arrays.update({k: z[k] for k in z.files})
-        path.with_name("planner_plan.npz").unlink()
+        motion.plan.save(path)
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
     else:
-        arrays.update(gripper_xyz=motion.gripper_xyz, object_xyz=motion.object_xyz,
-                      gripper_closed=motion.closed, stage=motion.stage)
+        v = speeds(motion.gripper_xyz).astype(np.float32)
+        arrays = {"gripper_xyz": motion.gripper_xyz, "object_xyz": motion.object_xyz,
+                  "gripper_closed": motion.closed, "stage": motion.stage, "speeds_before": v, "speeds_after": v,
+                  "adjustments": np.asarray("[]"), "timings": np.asarray("{}")}
     arrays.update(extra)
-    with atomic_path(path) as tmp:
-        np.savez(tmp, **arrays)
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 def plan_summary(motion: Motion, K: np.ndarray, K_video: np.ndarray, timings: Mapping[str, float],
@@ -92,8 +94,9 @@ def plan_summary(motion: Motion, K: np.ndarray, K_video: np.ndarray, timings: Ma
 
 
 def write_json(path: Path, data: Mapping[str, Any]) -> None:
-    """Write a JSON file atomically (indented)."""
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    """Write a JSON object atomically, one top-level key per line (arrays stay on their line)."""
+    lines = [f" {json.dumps(str(k))}: {json.dumps(v)}" for k, v in data.items()]
+    write_text_atomic(path, "{\n" + ",\n".join(lines) + "\n}\n")
 
 
 def speeds(xyz: np.ndarray) -> np.ndarray:

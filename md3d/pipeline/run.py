@@ -6,7 +6,9 @@ finished, so a failed or interrupted job never leaves a folder that looks comple
 
 from __future__ import annotations
 
+import contextlib
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,6 +17,7 @@ import numpy as np
 
 from md3d.errors import InputError
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
+from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.timing import StageTimer
 from md3d.utils.atomic import atomic_dir
@@ -42,6 +45,10 @@ def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
     """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
     scene = cfg.scene
     target = str(_get(scene, "_target_", ""))
+    if target.endswith("SyntheticSource") and inputs.scene_arrays and _get(scene, "depth") is None:
+        from omegaconf import OmegaConf
+
+        return {**OmegaConf.to_container(scene, resolve=True), **inputs.scene_arrays}  # demo: rendered once
     if inputs.image_path is not None and target.endswith("SyntheticSource") and _get(scene, "depth") is None:
         raise InputError(
             f"image={inputs.image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
@@ -76,8 +83,25 @@ def plan_motion(cfg: Any, scene: Any, num_frames: int | None) -> Motion:
         num_frames=int(num_frames),
         object_voxels=scene.object_voxels,
         config=make_config(cfg.get("planner"), cfg.get("velocity")),
+        object_centre=scene.object_centre,  # differs from the grasp point under affordance control
     )
     return motion_from_plan(plan)
+
+
+def num_frames(cfg: Any) -> int | None:
+    """Frames to generate: `num_frames`, else the backbone's; None with a trajectory file (its own length)."""
+    if cfg.get("num_frames"):
+        return int(cfg.num_frames)
+    if cfg.get("trajectory"):
+        return None
+    value = (cfg.get("backbone") or {}).get("num_frames")
+    if cfg.get("ckpt"):  # an export knows its own frame count
+        from md3d.models.loading import read_export_meta
+
+        value = read_export_meta(str(cfg.ckpt)).get("config", {}).get("num_frames", value)
+    if value is None:
+        raise InputError("num_frames: not set and the backbone config has no num_frames")
+    return int(value)
 
 
 def gripper_radius(cfg: Any, scene: Any) -> float:
@@ -106,19 +130,47 @@ def generate_video(generator: Any, cfg: Any, inputs: SampleInputs, scene: Any, m
     )
 
 
-def split_generation_time(wall: float, model_timings: dict[str, float] | None) -> dict[str, float]:
-    """Split generate()'s wall time into 'editing' (the model's edit timings) and 'generation' (the rest),
-    keeping the model's own breakdown as 'generation/<part>' rows."""
-    parts = {k: float(v) for k, v in (model_timings or {}).items()}
-    editing = sum(v for k, v in parts.items() if "edit" in k.lower())
+@contextlib.contextmanager
+def timed_editing(generator: Any, sink: dict[str, float]) -> Iterator[None]:
+    """Time the backbone's latent editing (`condition_from_tracks`: projection, pooling, painting, temporal
+    alignment) inside generate() by wrapping that one method on this instance for the duration."""
+    original = getattr(generator, "condition_from_tracks", None)
+    if original is None:
+        yield
+        return
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            sink["edit"] = sink.get("edit", 0.0) + time.perf_counter() - start
+
+    generator.condition_from_tracks = timed
+    try:
+        yield
+    finally:
+        del generator.condition_from_tracks
+
+
+def split_generation_time(wall: float, model_timings: dict[str, float] | None, edit: float) -> dict[str, float]:
+    """Split generate()'s wall time into 'editing' and 'generation' (the rest), keeping the model's own
+    breakdown as 'generation/<part>' rows (its 'encode' includes the editing, which is taken out of it)."""
+    parts = {k: float(v) for k, v in (model_timings or {}).items() if k != "total"}
+    editing = parts.pop("edit", edit)
+    if "encode" in parts:
+        parts["encode"] = max(parts["encode"] - editing, 0.0)
     out = {"editing": editing, "generation": max(wall - editing, 0.0)}
-    out.update({f"generation/{k}": v for k, v in parts.items() if "edit" not in k.lower()})
+    out.update({f"generation/{k}": v for k, v in parts.items()})
     return out
 
 
-def run_job(cfg: Any, inputs: SampleInputs, generator: Any, out_dir: str | Path,
+def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: str | Path,
             settings_yaml: str = "", timer: StageTimer | None = None) -> JobResult:
-    """Run one job into `out_dir` (atomically) and return its timings; raises md3d errors on bad input."""
+    """Run one job into `out_dir` (atomically) and return its timings; raises md3d errors on bad input.
+
+    The backbone is loaded (once, by `generators`) only after perception and planning have succeeded, so
+    bad clicks or an unreachable target fail in seconds."""
     from md3d.perception import save_scene
     from md3d.pipeline.writer import write_outputs
 
@@ -130,14 +182,16 @@ def run_job(cfg: Any, inputs: SampleInputs, generator: Any, out_dir: str | Path,
             scene = perceive_scene(cfg, inputs)
         with timer.stage("outputs"):
             save_scene(scene, tmp, inputs.image)
-        num_frames = cfg.get("num_frames") or getattr(generator, "num_frames", None)
         with timer.stage("planning"):
-            motion = plan_motion(cfg, scene, None if cfg.get("trajectory") and not cfg.get("num_frames")
-                                 else num_frames)
+            motion = plan_motion(cfg, scene, num_frames(cfg))
         radius = gripper_radius(cfg, scene)
+        generator = generators.get(timer)
+        edit: dict[str, float] = {}
         start = time.perf_counter()
-        result = generate_video(generator, cfg, inputs, scene, motion, radius)
-        for name, sec in split_generation_time(time.perf_counter() - start, getattr(result, "timings", None)).items():
+        with timed_editing(generator, edit):
+            result = generate_video(generator, cfg, inputs, scene, motion, radius)
+        wall = time.perf_counter() - start
+        for name, sec in split_generation_time(wall, getattr(result, "timings", None), edit.get("edit", 0.0)).items():
             timer.add(name, sec)
         with timer.stage("outputs"):
             write_outputs(tmp, cfg, inputs, scene, motion, result, radius, timer.seconds, settings_yaml)

@@ -32,10 +32,25 @@ class StageTimer:
         return sum(v for k, v in self.seconds.items() if "/" not in k)
 
 
+PIPELINE_ORDER = ("loading", "perception", "planning", "editing", "generation", "outputs", "shards")
+
+
+def ordered(seconds: Mapping[str, float]) -> dict[str, float]:
+    """Stages in pipeline order (unknown ones last), each followed by its 'stage/part' rows."""
+    tops = sorted((k for k in seconds if "/" not in k),
+                  key=lambda k: PIPELINE_ORDER.index(k) if k in PIPELINE_ORDER else len(PIPELINE_ORDER))
+    out: dict[str, float] = {}
+    for top in tops:
+        out[top] = seconds[top]
+        out.update({k: v for k, v in seconds.items() if k.startswith(top + "/")})
+    return out
+
+
 def timing_table(seconds: Mapping[str, float], title: str = "md3d sample: time per stage"):
     """A rich Table of stage -> seconds and share of the total; 'a/b' rows are indented sub-stages of 'a'."""
     from rich.table import Table
 
+    seconds = ordered(seconds)
     total = sum(v for k, v in seconds.items() if "/" not in k) or 1e-12
     table = Table(title=title)
     table.add_column("stage")

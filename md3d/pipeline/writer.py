@@ -22,6 +22,7 @@ from md3d.pipeline.outputs import (
     write_json,
     write_plan_npz,
 )
+from md3d.pipeline.timing import ordered
 from md3d.utils.atomic import write_text_atomic
 from md3d.viz.report import scene_payload, write_report
 
@@ -89,7 +90,7 @@ def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, moti
 
     folder = Path(folder)
     frames = np.asarray(result.frames, dtype=np.uint8)
-    fps = float(cfg.get("fps") or 8)
+    fps = float(cfg.get("fps") or ((cfg.get("backbone") or {}).get("sampling") or {}).get("fps") or 8)
     K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
     first = _first_frame_image(inputs.image, frames)
     overlay = overlay_video(frames, motion, K_video)
@@ -130,7 +131,7 @@ def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, moti
         title=f"md3d sample: {inputs.prompt}",
         videos={"video": frames, "overlay (planned tracks)": overlay, "condition (what the model was told)": condition},
         scene=report_scene(scene, motion),
-        timings=timings,
+        timings=ordered(timings),
         settings=settings_yaml,
         info=info,
         images={name: name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")

@@ -161,7 +161,6 @@ function show(f){frame=f;slider.value=f;label.textContent=(f+1)+' / '+N;
 slider.oninput=()=>{playing=false;btn.textContent='play';show(+slider.value);};
 const btn=document.getElementById('play');
 btn.onclick=()=>{playing=!playing;btn.textContent=playing?'pause':'play';};
-setInterval(()=>{if(playing)show((frame+1)%N);},125);
 // --- 3D view: camera frame (x right, y down, z forward) shown with y up.
 const cv=document.getElementById('view'), ctx=cv.getContext('2d');
 const all=[...S.voxels,...S.object_voxels];for(const k in S.paths)all.push(...S.paths[k]);
@@ -202,6 +201,7 @@ if(Object.keys(S.paths).some(k=>k!=='gripper'&&k!=='object'))for(const k in STAG
 items.push(['occupied voxels','#999'],['object voxels','#40a0ff']);
 lg.innerHTML=items.map(([k,col])=>'<span><i style="background:'+col+'"></i>'+k+'</span>').join('');
 show(0);
+setInterval(()=>{if(playing)show((frame+1)%N);},125);
 })();
 </script></body></html>
 """

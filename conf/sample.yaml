@@ -1,0 +1,36 @@
+# sample.py: image + instruction + clicks -> 3D occupancy -> 3-stage plan -> edited latent -> video.
+# No arguments: the built-in demo scene (md3d.data.synthetic.demo_scene, exact depth) end to end.
+#   python sample.py image=IMG prompt="put the carrot on the plate" object=[u,v] target=[u,v] gripper=[u,v] \
+#     scene=depth scene.depth=D scene.intrinsics=[fx,fy,cx,cy] [grasp=[u,v]] [backbone=svd backbone.pretrained=DIR]
+#   python sample.py batch=jobs.jsonl out_dir=DIR
+# The perception keys (image, clicks, grid, scene/, segmenter/) come from perception.yaml, unchanged.
+defaults:
+  - perception               # image, object, target, gripper, gripper_xyz, grasp, box, grid; scene/ segmenter/
+  - planner: astar_chomp     # astar_chomp (the paper) | astar | linear
+  - velocity: sine           # sine (the paper) | trapezoid | minjerk | constant
+  - backbone: demo           # demo (tiny SVD, 14 frames) | svd_tiny | cogvideox_tiny | svd | cogvideox (pretrained dirs)
+  - override scene: synthetic  # with no image: the demo scene; with image=..., pick scene=depth | vggt | depth_model
+  - _self_
+
+image: null              # RGB image file; null = the built-in demo scene with its own clicks and instruction
+prompt: null             # the instruction, e.g. "put the carrot on the plate" (null only for the demo)
+object: null             # [u, v] click on the object   (keypoint control)
+target: null             # [u, v] click where it goes     (keypoint control)
+grasp: null              # [u, v] where on the object the gripper closes (affordance control)
+trajectory: null         # FILE: full-trajectory control; (N, 3) camera points or (N, 2) pixels (.npy/.npz/.json/.csv);
+                         #   planning is skipped and the path is used unchanged (a plan.npz of a run works too)
+batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards
+
+ckpt: null               # trained weights: a folder exported by train.py (md3d.json + diffusers layout)
+num_frames: null         # null = the backbone's num_frames (or the trajectory file's length)
+num_inference_steps: null  # null = backbone.sampling.num_inference_steps
+guidance_scale: null     # null = backbone.sampling.guidance_scale
+gripper_radius: null     # gripper sphere radius in scene units (metres when metric); null = gripper_radius_vox voxels
+gripper_radius_vox: 1.5
+fps: null                # frame rate of the written videos; null = backbone.sampling.fps (else 8)
+seed: 0
+device: auto             # auto (cuda if present, else cpu) | cpu | cuda | cuda:N
+dtype: auto              # auto (bf16 on CUDA, float32 on CPU) | float32 | bf16 | fp16
+cpu_offload: false       # keep weights on the CPU and move each part to the GPU only while it runs
+
+out_dir: outputs/sample/${now:%Y-%m-%d_%H-%M-%S}
