@@ -1,0 +1,1 @@
+"""Figures and videos: each part owns a module here (planning, occupancy, overlay, video, report)."""

@@ -1,0 +1,130 @@
+"""Planning figures: the occupancy with the A* and optimised paths in 3D, and per-frame speed plots."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.utils.atomic import atomic_path
+
+STAGE_NAMES = ("approach", "manipulate", "return")
+STAGE_COLORS = ("tab:blue", "tab:orange", "tab:green")
+MAX_SIDE = 32  # voxels per axis drawn; larger grids are max-pooled
+
+
+def _figure(size: tuple[float, float]) -> Any:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, dpi=110)
+    FigureCanvasAgg(fig)  # Agg, no pyplot state: safe in scripts, tests and worker threads
+    return fig
+
+
+def _save(fig: Any, path: str | os.PathLike) -> Path:
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", bbox_inches="tight")
+    return Path(path)
+
+
+def _pooled(mask: np.ndarray, max_side: int) -> tuple[np.ndarray, int]:
+    """Max-pool a boolean grid by the smallest integer factor that brings every side to <= max_side."""
+    factor = max(1, int(np.ceil(max(mask.shape) / max_side)))
+    if factor == 1:
+        return mask, 1
+    pad = [(0, (-n) % factor) for n in mask.shape]
+    m = np.pad(mask, pad)
+    sx, sy, sz = (n // factor for n in m.shape)
+    return m.reshape(sx, factor, sy, factor, sz, factor).any(axis=(1, 3, 5)), factor
+
+
+def _draw_voxels(ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float) -> None:
+    """Draw `mask` as translucent boxes in world coordinates, pooled to at most MAX_SIDE per axis."""
+    pooled, factor = _pooled(mask, MAX_SIDE)
+    if not pooled.any():
+        return
+    edges = [grid.origin[d] + np.arange(pooled.shape[d] + 1) * factor * grid.voxel_size for d in range(3)]
+    x, y, z = np.meshgrid(*edges, indexing="ij")
+    ax.voxels(x, y, z, pooled, facecolors=color, edgecolor="none", alpha=alpha, shade=True)
+
+
+def plot_motion_3d(
+    path: str | os.PathLike,
+    grid: Any,
+    gripper_xyz: np.ndarray,
+    object_xyz: np.ndarray | None = None,
+    plan: Any = None,
+    object_voxels: np.ndarray | None = None,
+    title: str | None = None,
+) -> Path:
+    """plan_3d.png: the occupancy (max-pooled voxels), the three A* paths (dashed) and optimised paths (solid).
+
+    Without a `plan` (e.g. a given trajectory) the gripper (and object) tracks are drawn instead.
+    """
+    fig = _figure((7.5, 6.5))
+    ax = fig.add_subplot(projection="3d")
+    occupied = np.asarray(grid.occupied, dtype=bool)
+    obj = None if object_voxels is None else np.asarray(object_voxels, dtype=bool)
+    scene = occupied & ~obj if obj is not None and obj.shape == occupied.shape else occupied
+    _draw_voxels(ax, grid, scene, "0.7", 0.18)
+    if obj is not None and obj.shape == occupied.shape and obj.any():
+        _draw_voxels(ax, grid, obj, "tab:red", 0.35)
+    if plan is not None:
+        for k, (initial, optimised) in enumerate(zip(plan.initial_paths, plan.optimized_paths, strict=True)):
+            color = STAGE_COLORS[k % 3]
+            ax.plot(*np.asarray(initial).T, ls="--", lw=1.2, c=color, alpha=0.8)
+            ax.plot(*np.asarray(optimised).T, ls="-", lw=2.2, c=color, label=f"{STAGE_NAMES[k % 3]}")
+        ax.plot([], [], ls="--", c="k", label="A* (initial)")
+        ax.plot([], [], ls="-", c="k", label="optimised")
+    else:
+        ax.plot(*np.asarray(gripper_xyz).T, "-", lw=2, c="tab:blue", label="gripper")
+    if object_xyz is not None:
+        ax.plot(*np.asarray(object_xyz).T, ":", lw=1.5, c="tab:red", label="object centre")
+    g = np.asarray(gripper_xyz)
+    ax.scatter(*g[0], s=40, c="k", marker="o", label="start")
+    lo, hi = grid.bounds
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(hi - lo)
+    ax.set_xlabel("x")
+    ax.set_ylabel("y")
+    ax.set_zlabel("z")
+    ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
+    ax.view_init(elev=25, azim=-60)
+    ax.set_title(title or "occupancy and planned paths")
+    return _save(fig, path)
+
+
+def plot_speeds(path: str | os.PathLike, gripper_xyz: np.ndarray, plan: Any = None, title: str | None = None) -> Path:
+    """velocity.png: per-frame gripper speed before and after time reallocation (the paper's figure).
+
+    Without a `plan` only the speed of `gripper_xyz` is drawn.
+    """
+    fig = _figure((8.0, 3.6))
+    ax = fig.add_subplot()
+    g = np.asarray(gripper_xyz, dtype=np.float64)
+    frames = np.arange(len(g))
+    if plan is not None:
+        ax.plot(frames, plan.speeds_before, "o--", ms=3, c="0.45", label="before reallocation")
+        ax.plot(frames, plan.speeds_after, "o-", ms=3, c="tab:blue", label="after reallocation")
+        stage = np.asarray(plan.stage)
+        for k in range(int(stage.max()) + 1):
+            sel = frames[stage == k]
+            if len(sel):
+                ax.axvspan(sel[0] - 0.5, sel[-1] + 0.5, color=STAGE_COLORS[k % 3], alpha=0.08)
+                ax.text(sel.mean(), 0.98, STAGE_NAMES[k % 3], transform=ax.get_xaxis_transform(),
+                        ha="center", va="top", fontsize=8)
+    else:
+        speed = np.zeros(len(g))
+        speed[1:] = np.linalg.norm(np.diff(g, axis=0), axis=1)
+        ax.plot(frames, speed, "o-", ms=3, c="tab:blue", label="gripper speed")
+    ax.set_xlabel("frame")
+    ax.set_ylabel("speed (units / frame)")
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.2), ncol=2, frameon=False)
+    ax.set_title(title or "gripper speed per frame")
+    return _save(fig, path)
