@@ -31,13 +31,14 @@ class BridgeSource:
         self.reader = reader
         self.name = f"bridge_{reader}"
         self.path = None if path is None else str(path)
-        self.labeller = labeller
+        self._labeller_cfg = _plain(labeller)
+        self._labeller = None if isinstance(self._labeller_cfg, dict) else labeller
         self.camera = int(camera)
         self.split = split
         self.depth_scale = float(depth_scale)
         self.limit = None if limit is None else int(limit)
         self.num_episodes, self.seed = int(num_episodes), int(seed)
-        self.world = None if world is None else dict(world)
+        self.world = None if world is None else dict(_plain(world))
 
     def _all(self) -> Iterator[bridge.BridgeEpisode]:
         """Every episode of the source in its deterministic order (frames still encoded)."""
@@ -75,11 +76,28 @@ class BridgeSource:
         """The slice's items for the runner; `stages()` labels them into Episodes."""
         return self.iter_bridge(slice_index, num_slices)
 
+    @property
+    def labeller(self) -> Any:
+        """The labeller, built from its config on first use (so dry runs never load a model)."""
+        if self._labeller is None:
+            cfg = self._labeller_cfg
+            if cfg is None:
+                raise InputError(f"source={self.name}: no labeller configured (source.labeller)")
+            _check_given(cfg, "curate")
+            from hydra.utils import instantiate
+
+            self._labeller = instantiate(cfg)
+        return self._labeller
+
     def stages(self) -> list[Callable[[Any], Any]]:
         """The labelling stage this source's items need (BridgeEpisode -> Episode, or Rejected)."""
-        if self.labeller is None:
-            raise InputError(f"source={self.name}: no labeller configured (source.labeller)")
         return [self.labeller.label]
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        if self._labeller_cfg is not None:
+            state["_labeller"] = None  # workers build their own (models are not pickled)
+        return state
 
     def preview(self, slice_index: int = 0, num_slices: int = 1) -> Iterator[dict[str, Any]]:
         """One dict per episode (id, steps, instruction, grasp, release) without decoding frames or models."""
@@ -100,6 +118,27 @@ class BridgeSource:
                 info["num_episodes"] = len(bridge.find_raw_trajectories(self.path)[: self.limit])
             elif self.reader == "rlds":
                 info["split"] = self.split
-        if self.labeller is not None and hasattr(self.labeller, "estimators"):
-            info["estimators"] = self.labeller.estimators()
+        if isinstance(self._labeller_cfg, dict):
+            info["labeller"] = {k: v.get("_target_") if isinstance(v, dict) else v
+                                for k, v in self._labeller_cfg.items() if k in ("pointmap", "gripper", "grounding", "segmenter")}
         return info
+
+
+def _plain(cfg: Any) -> Any:
+    """A DictConfig as a plain dict (interpolations resolved, '???' kept), anything else unchanged."""
+    try:
+        from omegaconf import DictConfig, OmegaConf
+    except ImportError:  # pragma: no cover - omegaconf is a dependency
+        return cfg
+    if isinstance(cfg, DictConfig):
+        return OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    return cfg
+
+
+def _check_given(cfg: Any, prefix: str) -> None:
+    """InputError naming the first '???' (mandatory, not given) value in a labeller config."""
+    if isinstance(cfg, dict):
+        for k, v in cfg.items():
+            if v == "???":
+                raise InputError(f"{prefix}.{k}: missing; set it on the command line ({prefix}.{k}=...)")
+            _check_given(v, f"{prefix}.{k}")
