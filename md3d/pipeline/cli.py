@@ -50,7 +50,7 @@ def sample_main(cfg: Any) -> Path:
         print_timings(summary.timings, title="md3d batch: time per stage (all jobs)")
         print(f"batch: {len(summary.ran)} ran, {len(summary.skipped)} skipped (already done), "
               f"{len(summary.failed)} failed; {summary.num_episodes} episodes in shards", file=sys.stderr)
-        print(summary.out_dir, flush=True)
+        print(summary.out_dir.resolve(), flush=True)
         if summary.failed:
             print(f"error: {len(summary.failed)} job(s) failed, reasons in {summary.out_dir / 'failures.jsonl'}",
                   file=sys.stderr)
@@ -64,7 +64,7 @@ def sample_main(cfg: Any) -> Path:
     generators.check()
     result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer())
     print_timings(result.timings)
-    print(result.out_dir, flush=True)
+    print(result.out_dir.resolve(), flush=True)
     return result.out_dir
 
 

@@ -1,0 +1,33 @@
+"""Helpers for the pipeline tests: compose conf/sample.yaml, command-line overrides for a user scene."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def compose_cfg(*overrides: str):
+    """conf/sample.yaml composed with `overrides`, as sample.py would see it."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        return compose("sample", overrides=list(overrides))
+
+
+def user_overrides(scene: dict, **extra) -> list[str]:
+    """Command-line overrides that run `scene` as a user image with scene=depth."""
+    fx, fy, cx, cy = scene["intrinsics"]
+    c = scene["clicks"]
+    args = {
+        "image": str(scene["image"]),
+        "prompt": f"'{scene['prompt']}'",
+        "scene": "depth",
+        "scene.depth": str(scene["depth"]),
+        "scene.intrinsics": f"[{fx},{fy},{cx},{cy}]",
+        "object": f"[{c['object'][0]},{c['object'][1]}]",
+        "target": f"[{c['target'][0]},{c['target'][1]}]",
+        "gripper": f"[{c['gripper'][0]},{c['gripper'][1]}]",
+    }
+    args.update({k: str(v) for k, v in extra.items()})
+    return [f"{k}={v}" for k, v in args.items()]
