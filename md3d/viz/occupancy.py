@@ -75,17 +75,23 @@ def render_occupancy(
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(f"occupancy {occ.shape[0]}x{occ.shape[1]}x{occ.shape[2]}, voxel {voxel_size:.3g}")
 
-    # Top-down: collapse the grid axis closest to "up".
-    axis = int(np.argmax(np.abs(up)))
-    top = np.ones(occ.shape[:axis] + occ.shape[axis + 1 :] + (3,), dtype=np.float32)
-    top[unk.mean(axis=axis) > 0.5] = (0.8, 0.8, 0.92)  # mostly hidden columns
-    top[occ.any(axis=axis)] = (0.35, 0.35, 0.35)
-    top[obj.any(axis=axis)] = (0.85, 0.15, 0.15)
+    # Top-down view in the support plane's frame, coloured by height; unknown space is only counted.
     ax2 = fig.add_subplot(1, 2, 2)
-    ax2.imshow(np.swapaxes(top, 0, 1), origin="lower", interpolation="nearest")
-    ax2.set_title("top view: occupied (grey), object (red), mostly unknown (blue-grey)")
-    ax2.set_xlabel("grid axis 0 (x)")
-    ax2.set_ylabel(f"grid axis {2 if axis != 2 else 1}")
+    if len(scene_pts):
+        p = scene_pts @ frame.T
+        p = p[np.argsort(p[:, 2])]  # higher voxels drawn last, as seen from above
+        sc = ax2.scatter(p[:, 0], p[:, 1], s=3, c=p[:, 2], cmap="viridis", marker="s", linewidths=0)
+        fig.colorbar(sc, ax=ax2, label="height (up)")
+    if len(obj_pts):
+        p = obj_pts @ frame.T
+        ax2.scatter(p[:, 0], p[:, 1], s=5, c="tab:red", marker="s", linewidths=0)
+    for (name, xyz), color in zip((markers or {}).items(), ("tab:blue", "tab:green", "tab:orange", "k"), strict=False):
+        p = np.asarray(xyz, dtype=np.float64) @ frame.T
+        ax2.scatter([p[0]], [p[1]], s=90, c=color, marker="*", label=name, edgecolors="white")
+    ax2.set_aspect("equal")
+    ax2.set_xlabel("right")
+    ax2.set_ylabel("forward")
+    ax2.set_title(f"top view; {int(occ.sum())} occupied, {int(unk.sum())} unknown voxels")
     fig.tight_layout()
     fig.canvas.draw()
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()

@@ -27,10 +27,14 @@ class BoxScene:
 
 
 def render_box_on_table(
-    w: int = 160, h: int = 120, sides: tuple[float, float, float] = (0.2, 0.2, 0.3), tilt_deg: float = 35.0
+    w: int = 160,
+    h: int = 120,
+    sides: tuple[float, float, float] = (0.2, 0.2, 0.3),
+    tilt_deg: float = 35.0,
+    K: np.ndarray | None = None,
 ) -> BoxScene:
     """Ray-cast a table plane 0.8 m below a camera pitched down by `tilt_deg` with a box standing on it."""
-    K = np.array([[140.0, 0, (w - 1) / 2], [0, 140.0, (h - 1) / 2], [0, 0, 1]])
+    K = np.array([[140.0, 0, (w - 1) / 2], [0, 140.0, (h - 1) / 2], [0, 0, 1]]) if K is None else np.asarray(K)
     a = np.deg2rad(tilt_deg)
     up = np.array([0.0, -np.cos(a), -np.sin(a)])  # camera pitched down: world up leans towards -z
     fwd = np.array([0.0, 0.0, 1.0]) - up[2] * up  # the optical axis, made horizontal
