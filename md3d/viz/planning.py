@@ -41,14 +41,44 @@ def _pooled(mask: np.ndarray, max_side: int) -> tuple[np.ndarray, int]:
     return m.reshape(sx, factor, sy, factor, sz, factor).any(axis=(1, 3, 5)), factor
 
 
+def _exposed_faces(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Corners (F, 4, 3), in voxel-edge units, and normal axis (F,) of every face bordering free space."""
+    padded = np.pad(mask, 1)
+    quads, normals = [], []
+    for axis in range(3):
+        u, v = [d for d in range(3) if d != axis]
+        for side in (0, 1):
+            neighbour = np.roll(padded, -1 if side else 1, axis=axis)[1:-1, 1:-1, 1:-1]
+            cells = np.argwhere(mask & ~neighbour).astype(np.float64)
+            if not len(cells):
+                continue
+            base = cells.copy()
+            base[:, axis] += side
+            corners = np.repeat(base[:, None], 4, axis=1)
+            corners[:, 1, u] += 1
+            corners[:, 2, u] += 1
+            corners[:, 2, v] += 1
+            corners[:, 3, v] += 1
+            quads.append(corners)
+            normals.append(np.full(len(cells), axis))
+    if not quads:
+        return np.zeros((0, 4, 3)), np.zeros(0, dtype=int)
+    return np.concatenate(quads), np.concatenate(normals)
+
+
 def _draw_voxels(ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float) -> None:
-    """Draw `mask` as translucent boxes in world coordinates, pooled to at most MAX_SIDE per axis."""
+    """Draw `mask` as translucent boxes (one polygon collection of exposed faces), pooled to MAX_SIDE."""
+    from matplotlib.colors import to_rgb
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
     pooled, factor = _pooled(mask, MAX_SIDE)
-    if not pooled.any():
+    faces, normals = _exposed_faces(pooled)
+    if not len(faces):
         return
-    edges = [grid.origin[d] + np.arange(pooled.shape[d] + 1) * factor * grid.voxel_size for d in range(3)]
-    x, y, z = np.meshgrid(*edges, indexing="ij")
-    ax.voxels(x, y, z, pooled, facecolors=color, edgecolor="none", alpha=alpha, shade=True)
+    world = grid.origin + faces * factor * grid.voxel_size
+    shade = np.array([0.8, 0.65, 1.0])[normals]  # a fixed light: tops bright, sides darker
+    colors = np.concatenate([np.asarray(to_rgb(color))[None] * shade[:, None], np.full((len(shade), 1), alpha)], 1)
+    ax.add_collection3d(Poly3DCollection(world, facecolors=colors, edgecolors="none"))
 
 
 def plot_motion_3d(
@@ -69,7 +99,7 @@ def plot_motion_3d(
     occupied = np.asarray(grid.occupied, dtype=bool)
     obj = None if object_voxels is None else np.asarray(object_voxels, dtype=bool)
     scene = occupied & ~obj if obj is not None and obj.shape == occupied.shape else occupied
-    _draw_voxels(ax, grid, scene, "0.7", 0.18)
+    _draw_voxels(ax, grid, scene, "0.75", 0.25)
     if obj is not None and obj.shape == occupied.shape and obj.any():
         _draw_voxels(ax, grid, obj, "tab:red", 0.35)
     if plan is not None:
