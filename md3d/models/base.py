@@ -178,14 +178,14 @@ class VideoBackboneModule(L.LightningModule):
             for n, p in den.named_parameters():
                 p.requires_grad_(any(k in n for k in self.temporal_patterns))
         elif mode == "lora":
-            from peft import LoraConfig
+            from peft import LoraConfig, inject_adapter_in_model
 
-            den.add_adapter(LoraConfig(
+            inject_adapter_in_model(LoraConfig(
                 r=int(self.train_cfg.get("lora_rank", 16)),
                 lora_alpha=int(self.train_cfg.get("lora_alpha") or self.train_cfg.get("lora_rank", 16)),
                 init_lora_weights=True,
                 target_modules=list(self.train_cfg.get("lora_targets", ["to_q", "to_k", "to_v", "to_out.0"])),
-            ))
+            ), den)
         else:
             raise InputError(f"backbone.train.mode must be full, temporal or lora, got {mode!r}")
         if not any(p.requires_grad for p in den.parameters()):
@@ -353,11 +353,17 @@ class VideoBackboneModule(L.LightningModule):
     def export_components(self) -> dict[str, Any]:
         """The components as they are saved by `export` (LoRA merged into the denoiser)."""
         comps = {n: getattr(self, n) for n in self.component_classes}
+        from peft.tuners.tuners_utils import BaseTunerLayer
+
         den = self.denoiser
-        if getattr(den, "peft_config", None):
+        if any(isinstance(m, BaseTunerLayer) for m in den.modules()):
+            from diffusers.utils import recurse_remove_peft_layers
+
             den = copy.deepcopy(den)
-            den.fuse_lora()
-            den.unload_lora()
+            for m in den.modules():
+                if isinstance(m, BaseTunerLayer):
+                    m.merge()
+            recurse_remove_peft_layers(den)
         comps[self.denoiser_name] = den
         return comps
 

@@ -1,0 +1,2 @@
+# No logger (Lightning's logger=False).
+{}

@@ -1,0 +1,237 @@
+"""VAE pre-training for small backbones: the backbone's own VAE class trained as an autoencoder on frames.
+
+A random-initialised VAE decodes to noise, so a tiny demo model first trains its VAE (reconstruction plus
+a small KL term) on episode frames, sets the latent scaling factor to 1 / std of the latents (as Stable
+Diffusion's was chosen), and writes every component to a diffusers-layout folder. Training the denoiser
+with `backbone.pretrained=<that folder>` then keeps this VAE frozen (only the denoiser trains).
+
+    python -m md3d.models.vae_pretrain backbone=svd_tiny data_dir=SHARDS out_dir=DIR steps=2000
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Iterable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class VaePretrainConfig:
+    """Optimisation settings of the VAE pre-training."""
+
+    steps: int = 2000
+    batch_size: int = 4           # clips per step
+    clip_frames: int = 5          # frames per clip (temporal decoders mix frames; CogVideoX needs 1 + 4k)
+    lr: float = 1.0e-3
+    kl_weight: float = 1.0e-4     # on the per-element KL, against a per-element reconstruction MSE
+    l1_weight: float = 0.5        # extra L1 reconstruction term (sharper edges than MSE alone)
+    seed: int = 0
+    log_every: int = 50
+    max_minutes: float | None = None  # stop early (and still save) after this much wall time
+    holdout: float = 0.1          # fraction of episodes kept out for the reconstruction PSNR
+
+
+def load_frames(shards: str | Path, height: int, width: int, max_episodes: int | None = None) -> np.ndarray:
+    """Every episode's frames from shards, resized to (height, width): uint8 (E, T, H, W, 3)."""
+    from md3d.data.shards import read_episodes
+    from md3d.eval.pipeline import resize_video
+
+    clips = []
+    for ep in read_episodes(str(shards)):
+        clips.append(resize_video(ep.frames, (height, width)))
+        if max_episodes is not None and len(clips) >= max_episodes:
+            break
+    if not clips:
+        raise InputError(f"vae pretrain: no episodes in {shards}")
+    t = min(len(c) for c in clips)
+    return np.stack([c[:t] for c in clips])
+
+
+def _is_3d(vae: Any) -> bool:
+    """CogVideoX's VAE encodes (B, C, T, H, W) with causal 3D convolutions; SVD's works per frame."""
+    return type(vae).__name__ == "AutoencoderKLCogVideoX"
+
+
+def reconstruct(vae: Any, clips: Any, generator: Any = None, sample: bool = True) -> tuple[Any, Any, Any]:
+    """Encode and decode clips (B, T, 3, H, W) in [-1, 1]; return (reconstruction, latent mean, logvar)."""
+    import torch
+
+    b, t = clips.shape[:2]
+    if _is_3d(vae):
+        dist = vae.encode(clips.permute(0, 2, 1, 3, 4)).latent_dist
+    else:
+        dist = vae.encode(clips.flatten(0, 1)).latent_dist
+    z = dist.mean + dist.std * torch.randn(dist.mean.shape, generator=generator) if sample else dist.mean
+    if _is_3d(vae):
+        rec = vae.decode(z).sample.permute(0, 2, 1, 3, 4)
+    elif type(vae).__name__ == "AutoencoderKLTemporalDecoder":
+        rec = vae.decode(z, num_frames=t).sample.unflatten(0, (b, t))
+    else:
+        rec = vae.decode(z).sample.unflatten(0, (b, t))
+    return rec[:, :t], dist.mean, dist.logvar
+
+
+def vae_loss(vae: Any, clips: Any, cfg: VaePretrainConfig, generator: Any = None) -> tuple[Any, dict[str, float]]:
+    """Reconstruction (MSE + L1) plus KL to N(0, I), each averaged per element."""
+    rec, mean, logvar = reconstruct(vae, clips, generator)
+    mse = ((rec - clips) ** 2).mean()
+    l1 = (rec - clips).abs().mean()
+    kl = 0.5 * (mean**2 + logvar.exp() - 1.0 - logvar).mean()
+    loss = mse + cfg.l1_weight * l1 + cfg.kl_weight * kl
+    return loss, {"mse": mse.item(), "l1": l1.item(), "kl": kl.item()}
+
+
+def _to_tensor(clips: np.ndarray) -> Any:
+    import torch
+
+    return torch.from_numpy(np.ascontiguousarray(clips)).permute(0, 1, 4, 2, 3).float() / 127.5 - 1.0
+
+
+def _batches(frames: np.ndarray, cfg: VaePretrainConfig, rng: np.random.Generator) -> Iterable[np.ndarray]:
+    e, t = frames.shape[:2]
+    n = min(cfg.clip_frames, t)
+    while True:
+        idx = rng.integers(0, e, cfg.batch_size)
+        start = rng.integers(0, t - n + 1, cfg.batch_size)
+        yield np.stack([frames[i, s:s + n] for i, s in zip(idx, start, strict=True)])
+
+
+def evaluate_reconstruction(vae: Any, frames: np.ndarray, clip_frames: int) -> dict[str, float]:
+    """Mean PSNR of mode reconstructions of the first `clip_frames` of each held-out episode, and latent std."""
+    import torch
+
+    from md3d.eval.metrics import psnr
+
+    vals, stds = [], []
+    with torch.no_grad():
+        for clip in frames[:, :clip_frames]:
+            rec, mean, _ = reconstruct(vae, _to_tensor(clip[None]), sample=False)
+            rec_u8 = ((rec[0].clamp(-1, 1) + 1) * 127.5).round().byte().permute(0, 2, 3, 1).numpy()
+            vals.append(psnr(rec_u8, clip))
+            stds.append(float(mean.std()))
+    return {"psnr": float(np.mean(vals)), "latent_std": float(np.mean(stds))}
+
+
+def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[str, Any]:
+    """Train `vae` in place on uint8 frames (E, T, H, W, 3); returns the loss history and held-out PSNR."""
+    import torch
+    from tqdm.auto import tqdm
+
+    if frames.ndim != 5 or len(frames) < 2:
+        raise InputError(f"vae pretrain: need (E >= 2, T, H, W, 3) frames, got {frames.shape}")
+    rng = np.random.default_rng(cfg.seed)
+    order = rng.permutation(len(frames))
+    n_hold = max(1, int(round(cfg.holdout * len(frames))))
+    held, train = frames[order[:n_hold]], frames[order[n_hold:]]
+    torch.manual_seed(cfg.seed)
+    gen = torch.Generator().manual_seed(cfg.seed)
+    vae.train()
+    vae.requires_grad_(True)
+    opt = torch.optim.AdamW(vae.parameters(), lr=cfg.lr, weight_decay=0.0)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(cfg.steps, 2), pct_start=0.05)
+    history: list[dict[str, float]] = []
+    before = evaluate_reconstruction(vae.eval(), held, cfg.clip_frames)
+    vae.train()
+    t0 = time.monotonic()
+    batches = _batches(train, cfg, rng)
+    bar = tqdm(range(cfg.steps), desc="vae pretrain", unit="step")
+    step = 0
+    for step in bar:
+        loss, parts = vae_loss(vae, _to_tensor(next(batches)), cfg, gen)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(vae.parameters(), 1.0)
+        opt.step()
+        sched.step()
+        if step % cfg.log_every == 0 or step == cfg.steps - 1:
+            history.append({"step": step, "loss": loss.item(), **parts})
+            bar.set_postfix(loss=f"{loss.item():.4f}")
+        if cfg.max_minutes is not None and time.monotonic() - t0 > 60 * cfg.max_minutes:
+            log.warning("vae pretrain: stopping after %d steps (max_minutes=%s)", step + 1, cfg.max_minutes)
+            break
+    vae.eval()
+    after = evaluate_reconstruction(vae, held, cfg.clip_frames)
+    # Latents enter the diffusion model as z * scaling_factor: make their std 1, as SD's factor was chosen.
+    scaling = 1.0 / max(after["latent_std"], 1e-6)
+    vae.register_to_config(scaling_factor=float(scaling))
+    vae.requires_grad_(False)
+    return {"steps": step + 1, "seconds": time.monotonic() - t0, "history": history,
+            "heldout_psnr_before": before["psnr"], "heldout_psnr_after": after["psnr"],
+            "scaling_factor": scaling, "config": asdict(cfg), "episodes": {"train": len(train), "heldout": n_hold}}
+
+
+def save_reconstruction_png(vae: Any, frames: np.ndarray, path: str | Path, clip_frames: int) -> Path:
+    """A PNG: rows of (original, reconstruction) frames of a few episodes."""
+    import torch
+
+    from md3d.io import write_image
+
+    rows = []
+    with torch.no_grad():
+        for clip in frames[:3, :clip_frames]:
+            rec = reconstruct(vae, _to_tensor(clip[None]), sample=False)[0][0]
+            rec_u8 = ((rec.clamp(-1, 1) + 1) * 127.5).round().byte().permute(0, 2, 3, 1).numpy()
+            rows.append(np.concatenate(list(clip), axis=1))
+            rows.append(np.concatenate(list(rec_u8), axis=1))
+    return write_image(path, np.concatenate(rows, axis=0))
+
+
+def run(backbone_cfg: Any, data_dir: str | Path, out_dir: str | Path, cfg: VaePretrainConfig,
+        max_episodes: int | None = None) -> Path:
+    """Build the backbone's components, pre-train its VAE, write all components to `out_dir` (diffusers layout)."""
+    from md3d.models.base import to_plain
+    from md3d.models.components import build_tiny, load_components, save_components
+    from md3d.models.loading import backbone_class
+    from md3d.utils.atomic import atomic_dir, write_text_atomic
+
+    bcfg = to_plain(backbone_cfg)
+    classes = backbone_class(bcfg["name"]).component_classes
+    if bcfg.get("pretrained"):
+        comps = load_components(classes, bcfg["pretrained"])
+    elif bcfg.get("tiny"):
+        comps = build_tiny(classes, bcfg["tiny"], seed=int(bcfg["tiny"].get("seed", 0)))
+    else:
+        raise InputError("vae pretrain: the backbone config needs `tiny` settings or a `pretrained` folder")
+    frames = load_frames(data_dir, int(bcfg["height"]), int(bcfg["width"]), max_episodes)
+    report = pretrain_vae(comps["vae"], frames, cfg)
+    log.info("vae pretrain: held-out PSNR %.2f -> %.2f dB", report["heldout_psnr_before"],
+             report["heldout_psnr_after"])
+    with atomic_dir(out_dir) as tmp:
+        save_components(comps, tmp)
+        save_reconstruction_png(comps["vae"], frames, Path(tmp) / "vae_reconstruction.png", cfg.clip_frames)
+        write_text_atomic(Path(tmp) / "vae_pretrain.json", json.dumps(report, indent=1) + "\n")
+    print(f"vae pretrain: held-out PSNR {report['heldout_psnr_before']:.2f} -> "
+          f"{report['heldout_psnr_after']:.2f} dB, {report['steps']} steps in {report['seconds']:.0f} s")
+    print(out_dir)
+    return Path(out_dir)
+
+
+def _main() -> None:
+    import hydra
+    from omegaconf import DictConfig
+
+    from md3d.utils.cli import reports_errors
+
+    @hydra.main(version_base="1.3", config_path="../../conf", config_name="vae_pretrain")
+    @reports_errors
+    def main(cfg: DictConfig) -> None:
+        from omegaconf import OmegaConf
+
+        opts = VaePretrainConfig(**OmegaConf.to_container(cfg.vae, resolve=True))
+        run(cfg.backbone, cfg.data_dir, cfg.out_dir, opts, cfg.get("max_episodes"))
+
+    main()
+
+
+if __name__ == "__main__":
+    _main()
