@@ -51,7 +51,9 @@ class ColorTracker:
 
     Each frame, pixels of the query colour are split into connected blobs (blobs closer than
     `merge_radius` pixels count as one) and the blob whose centroid is nearest the previous position
-    wins. Colour match: in `space="chroma"` (default) the pixel's chromaticity rgb / (r + g + b) lies
+    wins. The blob's point is its centroid, or for parts listed as "bottom" in `points` (by default the
+    robot: its fingertips point down at the table) the centroid of its lowest `band` pixel rows, which
+    stays on the fingers when the wrist leaves the frame. Colour match: in `space="chroma"` (default) the pixel's chromaticity rgb / (r + g + b) lies
     within `tolerance` of the target's and its brightness within `brightness` times the target's, which is
     what Lambertian shading (a scale on the albedo) leaves unchanged; `space="rgb"` uses the plain RGB
     distance. With `anchor` the frame-0 offset between the query point and the blob centroid is kept, so
@@ -62,10 +64,11 @@ class ColorTracker:
 
     def __init__(self, space: str = "chroma", tolerance: float | None = None,
                  brightness: tuple[float, float] = (0.3, 1.2), min_pixels: int = 2,
-                 max_jump: float | None = None, anchor: bool = True, merge_radius: int = 2) -> None:
+                 max_jump: float | None = None, anchor: bool = True, merge_radius: int = 2,
+                 points: dict[str, str] | None = None, band: int = 3) -> None:
         if space not in ("chroma", "rgb"):
             raise InputError(f"color tracker: space must be chroma or rgb, got {space!r}")
-        tolerance = (0.05 if space == "chroma" else 40.0) if tolerance is None else float(tolerance)
+        tolerance = (0.1 if space == "chroma" else 40.0) if tolerance is None else float(tolerance)
         if tolerance <= 0 or min_pixels < 1:
             raise InputError("color tracker: tolerance must be > 0 and min_pixels >= 1")
         self.space = space
@@ -75,6 +78,11 @@ class ColorTracker:
         self.max_jump = None if max_jump is None else float(max_jump)
         self.anchor = bool(anchor)
         self.merge_radius = int(merge_radius)
+        self.points = {"robot": "bottom"} if points is None else dict(points)
+        bad = {k: v for k, v in self.points.items() if v not in ("centroid", "bottom")}
+        if bad:
+            raise InputError(f"color tracker: points must be centroid or bottom, got {bad}")
+        self.band = int(band)
 
     def _colour_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
         f = frame.astype(np.float32)
@@ -87,11 +95,12 @@ class ColorTracker:
         lo, hi = self.brightness
         return close & (total >= lo * ref_total) & (total <= hi * ref_total)
 
-    def _blob_centroids(self, mask: np.ndarray) -> np.ndarray:
+    def _blob_points(self, mask: np.ndarray, mode: str) -> np.ndarray:
+        """One (u, v) per blob: its centroid, or (mode "bottom") the centroid of its lowest `band` rows."""
         from scipy import ndimage
 
         # Fragments of one part split by an occluder (fingers over a carried object) are joined by labelling
-        # a dilated mask; centroids are taken over the original pixels only.
+        # a dilated mask; points are taken over the original pixels only.
         grown = ndimage.binary_dilation(mask, iterations=self.merge_radius) if self.merge_radius else mask
         labels, n = ndimage.label(grown, structure=np.ones((3, 3), bool))
         labels = np.where(mask, labels, 0)
@@ -102,8 +111,15 @@ class ColorTracker:
         keep = idx[sizes >= self.min_pixels]
         if keep.size == 0:
             return np.zeros((0, 2))
-        cy_cx = np.asarray(ndimage.center_of_mass(mask, labels, keep), dtype=np.float64).reshape(-1, 2)
-        return cy_cx[:, ::-1]  # (u, v)
+        if mode == "bottom":
+            cy_cx = []
+            for lab in keep:
+                ys, xs = np.nonzero(labels == lab)
+                low = ys >= ys.max() - self.band + 1
+                cy_cx.append((ys[low].mean(), xs[low].mean()))
+        else:
+            cy_cx = ndimage.center_of_mass(mask, labels, keep)
+        return np.asarray(cy_cx, dtype=np.float64).reshape(-1, 2)[:, ::-1]  # (u, v)
 
     def track(self, frames: np.ndarray, queries: Sequence[TrackQuery]) -> dict[str, Track]:
         """Track each coloured query through `frames`."""
@@ -121,7 +137,7 @@ class ColorTracker:
             prev = np.asarray(q.uv, dtype=np.float64)
             offset: np.ndarray | None = None
             for t, frame in enumerate(frames):
-                cents = self._blob_centroids(self._colour_mask(frame, rgb))
+                cents = self._blob_points(self._colour_mask(frame, rgb), self.points.get(q.name, "centroid"))
                 expected = prev if offset is None else prev - offset
                 if len(cents):
                     d = np.linalg.norm(cents - expected, axis=1)

@@ -17,7 +17,7 @@ from md3d.io import write_video
 
 def test_identical_video_scores_perfectly():
     ep = make_episode()
-    res = pipeline.evaluate_episode(ep.frames, ep, ColorTracker())
+    res = pipeline.evaluate_episode(ep.frames, ep, ColorTracker(points={}))
     assert res.psnr == pipeline.metrics.PSNR_CAP_DB
     assert res.ssim == pytest.approx(1.0)
     # Rasterised discs put a blob centroid within a fraction of a pixel of the true centre.
@@ -27,7 +27,7 @@ def test_identical_video_scores_perfectly():
 
 def test_shifted_video_gives_the_shift_as_trajectory_error():
     ep, k = make_episode(num_frames=8), 3
-    res = pipeline.evaluate_episode(shift_after_first(ep.frames, k), ep, ColorTracker())
+    res = pipeline.evaluate_episode(shift_after_first(ep.frames, k), ep, ColorTracker(points={}))
     assert res.traj_error["robot"] == pytest.approx(k * 7 / 8, abs=0.2)
     assert np.allclose(res.per_frame["traj_error_robot"][1:], k, atol=0.3)
     assert res.psnr < 40 and res.ssim < 1.0
@@ -36,7 +36,7 @@ def test_shifted_video_gives_the_shift_as_trajectory_error():
 def test_generated_video_is_resized_to_the_reference_resolution():
     ep = make_episode()
     big = np.repeat(np.repeat(ep.frames, 2, axis=1), 2, axis=2)
-    res = pipeline.evaluate_episode(big, ep, ColorTracker())
+    res = pipeline.evaluate_episode(big, ep, ColorTracker(points={}))
     assert any("resized" in n for n in res.notes)
     assert res.traj_error["robot"] < 0.5
 
@@ -46,10 +46,10 @@ def test_against_plan_uses_the_conditioning_tracks():
     plan = ep.gripper.copy()
     plan[1:, 0] += 0.02  # 1 px at fx = 50 after the shared first frame
     gen = pipeline.Generated(ep.key, ep.frames, plan, ep.object, ep.K)
-    res = pipeline.evaluate_episode(ep.frames, ep, ColorTracker(), against="plan", gen=gen)
+    res = pipeline.evaluate_episode(ep.frames, ep, ColorTracker(points={}), against="plan", gen=gen)
     assert np.allclose(res.per_frame["traj_error_robot"][1:], 0.02 * float(ep.K[0, 0]), atol=0.3)
     with pytest.raises(InputError, match="plan"):
-        pipeline.evaluate_episode(ep.frames, ep, ColorTracker(), against="plan",
+        pipeline.evaluate_episode(ep.frames, ep, ColorTracker(points={}), against="plan",
                                   gen=pipeline.Generated(ep.key, ep.frames))
 
 
@@ -76,14 +76,14 @@ def test_load_generated_reads_mp4_files_and_job_folders(tmp_path):
 def test_unmatched_keys_are_reported(tmp_path):
     refs = {e.key: e for e in (make_episode("disc-a"), make_episode("disc-b", seed=1))}
     gen = {"disc-a": pipeline.Generated("disc-a", refs["disc-a"].frames)}
-    res = pipeline.evaluate_method("m", gen, refs, ColorTracker(), progress=False)
+    res = pipeline.evaluate_method("m", gen, refs, ColorTracker(points={}), progress=False)
     assert res.missing == ["disc-b"]
     prefixed = {"md3d_sample-disc-b": pipeline.Generated("md3d_sample-disc-b", refs["disc-b"].frames)}
-    assert [e.key for e in pipeline.evaluate_method("m", prefixed, refs, ColorTracker(), progress=False).episodes] == [
+    assert [e.key for e in pipeline.evaluate_method("m", prefixed, refs, ColorTracker(points={}), progress=False).episodes] == [
         "disc-b"]
     assert res.missing == ["disc-b"] and "FVD skipped" in res.fvd_note
     with pytest.raises(InputError, match="no generated video matches"):
-        pipeline.evaluate_method("m", {"x": gen["disc-a"]}, refs, ColorTracker(), progress=False)
+        pipeline.evaluate_method("m", {"x": gen["disc-a"]}, refs, ColorTracker(points={}), progress=False)
     payload = write_report([res], tmp_path / "report")
     assert payload["results"][0]["traj_error_robot"] < 0.3
     for name in ("results.md", "results.csv", "results.json", "episodes.csv", "per_frame.png"):

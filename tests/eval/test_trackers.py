@@ -21,7 +21,7 @@ def test_color_tracker_follows_the_discs_through_an_mp4_round_trip():
     ep = make_episode(num_frames=10, seed=3)
     ref = reference_tracks(ep)
     frames = decode_video(encode_video(ep.frames))  # codec noise as in real evaluation
-    tracker = ColorTracker()
+    tracker = ColorTracker(points={})  # discs: centroids for both parts
     assert isinstance(tracker, Tracker)
     out = tracker.track(frames, _queries(ref))
     for part in ("robot", "object"):
@@ -38,17 +38,30 @@ def test_unanchored_tracker_reports_a_global_shift():
     shifted = np.zeros_like(ep.frames)
     shifted[:, :, 3:] = ep.frames[:, :, :-3]
     shifted[:, :, :3] = ep.frames[:, :, :1]
-    out = ColorTracker(anchor=False).track(shifted, _queries(ref))
+    out = ColorTracker(anchor=False, points={}).track(shifted, _queries(ref))
     assert np.allclose(out["robot"].uv - ref["robot"], [3.0, 0.0], atol=0.3)
 
 
 def test_anchored_tracker_sees_a_shift_after_the_conditioning_frame():
     ep = make_episode(seed=2)
     ref = reference_tracks(ep)
-    out = ColorTracker().track(shift_after_first(ep.frames, 4), _queries(ref))
+    out = ColorTracker(points={}).track(shift_after_first(ep.frames, 4), _queries(ref))
     err = out["robot"].uv - ref["robot"]
     assert np.allclose(err[0], 0.0, atol=0.3)
     assert np.allclose(err[1:], [4.0, 0.0], atol=0.3)
+
+
+def test_bottom_point_follows_the_fingertips_when_the_arm_leaves_the_frame():
+    """A bar hanging from the top edge (an arm clipped by the frame): its centroid moves half as fast as
+    its tip; the "bottom" point follows the tip."""
+    frames = np.full((4, 40, 40, 3), 120, np.uint8)
+    for t, tip in enumerate((10, 16, 22, 28)):
+        frames[t, :tip, 18:22] = GRIPPER_RGB
+    q = [TrackQuery("robot", (19.5, 9.0), GRIPPER_RGB)]
+    bottom = ColorTracker(anchor=False).track(frames, q)["robot"].uv
+    assert np.allclose(bottom, np.c_[np.full(4, 19.5), [8.0, 14.0, 20.0, 26.0]])
+    centroid = ColorTracker(anchor=False, points={}).track(frames, q)["robot"].uv
+    assert np.allclose(np.diff(centroid[:, 1]), 3.0)
 
 
 def test_lost_part_holds_its_position_and_is_not_visible():

@@ -1,0 +1,29 @@
+# python -m md3d.models.vae_pretrain backbone=svd_tiny data_dir=SHARDS out_dir=DIR [vae.steps=N]
+# Trains the backbone's VAE as an autoencoder on episode frames and writes all components (diffusers
+# layout) to out_dir; train the denoiser on it with backbone.pretrained=out_dir.
+defaults:
+  - backbone: svd_tiny
+  - override hydra/job_logging: stdout
+  - _self_
+
+data_dir: ???
+out_dir: ???
+max_episodes: null
+vae:
+  steps: 2000
+  batch_size: 4
+  clip_frames: 5
+  lr: 1.0e-3
+  kl_weight: 1.0e-4
+  l1_weight: 0.5
+  seed: 0
+  log_every: 50
+  max_minutes: null
+  holdout: 0.1
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false
