@@ -151,3 +151,16 @@ def test_image_depth_size_mismatch_and_empty_depth(box_scene):
         perceive(box_scene.image, depth_cfg(np.full_like(box_scene.depth, np.nan), box_scene.K), clicks)
     with pytest.raises(InputError, match="intrinsics"):
         perceive(box_scene.image, depth_cfg(box_scene.depth, [1.0, 2.0]), clicks)
+
+
+def test_synthetic_demo_scene_matches_its_ground_truth():
+    synthetic = pytest.importorskip("md3d.data.synthetic", reason="the data part's synthetic world is not installed")
+    demo = synthetic.demo_scene()
+    cfg = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": demo.depth, "K": demo.K}
+    s = perceive(demo.rgb, cfg, dict(demo.clicks))
+    vs = s.grid.voxel_size
+    assert np.linalg.norm(s.object_centre - demo.object_centre) < 1.5 * vs
+    iou = (s.object_mask & demo.object_mask).sum() / (s.object_mask | demo.object_mask).sum()
+    assert iou > 0.75
+    # The exact occupancy knows the object's voxels; ours must overlap its visible part.
+    assert s.object_voxels.any() and s.metric

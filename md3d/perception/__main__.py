@@ -1,0 +1,37 @@
+"""CLI: `python -m md3d.perception image=IMG scene=depth scene.depth=D ... out_dir=DIR` (conf/perception.yaml)."""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from md3d.utils.cli import reports_errors
+
+
+@reports_errors
+def run(cfg: DictConfig) -> None:
+    """Perceive the scene of `cfg.image` and write every output into `cfg.out_dir` (atomically, as one folder)."""
+    from md3d.io import read_image
+    from md3d.perception import save_scene
+    from md3d.perception.config import perceive_from_config
+    from md3d.utils.atomic import atomic_dir
+
+    image = read_image(cfg.image)
+    scene = perceive_from_config(cfg, image)
+    with atomic_dir(cfg.out_dir) as tmp:
+        save_scene(scene, tmp, image)
+    unit = "m" if scene.metric else "(up to scale)"
+    print(f"object centre {scene.object_centre.round(3).tolist()} {unit}, radius {scene.object_radius:.3f}")
+    print(f"place point {scene.place_point.round(3).tolist()}, gripper start {scene.gripper_start.round(3).tolist()}")
+    print(f"occupancy {scene.grid.shape} voxel {scene.grid.voxel_size:.4f}: {int(scene.grid.occupied.sum())} occupied")
+    print(f"wrote {cfg.out_dir}")
+
+
+@hydra.main(config_path="../../conf", config_name="perception", version_base=None)
+def main(cfg: DictConfig) -> None:
+    """Hydra entry point."""
+    run(cfg)
+
+
+if __name__ == "__main__":
+    main()
