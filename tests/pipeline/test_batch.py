@@ -1,0 +1,67 @@
+"""Batch synthesis: finished jobs are skipped on a rerun, a bad job fails alone, episodes land in shards."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from sample_helpers import compose_cfg
+
+from md3d.errors import InputError
+from md3d.pipeline.batch import read_jobs, run_batch
+
+
+def _job(scene, **extra):
+    c = scene["clicks"]
+    return {"image": "image.png", "depth": "depth.npy", "intrinsics": scene["intrinsics"], "prompt": scene["prompt"],
+            "object": c["object"], "target": c["target"], "gripper": c["gripper"], **extra}
+
+
+def test_batch_resumes_and_isolates_a_bad_job(user_scene, generators, tmp_path):
+    from md3d.data.shards import read_episodes
+
+    jobs = user_scene["dir"] / "jobs.jsonl"
+    lines = [_job(user_scene, id="a", seed=1), _job(user_scene, id="bad", image="missing.png"),
+             _job(user_scene, id="b", seed=2)]
+    jobs.write_text("".join(json.dumps(j) + "\n" for j in lines))
+    out = tmp_path / "batch"
+    cfg = compose_cfg(f"batch={jobs}", f"out_dir={out}", "num_inference_steps=1")
+
+    first = run_batch(cfg, generators)
+    assert first.ran == ["a", "b"] and first.skipped == []
+    assert list(first.failed) == ["bad"] and "missing.png" in first.failed["bad"]
+    failures = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()]
+    assert [f["id"] for f in failures] == ["bad"] and failures[0]["line"] == 2
+    assert not (out / "jobs" / "bad").exists()
+
+    episodes = {ep.key: ep for ep in read_episodes(out / "shards")}
+    assert sorted(episodes) == ["md3d_sample-a", "md3d_sample-b"]
+    with np.load(out / "jobs" / "a" / "plan.npz") as plan:
+        np.testing.assert_array_equal(episodes["md3d_sample-a"].gripper, plan["gripper_xyz"])
+        np.testing.assert_array_equal(episodes["md3d_sample-a"].closed, plan["gripper_closed"])
+    assert episodes["md3d_sample-a"].instruction == user_scene["prompt"]
+
+    # a killed run: job a's folder is gone, b is finished -> only a runs again
+    b_done = (out / "jobs" / "b" / "done.json").stat().st_mtime_ns
+    a_video = (out / "jobs" / "a" / "video.mp4").read_bytes()
+    import shutil
+
+    shutil.rmtree(out / "jobs" / "a")
+    second = run_batch(cfg, generators)
+    assert second.ran == ["a"] and second.skipped == ["b"] and list(second.failed) == ["bad"]
+    assert (out / "jobs" / "b" / "done.json").stat().st_mtime_ns == b_done
+    assert (out / "jobs" / "a" / "video.mp4").read_bytes() == a_video  # same job, same seed, same video
+    assert len(list(read_episodes(out / "shards"))) == 2
+
+
+def test_malformed_jobs_file(tmp_path):
+    bad = tmp_path / "jobs.jsonl"
+    bad.write_text('{"image": "a.png"}\nnot json\n')
+    with pytest.raises(InputError, match="line 2"):
+        read_jobs(bad)
+    bad.write_text('{"image": "a.png", "colour": 3}\n')
+    with pytest.raises(InputError, match="unknown keys"):
+        read_jobs(bad)
+    with pytest.raises(InputError, match="no such jobs file"):
+        read_jobs(tmp_path / "none.jsonl")
