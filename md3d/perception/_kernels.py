@@ -1,4 +1,4 @@
-"""Numba kernels for the per-point loops of the occupancy path (voxelising, depth-edge test)."""
+"""Numba kernel for the per-point loop of the occupancy path (voxelising a point map)."""
 
 from __future__ import annotations
 
@@ -21,31 +21,3 @@ def voxelise_flat(
         if fi >= 0 and fj >= 0 and fk >= 0 and fi < nx and fj < ny and fk < nz:
             grid[int(fi), int(fj), int(fk)] = True
     return grid
-
-
-@numba.njit(cache=True, nogil=True)
-def depth_edges(z: np.ndarray, valid: np.ndarray, threshold: float) -> np.ndarray:
-    """Valid pixels whose valid 3x3 neighbourhood spans a depth range above `threshold` x their own depth."""
-    h, w = z.shape
-    out = np.zeros((h, w), dtype=np.bool_)
-    for r in range(h):
-        for c in range(w):
-            if not valid[r, c]:
-                continue
-            lo = z[r, c]
-            hi = lo
-            for dr in range(-1, 2):
-                rr = r + dr
-                if rr < 0 or rr >= h:
-                    continue
-                for dc in range(-1, 2):
-                    cc = c + dc
-                    if cc < 0 or cc >= w or not valid[rr, cc]:
-                        continue
-                    v = z[rr, cc]
-                    if v < lo:
-                        lo = v
-                    elif v > hi:
-                        hi = v
-            out[r, c] = hi - lo > threshold * z[r, c]
-    return out

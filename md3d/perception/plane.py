@@ -46,7 +46,7 @@ def fit_planes(
     distance: float,
     num_planes: int = 3,
     iterations: int = 500,
-    max_points: int = 2000,
+    max_points: int = 1000,
     min_inlier_fraction: float = 0.05,
     probability: float = 0.999,
     seed: int = 0,
@@ -111,8 +111,8 @@ def support_plane(
 ) -> Plane:
     """The support plane of a filtered point map with the `grid:` settings (distances in voxels)."""
     idx = np.flatnonzero(valid)
-    if len(idx) > 2000:  # subsample indices before gathering points: RANSAC needs a few thousand at most
-        idx = idx[np.random.default_rng(cfg.seed).integers(0, len(idx), 2000)]
+    if len(idx) > 1000:  # subsample indices before gathering points: RANSAC needs a few thousand at most
+        idx = idx[np.random.default_rng(cfg.seed).integers(0, len(idx), 1000)]
     pts = pm.points.reshape(-1, 3)[idx]
     distance = cfg.plane_distance * voxel_size
     planes = fit_planes(pts, distance, cfg.num_planes, cfg.plane_iterations, seed=cfg.seed)
