@@ -21,7 +21,7 @@ def bridge_arrays(n: int = N_FRAMES, seed: int = 0) -> tuple[np.ndarray, np.ndar
     state = np.zeros((n, 7))
     state[:, :3] = np.cumsum(rng.normal(0, 0.01, (n, 3)), axis=0) + [0.3, 0.0, 0.1]
     state[:, 6] = 1.0
-    state[GRASP + 1: RELEASE + 1, 6] = 0.6  # the measured opening follows the command one frame late
+    state[GRASP + 2: RELEASE + 2, 6] = 0.6  # the measured opening follows the command two frames late
     actions = np.zeros((n - 1, 7))
     actions[:, :3] = np.diff(state[:, :3], axis=0)
     actions[:, 6] = 1.0

@@ -8,6 +8,7 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from md3d.data.labelling.filters import NO_GEOMETRY, Rejected
 from md3d.errors import CheckpointError, DataError
 from md3d.geometry import as_intrinsics, scale_intrinsics, unproject
 
@@ -86,10 +87,10 @@ class DepthPointMaps:
         self.name = name
 
     def __call__(self, episode: BridgeEpisode) -> ClipGeometry:
-        """Point maps from the episode's depth frames; DataError if it has none."""
+        """Point maps from the episode's depth frames; Rejected (no_geometry) if it has none."""
         depth = episode.depth
         if depth is None:
-            raise DataError(f"{episode.id}: pointmap={self.name} needs depth images, the episode has none")
+            raise Rejected(NO_GEOMETRY, f"pointmap={self.name} needs depth images, {episode.id} has none")
         depth = np.asarray(depth, dtype=np.float32)
         hw = depth.shape[1:3]
         K = _episode_intrinsics(episode, self.intrinsics, self.intrinsics_size, hw)
