@@ -174,8 +174,13 @@ def test_cli_dry_run_on_the_real_rlds_file_and_a_raw_folder(rlds_dir, raw_root):
     assert res.stdout.strip().splitlines()[-1].startswith("total: 3 episodes, 23 steps")
     bad = _curate_cli("source=bridge_raw", "source.path=/no/such/folder", "dry_run=true")
     assert bad.returncode == 2 and "no such folder" in bad.stderr and "Traceback" not in bad.stderr
-    missing = _curate_cli("source=bridge_rlds", f"source.path={rlds_dir}", "out_dir=/tmp/never", "limit=1")
-    assert missing.returncode != 0
+
+
+
+def test_cli_names_the_missing_checkpoint_before_any_work(rlds_dir, tmp_path):
+    res = _curate_cli("source=bridge_rlds", f"source.path={rlds_dir}", f"out_dir={tmp_path / 'out'}", "progress=false")
+    assert res.returncode == 2 and "curate.pointmap.checkpoint_dir: missing" in res.stderr, res.stderr
+    assert not (tmp_path / "out" / "manifest.json").exists()
 
 
 def test_manifest_meta_is_json(labelled):
