@@ -104,3 +104,52 @@ def reference_optimize(points: np.ndarray, sdf: np.ndarray, d_safe: float, w_len
         reference_total(p, field, d_safe, w_len, w_acc, w_cur, w_col, eps).backward()
         opt.step()
     return torch.cat([pts[:1], inner.detach(), pts[-1:]]).numpy()
+
+
+def _traversable(sdf: np.ndarray, inflate: float, ends: list[np.ndarray]) -> np.ndarray:
+    """Voxels farther than `inflate` from obstacles plus the free ball (inflate + 1.5) around each end."""
+    trav = sdf > inflate
+    ii, jj, kk = np.indices(sdf.shape, sparse=True)
+    for e in ends:
+        trav |= ((ii - e[0]) ** 2 + (jj - e[1]) ** 2 + (kk - e[2]) ** 2 <= (inflate + 1.5) ** 2) & (sdf > 0)
+    return trav
+
+
+def reference_plan(grid, start, grasp, place, num_frames, object_voxels, cfg, object_radius_vox) -> dict:
+    """The planner's pipeline, stage by stage, with the reference pieces; returns paths and stage timings."""
+    import time
+
+    from md3d.planning.polyline import resample_polyline
+    from md3d.planning.retime import retime
+    from md3d.planning.velocity import get_profile
+
+    timings = {"sdf": 0.0, "astar": 0.0, "optimize": 0.0, "retime": 0.0}
+    t_all = time.perf_counter()
+    t0 = time.perf_counter()
+    blocked = grid.occupied & ~object_voxels if object_voxels is not None else grid.occupied
+    sdf = reference_sdf(blocked)
+    timings["sdf"] = time.perf_counter() - t0
+    vox = [grid.world_to_voxel(p) for p in (start, grasp, place)]
+    stages = [(vox[0], vox[1], 0.0), (vox[1], vox[2], object_radius_vox), (vox[2], vox[0], 0.0)]
+    initial, optimised = [], []
+    for a, b, extra in stages:
+        t0 = time.perf_counter()
+        trav = _traversable(sdf, cfg.clearance_vox + extra, [a, b])
+        path = reference_astar(trav, np.floor(a + 0.5), np.floor(b + 0.5))
+        if path is None:
+            raise RuntimeError("reference A*: no path")
+        path = np.asarray(path, dtype=np.float64)
+        path[0], path[-1] = a, b
+        timings["astar"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        res = resample_polyline(path, cfg.points_per_path)
+        opt = reference_optimize(res, sdf, cfg.safe_distance_vox + extra, cfg.w_len, cfg.w_acc, cfg.w_cur,
+                                 cfg.w_col, cfg.curvature_eps, cfg.iterations, cfg.lr)
+        timings["optimize"] += time.perf_counter() - t0
+        initial.append(grid.voxel_to_world(path))
+        optimised.append(grid.voxel_to_world(opt))
+    t0 = time.perf_counter()
+    retime(optimised, num_frames, get_profile(cfg.velocity, cfg.velocity_ramp))
+    timings["retime"] = time.perf_counter() - t0
+    timings["total"] = time.perf_counter() - t_all
+    return {"initial_paths": initial, "optimized_paths": optimised, "timings": timings}

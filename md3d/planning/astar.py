@@ -23,9 +23,10 @@ def _pack(key: float, node: int) -> np.int64:
 
 @nb.njit(cache=True)
 def _heap_push(heap: np.ndarray, size: int, item: np.int64) -> int:
+    """Insert into a 4-ary min-heap (shallower than binary: fewer cache misses per pop)."""
     i = size
     while i > 0:
-        parent = (i - 1) >> 1
+        parent = (i - 1) >> 2
         if heap[parent] <= item:
             break
         heap[i] = heap[parent]
@@ -41,12 +42,16 @@ def _heap_pop(heap: np.ndarray, size: int) -> int:
     item = heap[size]
     i = 0
     while True:
-        child = 2 * i + 1
-        if child >= size:
+        first = 4 * i + 1
+        if first >= size:
             break
-        if child + 1 < size and heap[child + 1] < heap[child]:
-            child += 1
-        if heap[child] >= item:
+        child = first
+        best = heap[first]
+        for c in range(first + 1, min(first + 4, size)):
+            if heap[c] < best:
+                best = heap[c]
+                child = c
+        if best >= item:
             break
         heap[i] = heap[child]
         i = child
@@ -93,7 +98,7 @@ def _astar(
     if s == t:
         return start.reshape(1, 3).copy(), 0
     g = np.full(total, np.inf)
-    parent = np.full(total, -1, dtype=np.int64)
+    parent = np.empty(total, dtype=np.int32)  # only read along the found path
     closed = np.zeros(total, dtype=np.bool_)
     offs = np.empty((26, 3), dtype=np.int64)
     flat_off = np.empty(26, dtype=np.int64)
@@ -193,6 +198,8 @@ def astar(
     for name, p in (("start", s), ("goal", t)):
         if (p < 0).any() or (p >= trav.shape).any():
             raise InputError(f"{name}: voxel {p.tolist()} is outside the grid {trav.shape}")
+    if np.prod(np.add(trav.shape, 2)) >= 2**31:
+        raise InputError(f"traversable: grid {trav.shape} is too large for the planner (under 2^31 voxels)")
     if not trav[tuple(t)]:
         return None
     path, _ = _astar(trav, s, t, heuristic == "octile")

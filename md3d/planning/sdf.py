@@ -30,7 +30,7 @@ def _envelope_1d(f: np.ndarray, d: np.ndarray, v: np.ndarray, z: np.ndarray) -> 
             continue
         while True:
             p = v[k]
-            s = ((fq + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+            s = ((fq + q * q) - (f[p] + p * p)) / (2.0 * (q - p))  # in float64
             if s <= z[k]:
                 k -= 1
             else:
@@ -55,10 +55,11 @@ def _envelope_1d(f: np.ndarray, d: np.ndarray, v: np.ndarray, z: np.ndarray) -> 
 def _squared_edt(feature: np.ndarray) -> np.ndarray:
     """Squared Euclidean distance (voxels) from every voxel centre to the nearest `feature` voxel centre."""
     nx, ny, nz = feature.shape
-    out = np.empty((nx, ny, nz), dtype=np.float64)
+    # squared distances are integers < 2^24 for any grid up to ~2000 per side: exact in float32
+    out = np.empty((nx, ny, nz), dtype=np.float32)
     m = max(nx, ny, nz)
-    f = np.empty(m, dtype=np.float64)
-    d = np.empty(m, dtype=np.float64)
+    f = np.empty(m, dtype=np.float32)
+    d = np.empty(m, dtype=np.float32)
     v = np.empty(m, dtype=np.int64)
     z = np.empty(m + 1, dtype=np.float64)
     # along z (contiguous): a binary line, two sweeps give the 1D distance directly
@@ -77,22 +78,27 @@ def _squared_edt(feature: np.ndarray) -> np.ndarray:
                     dk = (last - k) * (last - k)
                     if dk < out[i, j, k]:
                         out[i, j, k] = dk
-    # along y
+    # along y, then x; a line that is all feature (all zero) stays zero and is skipped
     for i in range(nx):
         for k in range(nz):
+            nonzero = False
             for j in range(ny):
                 f[j] = out[i, j, k]
-            _envelope_1d(f[:ny], d[:ny], v, z)
-            for j in range(ny):
-                out[i, j, k] = d[j]
-    # along x
+                nonzero |= f[j] != 0.0
+            if nonzero:
+                _envelope_1d(f[:ny], d[:ny], v, z)
+                for j in range(ny):
+                    out[i, j, k] = d[j]
     for j in range(ny):
         for k in range(nz):
+            nonzero = False
             for i in range(nx):
                 f[i] = out[i, j, k]
-            _envelope_1d(f[:nx], d[:nx], v, z)
-            for i in range(nx):
-                out[i, j, k] = d[i]
+                nonzero |= f[i] != 0.0
+            if nonzero:
+                _envelope_1d(f[:nx], d[:nx], v, z)
+                for i in range(nx):
+                    out[i, j, k] = d[i]
     return out
 
 
