@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
 from md3d.data.labelling.filters import NO_GEOMETRY, Rejected
-from md3d.errors import CheckpointError, DataError
+from md3d.errors import DataError
 from md3d.geometry import as_intrinsics, scale_intrinsics, unproject
 
 if TYPE_CHECKING:
@@ -102,31 +102,86 @@ class DepthPointMaps:
 
 
 class VGGTPointMaps:
-    """The paper's choice: VGGT over the whole frame sequence (up to scale), via md3d.perception's adapter.
+    """The paper's choice: VGGT over the whole frame sequence in one pass (up to scale).
 
-    All frames go through the network together so that the point maps share one frame (the first
-    camera's) and one scale. Needs the `vggt` package and a local checkpoint directory.
+    All frames go through the network together, so the point maps share one frame (the first camera's,
+    VGGT's world) and one scale: each frame's depth head is unprojected with its own decoded intrinsics and
+    moved to the first camera's frame with its predicted extrinsics (`static_camera=True` skips that,
+    trusting that Bridge's camera does not move). md3d.perception's VGGT adapter supplies the loading,
+    preprocessing and pose-encoding decoding; `model` may be any module with VGGT's call signature (tests).
     """
 
-    def __init__(self, checkpoint_dir: str, device: str = "cpu", min_confidence: float = 1.0, name: str = "vggt") -> None:
+    def __init__(self, checkpoint_dir: str | None = None, device: str = "cpu", resolution: int = 518,
+                 conf_percentile: float = 20.0, min_confidence: float = 1.0, static_camera: bool = False,
+                 model: Any = None, name: str = "vggt") -> None:
         self.checkpoint_dir = checkpoint_dir
         self.device = device
+        self.resolution = int(resolution)
+        self.conf_percentile = float(conf_percentile)
         self.min_confidence = float(min_confidence)
+        self.static_camera = bool(static_camera)
         self.name = name
-        self._source = None
+        self._model = model
+
+    def load(self) -> Any:
+        """The VGGT network (CheckpointError naming how to install it and where the weights go)."""
+        if self._model is None:
+            from md3d.perception.sources.vggt import load_vggt
+
+            self._model = load_vggt(self.checkpoint_dir, self.device)
+        return self._model
 
     def __call__(self, episode: BridgeEpisode) -> ClipGeometry:
         """Point maps of every frame from one VGGT pass over the sequence."""
-        if self._source is None:
-            try:
-                from md3d.perception.sources.vggt import VGGTSource
-            except ImportError as exc:
-                raise CheckpointError(f"pointmap=vggt: md3d.perception's VGGT adapter is unavailable ({exc})") from exc
-            self._source = VGGTSource(checkpoint_dir=self.checkpoint_dir, device=self.device)
-        predict = getattr(self._source, "predict_sequence", None)
-        if predict is None:
-            raise CheckpointError("pointmap=vggt: this md3d.perception VGGT adapter has no predict_sequence()")
-        maps = predict(list(episode.frames))
-        points = np.stack([m.points for m in maps]).astype(np.float32)
-        conf = np.stack([np.where(m.confidence >= self.min_confidence, m.confidence, 0.0) for m in maps])
-        return ClipGeometry(points, conf.astype(np.float32), np.asarray(maps[0].K), metric=False, estimator=self.name)
+        import torch
+
+        from md3d.perception.sources.vggt import preprocess
+
+        model = self.load()
+        try:
+            device = next(model.parameters()).device
+        except (StopIteration, AttributeError):
+            device = torch.device("cpu")
+        frames = episode.frames
+        x = torch.cat([preprocess(f, self.resolution) for f in frames])[None].to(device)  # (1, S, 3, h, w)
+        with torch.inference_mode():
+            outputs = model(x)
+        return vggt_outputs_to_clip(outputs, frames.shape[1:3], self.conf_percentile, self.min_confidence,
+                                    self.static_camera, self.name)
+
+
+def vggt_outputs_to_clip(outputs: Any, image_hw: tuple[int, int], conf_percentile: float = 20.0,
+                         min_confidence: float = 1.0, static_camera: bool = False, name: str = "vggt") -> ClipGeometry:
+    """ClipGeometry from VGGT outputs for S frames {depth (1,S,h,w,1), depth_conf (1,S,h,w), pose_enc (1,S,9)}.
+
+    Depth and confidence are resized to the input (H, W); intrinsics decoded per frame (the first frame's K
+    is the clip's); points moved into the first camera's frame with the extrinsics of the pose encoding
+    ([t (3), quaternion x, y, z, w (4), fov_h, fov_w], camera-from-world); low confidence set to 0.
+    """
+    import torch
+    import torch.nn.functional as F
+    from scipy.spatial.transform import Rotation
+
+    from md3d.perception.sources.vggt import intrinsics_from_pose_encoding
+
+    depth = torch.as_tensor(outputs["depth"]).detach().float().cpu()[0, ..., 0]  # (S, h, w)
+    conf = torch.as_tensor(outputs["depth_conf"]).detach().float().cpu()[0]
+    pose = torch.as_tensor(outputs["pose_enc"]).detach().double().cpu()[0].numpy()  # (S, 9)
+    S, h, w = depth.shape
+    H, W = image_hw
+    up = F.interpolate(torch.stack([depth, conf], 1), size=(H, W), mode="bilinear", align_corners=False).numpy()
+    Ks = [scale_intrinsics(k, W / w, H / h) for k in intrinsics_from_pose_encoding(pose, (h, w))]
+    z, c = up[:, 0], up[:, 1]
+    ok = np.isfinite(z) & (z > 0) & np.isfinite(c)
+    if not ok.any():
+        raise DataError("pointmap=vggt: no positive depth predicted for the clip")
+    threshold = max(float(min_confidence), float(np.percentile(c[ok], conf_percentile)) if conf_percentile > 0 else 0.0)
+    conf_out = np.where(ok & (c >= threshold), np.maximum(c, 1e-6), 0.0).astype(np.float32)
+    points = np.empty((S, H, W, 3), np.float32)
+    for t in range(S):
+        p = unproject(np.where(ok[t], z[t], 0.0), Ks[t])
+        if not static_camera:
+            R = Rotation.from_quat(pose[t, 3:7]).as_matrix()
+            p = (p - pose[t, :3]) @ R  # camera t -> world (= first camera): R^T (p - t)
+        points[t] = p
+    return ClipGeometry(points, conf_out, np.asarray(Ks[0]), metric=False, estimator=name)
