@@ -7,7 +7,7 @@
 defaults:
   - backbone: svd_tiny       # svd | cogvideox (pretrained dirs) | svd_tiny | cogvideox_tiny
   - data: synthetic          # synthetic | bridge (the DataModule, md3d.data.datamodule)
-  - optional planner: astar_chomp   # used when synthetic shards are generated
+  - optional planner: astar_chomp   # the planner group (synthetic episodes are planned with it)
   - trainer: cpu             # cpu | gpu | ddp | fsdp | deepspeed
   - logger: wandb            # wandb (offline) | csv | none
   - callbacks: default
@@ -19,7 +19,6 @@ run_dir: ${hydra:runtime.output_dir}   # every output of the job (checkpoints, l
 ckpt_path: null            # a Lightning checkpoint to resume from, or "last"
 init_from: null            # an md3d export folder (train.py's export/) to start from
 export: true               # write run_dir/export (diffusers save_pretrained layout + md3d.json) at the end
-synthetic: null            # {out_dir, num_episodes, resolution, num_frames, ...}: shards made when absent
 
 hydra:
   run:

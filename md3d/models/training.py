@@ -51,21 +51,17 @@ def run_training(cfg: Any) -> dict[str, Path | None]:
 
     from md3d.models import load_backbone
 
+    ckpt_path = cfg.get("ckpt_path")
+    if ckpt_path and ckpt_path != "last" and not Path(ckpt_path).is_file():
+        raise InputError(f"ckpt_path: no checkpoint file {ckpt_path}")
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
-    if cfg.get("synthetic"):
-        from md3d.data.synthetic import ensure_synthetic_shards
-
-        ensure_synthetic_shards(**cfg.synthetic)
     module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"))
     datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,
                           callbacks=build_callbacks(cfg))
-    ckpt_path = cfg.get("ckpt_path")
-    if ckpt_path and ckpt_path != "last" and not Path(ckpt_path).is_file():
-        raise InputError(f"ckpt_path: no checkpoint file {ckpt_path}")
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         export_dir = None

@@ -1,0 +1,9 @@
+# @package _global_
+# Tiny CogVideoX I2V on the same synthetic shard set as smoke_svd: `python train.py experiment=smoke_cogvideox`.
+defaults:
+  - smoke_svd
+  - override /backbone: cogvideox_tiny
+
+data:
+  image_size: [32, 32]
+  num_frames: 9
