@@ -84,8 +84,14 @@ def build(cfg: Any, what: str) -> Any:
         return cfg
     if _is_dictconfig(cfg):
         from omegaconf import OmegaConf
+        from omegaconf.errors import MissingMandatoryValue
 
-        cfg = OmegaConf.to_container(cfg, resolve=True)
+        try:
+            cfg = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=True)
+        except MissingMandatoryValue as exc:
+            key = str(getattr(exc, "full_key", "") or "value")
+            name = key if key.startswith(f"{what}.") else f"{what}.{key}"
+            raise InputError(f"{name}: required; set it on the command line ({name}=...)") from exc
     kwargs = dict(cfg)
     target = kwargs.pop("_target_", None)
     if not target:

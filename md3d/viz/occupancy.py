@@ -3,8 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from md3d.perception.scene import SceneEstimate
 
 CLICK_COLORS = {
     "object": (64, 160, 255),
@@ -99,15 +103,10 @@ def render_occupancy(
     return img
 
 
-def render_scene_occupancy(scene: object) -> np.ndarray:
+def render_scene_occupancy(scene: SceneEstimate) -> np.ndarray:
     """`render_occupancy` for a perception SceneEstimate (markers: object centre, place, gripper start)."""
-    grid = scene.grid  # type: ignore[attr-defined]
-    markers = {
-        "object centre": scene.object_centre,  # type: ignore[attr-defined]
-        "place": scene.place_point,  # type: ignore[attr-defined]
-        "gripper start": scene.gripper_start,  # type: ignore[attr-defined]
-    }
+    grid = scene.grid
+    markers = {"object centre": scene.object_centre, "place": scene.place_point, "gripper start": scene.gripper_start}
     return render_occupancy(
-        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers,  # type: ignore[attr-defined]
-        up=scene.plane.normal,  # type: ignore[attr-defined]
+        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal
     )

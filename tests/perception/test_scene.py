@@ -164,3 +164,33 @@ def test_synthetic_demo_scene_matches_its_ground_truth():
     assert iou > 0.75
     # The exact occupancy knows the object's voxels; ours must overlap its visible part.
     assert s.object_voxels.any() and s.metric
+
+
+def test_icl_living_room_chair_from_millimetre_depth_and_open3d_json():
+    from conftest import DATA
+
+    root = DATA / "rgbd"
+    if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
+        pytest.skip(f"ICL-like sequence not found under {root}")
+    from md3d.io import read_image
+
+    image = read_image(root / "icl_like_seq" / "color" / "00000.jpg")
+    cfg = depth_cfg(root / "icl_like_seq" / "depth" / "00000.png", root / "camera_primesense.json", 1000.0)
+    s = perceive(image, cfg, {"object": (470, 262), "target": (250, 420), "gripper_xyz": [0.0, 0.0, 1.0]})
+    assert s.plane.normal @ np.array([0.0, -1.0, 0.0]) > 0.95  # the floor; the camera is held level
+    m = s.object_mask
+    assert m[250:280, 440:580].mean() > 0.8  # the chair's seat (hand-checked in the image)
+    assert not m[400:, :].any()  # not the floor in front of it
+    assert not m[20:120, 270:340].any() and not m[20:120, 500:600].any()  # nor the wall behind it
+
+
+def test_synthetic_source_defaults_to_the_demo_scene_and_needs_both_arrays(box_scene):
+    from md3d.perception.pointmap import PointMap
+    from md3d.perception.sources import SyntheticSource
+
+    with pytest.raises(InputError, match="both depth"):
+        SyntheticSource(depth=box_scene.depth)(box_scene.image)
+    synthetic = pytest.importorskip("md3d.data.synthetic", reason="the data part's synthetic world is not installed")
+    demo = synthetic.demo_scene()
+    pm = SyntheticSource()(demo.rgb)
+    np.testing.assert_allclose(pm.points, PointMap.from_depth(demo.depth, demo.K).points)

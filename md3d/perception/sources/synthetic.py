@@ -39,5 +39,4 @@ def _demo_depth_and_K() -> tuple[np.ndarray, np.ndarray]:
     except ImportError as exc:
         raise InputError("scene=synthetic: no depth/K given and md3d.data.synthetic is unavailable") from exc
     demo = demo_scene()
-    get = demo.get if isinstance(demo, dict) else lambda k: getattr(demo, k)
-    return np.asarray(get("depth"), dtype=np.float32), np.asarray(get("K"), dtype=np.float64)
+    return np.asarray(demo.depth, dtype=np.float32), np.asarray(demo.K, dtype=np.float64)
