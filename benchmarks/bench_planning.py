@@ -59,7 +59,7 @@ def main() -> None:
     from reference_planner import reference_plan
 
     from md3d.planning import PlannerConfig, plan_pick_and_place
-    from md3d.planning.planner import warmup
+    from md3d.planning.planner import object_geometry, warmup
     from md3d.planning.polyline import path_length
 
     t0 = time.perf_counter()
@@ -71,19 +71,19 @@ def main() -> None:
     rows = []
     for name, s in _scenes(args.quick):
         occupancy = s.grid.occupied.mean()
-        ours_runs = []
+        ours_runs, ours_cpu = [], []
         for _ in range(args.repeats):
+            c0 = time.process_time()
             plan = plan_pick_and_place(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg)
+            ours_cpu.append(time.process_time() - c0)
             ours_runs.append(plan.timings)
-        radius = plan_radius = None
-        if s.object_voxels.any():
-            centre = np.argwhere(s.object_voxels).mean(axis=0)
-            plan_radius = float(np.sqrt(((np.argwhere(s.object_voxels) - centre) ** 2).sum(1).max())) + 0.5
-            centre_w = s.grid.voxel_to_world(centre)
-            radius = plan_radius + float(np.linalg.norm(centre_w - s.grasp)) / s.grid.voxel_size
-        ref_runs = []
+        centre, radius = object_geometry(s.grid, s.object_voxels, s.grasp)
+        carry = radius + float(np.linalg.norm(centre - s.grasp)) / s.grid.voxel_size
+        ref_runs, ref_cpu = [], []
         for _ in range(args.ref_repeats):
-            ref = reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, radius or 0.0)
+            c0 = time.process_time()
+            ref = reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, carry)
+            ref_cpu.append(time.process_time() - c0)
             ref_runs.append(ref["timings"])
         same = all(
             abs(path_length(a) - path_length(b)) <= 1e-6 * max(1.0, path_length(b))
@@ -93,7 +93,8 @@ def main() -> None:
             float(np.abs(a - b).max()) / s.grid.voxel_size
             for a, b in zip(plan.optimized_paths, ref["optimized_paths"], strict=True)
         )
-        rows.append((name, occupancy, _median(ours_runs), _median(ref_runs), same, gap, plan.adjustments))
+        cpu = (statistics.median(ours_cpu) * 1e3, statistics.median(ref_cpu) * 1e3)
+        rows.append((name, occupancy, _median(ours_runs), _median(ref_runs), same, gap, plan.adjustments, cpu))
 
     print()
     print("| scene | stage | md3d (ms) | reference (ms) | speed-up |")
@@ -104,12 +105,15 @@ def main() -> None:
             label = f"{name} ({occ:.0%} occupied)" if k == "sdf" else ""
             print(f"| {label} | {k} | {ours[k]:.1f} | {ref[k]:.1f} | {ratio:.1f}x |")
     print()
-    for name, _, ours, ref, same, gap, notes in rows:
+    for name, _, ours, ref, same, gap, notes, cpu in rows:
         target = TARGETS_MS[name]
         verdict = "meets" if ours["total"] <= target else "MISSES"
         print(f"{name}: total {ours['total']:.1f} ms {verdict} the {target} ms target, "
-              f"{ref['total'] / ours['total']:.1f}x the reference; A* path lengths equal: {same}; "
-              f"max |optimised - reference| {gap:.2g} voxels" + (f"; notes: {notes}" if notes else ""))
+              f"{ref['total'] / ours['total']:.1f}x the reference (CPU time {cpu[0]:.1f} vs {cpu[1]:.1f} ms); "
+              f"A* path lengths equal: {same}; max |optimised - reference| {gap:.2g} voxels"
+              + (f"; notes: {notes}" if notes else ""))
+    print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end (wall times stretch "
+          "when other processes share the cores; CPU times less so)")
 
 
 if __name__ == "__main__":

@@ -335,6 +335,33 @@ def _object_voxels(object_voxels: Any, grid: OccupancyGrid) -> np.ndarray | None
     return mask.astype(bool)
 
 
+def object_geometry(
+    grid: OccupancyGrid, object_voxels: np.ndarray | None, grasp: np.ndarray, object_centre: Any = None,
+    object_radius_vox: float | None = None,
+) -> tuple[np.ndarray, float]:
+    """(object centre in world, object radius in voxels) as plan_pick_and_place uses them.
+
+    The centre is `object_centre`, else the centroid of `object_voxels`, else `grasp`; the radius is
+    `object_radius_vox`, else the bounding radius of the voxels about the centre (+ half a voxel), else 0.
+    """
+    has_object = object_voxels is not None and bool(object_voxels.any())
+    if object_centre is not None:
+        centre = _point(object_centre, "object_centre", grid)
+    elif has_object:
+        centre = grid.voxel_to_world(np.argwhere(object_voxels).mean(axis=0))
+    else:
+        centre = np.asarray(grasp, dtype=np.float64).copy()
+    radius = object_radius_vox
+    if radius is None:
+        radius = 0.0
+        if has_object:
+            offsets = np.argwhere(object_voxels) - grid.world_to_voxel(centre)
+            radius = float(np.sqrt(np.max(np.sum(offsets**2, axis=1)))) + 0.5
+    if not np.isfinite(radius) or radius < 0:
+        raise InputError(f"object_radius_vox: expected a number >= 0, got {radius!r}")
+    return centre, float(radius)
+
+
 def plan_pick_and_place(
     grid: OccupancyGrid,
     start: Any,
@@ -371,21 +398,8 @@ def plan_pick_and_place(
     points = {name: _point(v, name, grid) for name, v in (("start", start), ("grasp", grasp), ("place", place))}
     obj_mask = _object_voxels(object_voxels, grid)
     has_object = obj_mask is not None and obj_mask.any()
-    if object_centre is not None:
-        centre = _point(object_centre, "object_centre", grid)
-    elif has_object:
-        centre = grid.voxel_to_world(np.argwhere(obj_mask).mean(axis=0))
-    else:
-        centre = points["grasp"].copy()
-    radius = object_radius_vox if object_radius_vox is not None else cfg.object_radius_vox
-    if radius is None:
-        if has_object:
-            centre_vox = grid.world_to_voxel(centre)
-            radius = float(np.sqrt(np.max(np.sum((np.argwhere(obj_mask) - centre_vox) ** 2, axis=1)))) + 0.5
-        else:
-            radius = 0.0
-    if not np.isfinite(radius) or radius < 0:
-        raise InputError(f"object_radius_vox: expected a number >= 0, got {radius!r}")
+    centre, radius = object_geometry(grid, obj_mask, points["grasp"], object_centre,
+                                     object_radius_vox if object_radius_vox is not None else cfg.object_radius_vox)
 
     timings = {"sdf": 0.0, "astar": 0.0, "optimize": 0.0, "retime": 0.0}
     t0 = time.perf_counter()
@@ -404,7 +418,7 @@ def plan_pick_and_place(
             points[name] = new
             adjustments.append(f"{name} moved from {_fmt(old)} to {_fmt(new)}: it was inside an obstacle")
     offset = centre - points["grasp"]
-    carry_radius = float(radius) + float(np.linalg.norm(offset)) / grid.voxel_size
+    carry_radius = radius + float(np.linalg.norm(offset)) / grid.voxel_size
     stages = [
         _Stage("approach", vox["start"], vox["grasp"], "grasp point", 0.0),
         _Stage("manipulate", vox["grasp"], vox["place"], "place point", carry_radius),
