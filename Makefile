@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m md3d.planning.demo
+	$(PY) sample.py
 
 test: $(STAMP)
 	$(PY) -m pytest

@@ -6,13 +6,15 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from md3d.pipeline.inputs import CLICK_KEYS, SampleInputs, demo_inputs, load_inputs
+from md3d.pipeline.inputs import SampleInputs, demo_inputs, load_inputs
 from md3d.utils.cli import reports_errors
 
 
 def inputs_from_config(cfg: Any) -> SampleInputs:
     """The job described by the config: `image=...` with its prompt and clicks, or the demo scene."""
-    clicks = {k: cfg.get(k) for k in CLICK_KEYS}
+    from md3d.perception.config import clicks_from_config
+
+    clicks = clicks_from_config(cfg)
     seed = cfg.get("seed", 0)
     if cfg.get("image") is None:
         return demo_inputs(cfg.get("prompt"), seed, clicks)

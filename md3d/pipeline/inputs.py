@@ -10,8 +10,8 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.perception.config import CLICK_KEYS
 
-CLICK_KEYS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box")
 DEMO_PROMPT = "put the object on the target"
 
 

@@ -39,7 +39,7 @@ def test_empty_prompt_and_clicks(user_scene, tmp_path, capsys):
                    "the support (choose_support_plane wants the table strictly below the click), so the table "
                    "itself is segmented as the object instead of 'segments nothing'")
 def test_click_on_the_table_segments_nothing(user_scene, tmp_path, capsys):
-    _fails(user_overrides(user_scene, object="[30,220]"), capsys, tmp_path / "o", "object")
+    _fails(user_overrides(user_scene, object="[30,220]", num_inference_steps=1), capsys, tmp_path / "o", "object")
 
 
 def test_user_image_needs_a_point_map_source(user_scene, tmp_path, capsys):

@@ -83,7 +83,8 @@ def test_user_clicks_with_affordance(user_scene, generators, tmp_path):
     vs, us = np.nonzero(mask)
     grasp = [float(us.min() + 1), float(vs[us == us.min()].mean())]  # the object's left edge
     out = tmp_path / "user"
-    result = _run(user_overrides(user_scene, out_dir=out, grasp=f"[{grasp[0]},{grasp[1]}]", seed=3), generators)
+    result = _run(user_overrides(user_scene, out_dir=out, grasp=f"[{grasp[0]},{grasp[1]}]", seed=3,
+                                 num_inference_steps=1), generators)
     _check_outputs(out)
     scene = json.loads((out / "scene.json").read_text())
     assert np.linalg.norm(np.subtract(scene["grasp_point"], scene["object_centre"])) > 0.005
@@ -120,7 +121,7 @@ def test_pixel_trajectory_lifted_from_the_point_map(user_scene, generators, tmp_
     traj = tmp_path / "uv.json"
     traj.write_text(json.dumps(uv))
     out = tmp_path / "uvrun"
-    result = _run(user_overrides(user_scene, out_dir=out, trajectory=traj), generators)
+    result = _run(user_overrides(user_scene, out_dir=out, trajectory=traj, num_inference_steps=1), generators)
     depth = np.load(user_scene["depth"])
     fx, fy, cx, cy = user_scene["intrinsics"]
     u, v = np.rint(np.asarray(uv)).astype(int).T
