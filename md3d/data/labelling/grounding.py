@@ -118,19 +118,25 @@ class QwenGrounder:
         self.max_distance = float(max_distance)
         self.dtype = dtype
         self._model = None
+        self._tokenizer = None
         self._processor = None
 
     def load(self) -> None:
-        """Load the model and processor once; CheckpointError if the directory is missing or unreadable."""
+        """Load model, tokenizer and image processor once; CheckpointError if the directory is unusable.
+
+        The tokenizer and image processor are loaded on their own rather than through Qwen's processor,
+        whose video half needs torchvision; the image tokens are expanded here exactly as it does.
+        """
         if self._model is not None:
             return
         if not (self.model_dir / "config.json").is_file():
             raise CheckpointError(f"grounding=qwen: no model in {self.model_dir} (need config.json and weights)")
         import torch
-        from transformers import AutoModelForImageTextToText, AutoProcessor
+        from transformers import AutoImageProcessor, AutoModelForImageTextToText, AutoTokenizer
 
         try:
-            self._processor = AutoProcessor.from_pretrained(self.model_dir)
+            self._tokenizer = AutoTokenizer.from_pretrained(self.model_dir)
+            self._processor = AutoImageProcessor.from_pretrained(self.model_dir)
             self._model = AutoModelForImageTextToText.from_pretrained(
                 self.model_dir, dtype=getattr(torch, self.dtype)).to(self.device).eval()
         except (OSError, ValueError) as exc:
@@ -142,19 +148,26 @@ class QwenGrounder:
         from PIL import Image
 
         self.load()
+        tok, cfg = self._tokenizer, self._model.config
+        vision = self._processor(images=[Image.fromarray(image)], return_tensors="pt")
+        grid = vision["image_grid_thw"]
+        merge = int(getattr(self._processor, "merge_size", 2))
+        n_image_tokens = int(grid.prod()) // (merge * merge)
         messages = [{"role": "user", "content": [{"type": "image"},
                                                  {"type": "text", "text": grounding_prompt(object_name)}]}]
-        text = self._processor.apply_chat_template(messages, add_generation_prompt=True)
-        inputs = self._processor(text=[text], images=[Image.fromarray(image)], return_tensors="pt").to(self.device)
+        text = tok.apply_chat_template(messages, add_generation_prompt=True, tokenize=False)
+        pad = tok.convert_ids_to_tokens(cfg.image_token_id)
+        text = text.replace(pad, pad * n_image_tokens, 1)
+        ids = tok(text, return_tensors="pt")
+        inputs = {**ids, "pixel_values": vision["pixel_values"], "image_grid_thw": grid}
+        inputs = {k: v.to(self.device) for k, v in inputs.items()}
         with torch.no_grad():
-            out = self._model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False)
-        answer = self._processor.batch_decode(out[:, inputs["input_ids"].shape[1]:], skip_special_tokens=True)[0]
-        size = image.shape[:2]
-        if "image_grid_thw" in inputs:  # Qwen-VL resizes to a multiple of its patch size
-            patch = getattr(getattr(self._processor, "image_processor", None), "patch_size", 14)
-            _, gh, gw = (int(x) for x in inputs["image_grid_thw"][0])
-            size = (gh * patch, gw * patch)
-        return answer, size
+            out = self._model.generate(**inputs, max_new_tokens=self.max_new_tokens, do_sample=False,
+                                       pad_token_id=tok.pad_token_id)
+        answer = tok.decode(out[0, ids["input_ids"].shape[1]:], skip_special_tokens=True)
+        patch = int(getattr(self._processor, "patch_size", 14))
+        _, gh, gw = (int(x) for x in grid[0])
+        return answer, (gh * patch, gw * patch)
 
     def __call__(self, image: np.ndarray, object_name: str, hint_uv: np.ndarray) -> Box | None:
         """The grounded box nearest the hint, or None."""
