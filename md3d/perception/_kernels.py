@@ -1,4 +1,4 @@
-"""Numba kernel for the per-point loop of the occupancy path (voxelising a point map)."""
+"""Numba kernels for the per-point loops of perception (voxelising a point map, scoring RANSAC planes)."""
 
 from __future__ import annotations
 
@@ -21,3 +21,17 @@ def voxelise_flat(
         if fi >= 0 and fj >= 0 and fk >= 0 and fi < nx and fj < ny and fk < nz:
             grid[int(fi), int(fj), int(fk)] = True
     return grid
+
+
+@numba.njit(cache=True, nogil=True)
+def count_inliers(points: np.ndarray, normals: np.ndarray, offsets: np.ndarray, distance: float) -> np.ndarray:
+    """Number of points (N, 3) within `distance` of each plane (normals (M, 3), offsets (M,))."""
+    counts = np.zeros(normals.shape[0], dtype=np.int64)
+    for m in range(normals.shape[0]):
+        nx, ny, nz, d = normals[m, 0], normals[m, 1], normals[m, 2], offsets[m]
+        c = 0
+        for n in range(points.shape[0]):
+            if abs(points[n, 0] * nx + points[n, 1] * ny + points[n, 2] * nz + d) < distance:
+                c += 1
+        counts[m] = c
+    return counts

@@ -1,4 +1,4 @@
-"""The support plane (table) under the scene, fitted with Open3D RANSAC, which tells perception where "up" is."""
+"""The support plane (table) under the scene, fitted by RANSAC, which tells perception where "up" is."""
 
 from __future__ import annotations
 
@@ -41,42 +41,65 @@ def _oriented(normal: np.ndarray, offset: float, inliers: int) -> Plane:
     return Plane(normal=normal, offset=offset, inliers=inliers)
 
 
+def ransac_plane(
+    points: np.ndarray, distance: float, iterations: int, rng: np.random.Generator
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Best plane (normal, offset, inlier mask) of `iterations` random 3-point hypotheses, refitted by SVD."""
+    from md3d.perception._kernels import count_inliers
+
+    idx = rng.integers(0, len(points), size=(iterations, 3))
+    a, b, c = points[idx[:, 0]], points[idx[:, 1]], points[idx[:, 2]]
+    normals = np.cross(b - a, c - a)
+    norms = np.linalg.norm(normals, axis=1)
+    ok = norms > 1e-12
+    if not ok.any():
+        raise PerceptionError("support plane: the points are degenerate (all on a line)")
+    normals = normals[ok] / norms[ok, None]
+    offsets = -np.einsum("ij,ij->i", normals, a[ok])
+    counts = count_inliers(points, normals, offsets, float(distance))
+    best = int(np.argmax(counts))
+    normal, offset = normals[best], float(offsets[best])
+    for _ in range(2):  # least-squares refit on the inliers, then re-select them
+        inliers = np.abs(points @ normal + offset) < distance
+        if inliers.sum() < 3:
+            break
+        centroid = points[inliers].mean(axis=0)
+        normal = np.linalg.svd(points[inliers] - centroid, full_matrices=False)[2][-1]
+        offset = -float(normal @ centroid)
+    return normal, offset, np.abs(points @ normal + offset) < distance
+
+
 def fit_planes(
     points: np.ndarray,
     distance: float,
     num_planes: int = 3,
     iterations: int = 500,
-    max_points: int = 1000,
+    max_points: int = 2000,
     min_inlier_fraction: float = 0.05,
-    probability: float = 0.999,
     seed: int = 0,
 ) -> list[Plane]:
-    """Up to `num_planes` dominant planes, largest first, by sequential Open3D RANSAC on a subsample."""
-    import open3d as o3d
+    """Up to `num_planes` dominant planes, largest first, by sequential RANSAC on a seeded subsample.
 
+    md3d's own vectorised RANSAC: Open3D's multithreaded segment_plane returned different planes from run
+    to run with the same seed, and a seed must fix every result.
+    """
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 3:
         raise PerceptionError("support plane: fewer than 3 valid points in the scene")
     rng = np.random.default_rng(seed)
     if len(pts) > max_points:
-        pts = pts[rng.integers(0, len(pts), max_points)]
-    o3d.utility.random.seed(seed)
+        pts = pts[rng.choice(len(pts), max_points, replace=False)]
     planes: list[Plane] = []
     remaining = pts
     min_inliers = max(3, int(min_inlier_fraction * len(pts)))
     for _ in range(num_planes):
         if len(remaining) < min_inliers:
             break
-        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(remaining))
-        model, idx = pcd.segment_plane(
-            distance_threshold=distance, ransac_n=3, num_iterations=iterations, probability=probability
-        )
-        if len(idx) < min_inliers:
+        normal, offset, inliers = ransac_plane(remaining, distance, iterations, rng)
+        if inliers.sum() < min_inliers:
             break
-        planes.append(_oriented(np.asarray(model[:3]), model[3], len(idx)))
-        keep = np.ones(len(remaining), dtype=bool)
-        keep[np.asarray(idx, dtype=np.int64)] = False
-        remaining = remaining[keep]
+        planes.append(_oriented(normal, offset, int(inliers.sum())))
+        remaining = remaining[~inliers]
     if not planes:
         raise PerceptionError("support plane: RANSAC found no plane; is there a table in view?")
     return planes
@@ -111,8 +134,8 @@ def support_plane(
 ) -> Plane:
     """The support plane of a filtered point map with the `grid:` settings (distances in voxels)."""
     idx = np.flatnonzero(valid)
-    if len(idx) > 1000:  # subsample indices before gathering points: RANSAC needs a few thousand at most
-        idx = idx[np.random.default_rng(cfg.seed).integers(0, len(idx), 1000)]
+    if len(idx) > 4 * 2000:  # gather a strided subset first: RANSAC needs a few thousand points at most
+        idx = idx[:: len(idx) // (4 * 2000)]
     pts = pm.points.reshape(-1, 3)[idx]
     distance = cfg.plane_distance * voxel_size
     planes = fit_planes(pts, distance, cfg.num_planes, cfg.plane_iterations, seed=cfg.seed)

@@ -194,3 +194,12 @@ def test_synthetic_source_defaults_to_the_demo_scene_and_needs_both_arrays(box_s
     demo = synthetic.demo_scene()
     pm = SyntheticSource()(demo.rgb)
     np.testing.assert_allclose(pm.points, PointMap.from_depth(demo.depth, demo.K).points)
+
+
+def test_perceive_is_deterministic(tum):
+    clicks = {"object": DIE_CLICK, "target": (470, 235), "gripper": (300, 120)}
+    a, b = (perceive(tum["image"], depth_cfg(tum["depth"], tum["K"], tum["scale"]), clicks) for _ in range(2))
+    np.testing.assert_array_equal(a.plane.normal, b.plane.normal)
+    np.testing.assert_array_equal(a.grid.occupied, b.grid.occupied)
+    np.testing.assert_array_equal(a.object_mask, b.object_mask)
+    np.testing.assert_array_equal(a.place_point, b.place_point)
