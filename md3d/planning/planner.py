@@ -27,6 +27,14 @@ METHODS = ("astar_chomp", "astar", "linear")
 STAGES = ("approach", "manipulate", "return")
 
 
+def _number(name: str, value: Any, positive: bool) -> float:
+    """`value` as a finite float that is > 0 (`positive`) or >= 0, else an InputError naming `name`."""
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok and np.isfinite(value) and (value > 0 if positive else value >= 0):
+        return float(value)
+    raise InputError(f"{name}: expected a number {'> 0' if positive else '>= 0'}, got {value!r}")
+
+
 @dataclass
 class PlannerConfig:
     """Every knob of the planner; sizes are in voxels. The defaults are the paper's method (A* + CHOMP, sine).
@@ -58,47 +66,35 @@ class PlannerConfig:
             raise InputError(f"planner.method: expected one of {', '.join(METHODS)}, got {self.method!r}")
         if self.velocity not in PROFILES:
             raise InputError(f"velocity.name: expected one of {', '.join(PROFILES)}, got {self.velocity!r}")
+        if self.astar_heuristic not in HEURISTICS:
+            raise InputError(
+                f"planner.astar_heuristic: expected one of {', '.join(HEURISTICS)}, got {self.astar_heuristic!r}"
+            )
         for name in ("clearance_vox", "safe_distance_vox", "w_len", "w_acc", "w_cur", "w_col", "curvature_eps"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0:
-                raise InputError(f"planner.{name}: expected a number >= 0, got {value!r}")
-            setattr(self, name, float(value))
+            setattr(self, name, _number(f"planner.{name}", getattr(self, name), positive=False))
+        self.lr = _number("planner.lr", self.lr, positive=True)
+        self.velocity_ramp = _number("velocity.ramp", self.velocity_ramp, positive=True)
         if self.object_radius_vox is not None:
-            if not np.isfinite(self.object_radius_vox) or self.object_radius_vox < 0:
-                raise InputError(f"planner.object_radius_vox: expected >= 0 or null, got {self.object_radius_vox!r}")
-            self.object_radius_vox = float(self.object_radius_vox)
+            self.object_radius_vox = _number("planner.object_radius_vox", self.object_radius_vox, positive=False)
         for name, low in (("points_per_path", 3), ("iterations", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise InputError(f"planner.{name}: expected an integer >= {low}, got {value!r}")
             setattr(self, name, int(value))
-        if not np.isfinite(self.lr) or self.lr <= 0:
-            raise InputError(f"planner.lr: expected a positive number, got {self.lr!r}")
         get_profile(self.velocity, self.velocity_ramp)  # validates the ramp
-        if self.astar_heuristic not in HEURISTICS:
-            raise InputError(
-                f"planner.astar_heuristic: expected one of {', '.join(HEURISTICS)}, got {self.astar_heuristic!r}"
-            )
 
 
 def _plain(cfg: Any, what: str) -> dict[str, Any]:
+    """A config group as a plain dict without `_`-prefixed keys (e.g. `_target_`)."""
+    from omegaconf import DictConfig, OmegaConf
+
     if cfg is None:
         return {}
-    if not isinstance(cfg, Mapping):
-        from omegaconf import DictConfig, OmegaConf
-
-        if not isinstance(cfg, DictConfig):
-            raise InputError(f"{what}: expected a mapping or DictConfig, got {type(cfg).__name__}")
+    if isinstance(cfg, DictConfig):
         cfg = OmegaConf.to_container(cfg, resolve=True)
-    else:
-        try:
-            from omegaconf import DictConfig, OmegaConf
-
-            if isinstance(cfg, DictConfig):
-                cfg = OmegaConf.to_container(cfg, resolve=True)
-        except ImportError:  # pragma: no cover - omegaconf is a dependency
-            pass
-    return {str(k): v for k, v in dict(cfg).items() if not str(k).startswith("_")}
+    if not isinstance(cfg, Mapping):
+        raise InputError(f"{what}: expected a mapping or DictConfig, got {type(cfg).__name__}")
+    return {str(k): v for k, v in cfg.items() if not str(k).startswith("_")}
 
 
 def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerConfig:
@@ -357,9 +353,7 @@ def object_geometry(
         if has_object:
             offsets = np.argwhere(object_voxels) - grid.world_to_voxel(centre)
             radius = float(np.sqrt(np.max(np.sum(offsets**2, axis=1)))) + 0.5
-    if not np.isfinite(radius) or radius < 0:
-        raise InputError(f"object_radius_vox: expected a number >= 0, got {radius!r}")
-    return centre, float(radius)
+    return centre, _number("object_radius_vox", radius, positive=False)
 
 
 def plan_pick_and_place(

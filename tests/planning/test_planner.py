@@ -149,6 +149,14 @@ def test_unreachable_goal_names_the_stage():
         plan_pick_and_place(grid, outside_a, outside_b, inside)
 
 
+def test_grasp_inside_the_object_without_object_voxels_is_moved(tabletop):
+    s = tabletop
+    plan = plan_pick_and_place(s.grid, s.start, s.grasp, s.place)  # the object is just another obstacle
+    assert any(note.startswith("grasp moved") for note in plan.adjustments)
+    grasp = plan.gripper_xyz[plan.stage == 0][-1]
+    assert not s.grid.occupied[tuple(s.grid.voxel_index(grasp))]
+
+
 def test_start_inside_an_obstacle_is_moved_and_reported(occupied_hits):
     grid = _box_world()
     grid.occupied[8:11, :, 2:12] = True  # a wall; the start is inside it
@@ -195,6 +203,12 @@ def test_other_bad_inputs():
         make_config({"name": "rrt"})
     with pytest.raises(InputError, match="velocity"):
         make_config(None, {"name": "cubic"})
+    with pytest.raises(InputError, match="planner.lr"):
+        make_config({"lr": "fast"})
+    with pytest.raises(InputError, match="planner.iterations"):
+        make_config({"iterations": 2.5})
+    with pytest.raises(InputError, match="velocity.ramp"):
+        make_config(None, {"name": "trapezoid", "ramp": 0.9})
 
 
 @pytest.mark.parametrize("planner", ["astar_chomp", "astar", "linear"])
