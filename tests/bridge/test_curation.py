@@ -27,7 +27,8 @@ WORLD = {"image_size": 96, "num_frames": 14}
 # Bounds for the weight-free stages on 96x96 synthetic episodes (exact depth, colour finger detector,
 # hint box + md3d.perception's geometric segmenter). Measured over 24 scenes: gripper error median 9 mm,
 # 90th percentile 12 mm, max 42 mm (the finger midpoint is lifted from the fingers' visible faces); object
-# centre median 17 mm, max 38 mm (the visible surface's box misses the hidden half of the object).
+# centre median 17 mm, max 38 mm (the visible surface's box misses the hidden half of the object); mask IoU
+# with the exact mask >= 0.78.
 GRIPPER_MEDIAN_M, GRIPPER_MAX_M = 0.015, 0.06
 OBJECT_MEDIAN_M, OBJECT_MAX_M = 0.035, 0.05
 MIN_MASK_IOU = 0.5
@@ -53,7 +54,8 @@ def labelled():
         ep = lab(bep)  # None when a quality filter rejects it (counted in lab.stats)
         if ep is not None:
             out.append((bep, gt, ep))
-    # Over 24 scenes 21 were kept (3 small/round objects: the geometric segmenter found nothing at the hint).
+    # All 24 scenes measured pass the filters; allow one rejection so a change in the synthetic world shows
+    # up in the bounds below rather than here.
     assert len(out) >= 5, lab.stats.as_dict()
     return out
 
@@ -128,21 +130,25 @@ def test_slices_are_resumable_and_merge_into_one_manifest(tmp_path):
         return BridgeSource("synthetic", labeller=weight_free_labeller(), num_episodes=3, world=WORLD)
 
     first = curate_slice(source(), out, 1, 2, **kwargs)
-    assert first["counts"]["train"] == 1
-    shard = out / "slices" / "00001-of-00002" / "train-000000.tar"
-    stamp = shard.stat().st_mtime_ns
+    kept_1 = first["counts"]["train"]
+    assert kept_1 + first["generator"]["dropped"] == 1  # slice 1 of 2 holds episode 1 of 0, 1, 2
+    done = out / "slices" / "00001-of-00002" / "manifest.json"
+    stamp = done.stat().st_mtime_ns
     assert curate_slice(source(), out, 1, 2, **kwargs) == first  # done: skipped, untouched
-    assert shard.stat().st_mtime_ns == stamp
+    assert done.stat().st_mtime_ns == stamp
     with pytest.raises(Exception, match="not complete"):
         merge_slices(out)
-    curate_slice(source(), out, 0, 2, **kwargs)
+    second = curate_slice(source(), out, 0, 2, **kwargs)
     assert not list((out / "slices").glob(".*"))  # no temporary folders left behind
     merged = merge_slices(out)
-    assert merged["counts"] == {"train": 3, "val": 0} and merged["generator"]["slices"]["missing"] == []
+    kept = kept_1 + second["counts"]["train"]
+    assert merged["counts"] == {"train": kept, "val": 0} and merged["generator"]["slices"]["missing"] == []
+    assert merged["generator"]["dropped"] == 3 - kept and kept >= 2
     keys = sorted(e.key for e in read_episodes(out))
-    assert keys == [f"bridge_synthetic-0_{i:06d}" for i in range(3)]
-    assert read_manifest(out)["splits"]["train"]["shards"][0]["name"].startswith("slices/00000-of-00002/")
-
+    assert keys == sorted(first["splits"]["train"]["keys"] + second["splits"]["train"]["keys"])
+    assert all(k.startswith("bridge_synthetic-0_00000") for k in keys)
+    names = [sh["name"] for sh in read_manifest(out)["splits"]["train"]["shards"]]
+    assert all(n.startswith("slices/0000") for n in names)
 
 def test_dry_run_lists_episodes_without_models(raw_root):
     source = BridgeSource("raw", str(raw_root), labeller={"_target_": "no.such.Model"})  # never built

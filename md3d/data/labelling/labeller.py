@@ -63,7 +63,7 @@ class BridgeLabeller:
     def __init__(self, pointmap: Any, gripper: Any, grounding: Any, segmenter: Any,
                  quality: QualityConfig | Mapping[str, Any] | None = None, gripper_radius: float = 0.03,
                  lift_window: int = 2, grid_size: int = 64,
-                 nominal_depth: float = 0.75) -> None:
+                 nominal_depth: float = 0.75, min_plane_share: float = 0.25) -> None:
         self.pointmap = pointmap
         self.gripper = gripper
         self.grounding = grounding
@@ -73,6 +73,7 @@ class BridgeLabeller:
         self.lift_window = int(lift_window)
         self.grid_size = int(grid_size)
         self.nominal_depth = float(nominal_depth)
+        self.min_plane_share = float(min_plane_share)
         self.stats = LabelStats()
 
     @contextmanager
@@ -163,7 +164,11 @@ class BridgeLabeller:
         voxel = geometry.median_depth / self.grid_size
         pm = PointMap(points=points, confidence=geometry.confidence[0], K=geometry.K, metric=geometry.metric)
         try:
-            plane = choose_support_plane(fit_planes(pts, distance=voxel), above=np.asarray(gripper_at_grasp))
+            planes = fit_planes(pts, distance=voxel)
+            # The support is the nearest sizeable plane below the grasp (a sink floor, a counter, the
+            # table); small planes RANSAC finds through clutter would cut objects in half.
+            planes = [p for p in planes if p.inliers >= self.min_plane_share * planes[0].inliers]
+            plane = choose_support_plane(planes, above=np.asarray(gripper_at_grasp))
             mask = self.segmenter(image, (float(hint[0]), float(hint[1])), pointmap=pm, valid=valid, plane=plane,
                                   voxel_size=voxel, box=tuple(float(b) for b in box))
         except PerceptionError as exc:
