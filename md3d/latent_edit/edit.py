@@ -126,14 +126,15 @@ def build_edited_latent(
                     ("open_bias", open_bias), ("closed_bias", closed_bias)):
         if tuple(v.shape) != (c,):
             raise InputError(f"{name}: expected ({c},), got {tuple(v.shape)}")
-    obj_v = object_vector.to(device=dev, dtype=dt).view(1, c, 1, 1)
     grip_v = (gripper_vector.to(device=dev, dtype=dt)
               + torch.where(cl[:, None], closed_bias.to(device=dev, dtype=dt), open_bias.to(device=dev, dtype=dt)))
-    out = first_latent.unsqueeze(0).expand(t, c, h, w)
-    out = torch.where(obj_m[:, None], obj_v, out)
-    out = torch.where(grip_m[:, None], grip_v.view(t, c, 1, 1), out)
-    out = out.clone()
-    out[0] = first_latent
+    obj_m[0] = False
+    grip_m[0] = False
+    out = first_latent.unsqueeze(0).repeat(t, 1, 1, 1)
+    cells = out.permute(0, 2, 3, 1)  # a (T, h, w, C) view: paint whole channel vectors per masked cell
+    cells[obj_m] = object_vector.to(device=dev, dtype=dt)
+    ti, yi, xi = grip_m.nonzero(as_tuple=True)
+    cells[ti, yi, xi] = grip_v[ti]
     return out
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import torch
-import torch.nn.functional as F
 
 from md3d.errors import InputError
 
@@ -21,14 +20,12 @@ def cogvideox_temporal_pool(latent: torch.Tensor, dim: int = 0, temporal_factor:
         raise InputError(f"CogVideoX needs 1 + {temporal_factor}k frames, got {t}")
     if t == 1:
         return latent
-    x = latent.movedim(dim, -1)
-    first, rest = x[..., :1], x[..., 1:]
-    shape = rest.shape
-    rest = rest.reshape(-1, 1, shape[-1])
-    for _ in range(steps):
-        rest = F.avg_pool1d(rest, kernel_size=2, stride=2)
-    rest = rest.reshape(*shape[:-1], rest.shape[-1])
-    return torch.cat([first, rest], dim=-1).movedim(-1, dim)
+    rest = latent.narrow(dim, 1, t - 1)
+    d = dim % latent.ndim
+    for _ in range(steps):  # kernel 2, stride 2 along `dim`, as avg_pool1d
+        pairs = rest.unflatten(d, (-1, 2))
+        rest = torch.add(pairs.select(d + 1, 0), pairs.select(d + 1, 1)).mul_(0.5)
+    return torch.cat([latent.narrow(dim, 0, 1), rest], dim=dim)
 
 
 def pad_latent_frames(latent: torch.Tensor, patch_size_t: int | None, dim: int = 1) -> torch.Tensor:

@@ -302,7 +302,7 @@ class VideoBackboneModule(L.LightningModule):
             path = root / f"step{self.global_step:07d}_{i}.mp4"
             side_by_side_video(to_uint8(batch["frames"][i]), res.frames, batch["K"][i].cpu().numpy(),
                                batch["gripper"][i].cpu().numpy(), batch["object"][i].cpu().numpy(), path,
-                               fps=float(batch["fps"][i]))
+                               fps=float(batch["fps"][i]), closed=batch["closed"][i].cpu().numpy())
             paths.append(path)
         for logger in self.loggers:
             if type(logger).__name__ == "WandbLogger":

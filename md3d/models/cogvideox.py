@@ -110,14 +110,21 @@ class CogVideoXModule(VideoBackboneModule):
         return self.text_encoder(ids.to(device))[0]
 
     def encode_context(self, image: torch.Tensor, prompts: list[str], fps: torch.Tensor) -> dict[str, torch.Tensor]:
-        """T5 embeddings of the instructions (B, L, D) and of the empty prompt (the CFG negative)."""
-        text = self._encode_text(prompts, image.device)
-        return {"text": text, "negative": self._encode_text([""], image.device).expand_as(text)}
+        """T5 embeddings of the instructions (B, L, D)."""
+        return {"text": self._encode_text(prompts, image.device)}
+
+    def _negative(self, like: torch.Tensor) -> torch.Tensor:
+        """The empty prompt's embedding (the CFG negative), encoded once: T5 is frozen."""
+        key = (like.device, like.dtype)
+        if getattr(self, "_negative_cache", (None,))[0] != key:
+            self._negative_cache = (key, self._encode_text([""], like.device).to(like.dtype))
+        return self._negative_cache[1].expand_as(like)
 
     def drop_condition(self, cond: torch.Tensor, context: dict, drop: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """Drop the text (empty prompt), the pipeline's guidance branch; the latent condition stays."""
         ctx = dict(context)
-        ctx["text"] = torch.where(drop.view(-1, 1, 1), context["negative"], context["text"])
+        if drop.any():
+            ctx["text"] = torch.where(drop.view(-1, 1, 1), self._negative(context["text"]), context["text"])
         return cond, ctx
 
     def _rope(self, h: int, w: int, t: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor] | None:
@@ -170,7 +177,7 @@ class CogVideoXModule(VideoBackboneModule):
         timesteps = sched.timesteps
         latents = _randn(tuple(cond.shape), generator, cond) * sched.init_noise_sigma
         do_cfg = guidance_scale > 1.0
-        text = torch.cat([context["negative"], context["text"]]) if do_cfg else context["text"]
+        text = torch.cat([self._negative(context["text"]), context["text"]]) if do_cfg else context["text"]
         cond_in = torch.cat([cond] * 2) if do_cfg else cond
         old_x0 = None
         for i, ts in enumerate(timesteps):

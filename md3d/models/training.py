@@ -44,6 +44,18 @@ def finish_loggers(logger: Any) -> None:
         wandb.finish()
 
 
+def check_data_matches_backbone(cfg: Any) -> None:
+    """The DataModule must yield clips at the backbone's resolution and length."""
+    size = cfg.data.get("image_size")
+    want = [int(cfg.backbone.height), int(cfg.backbone.width)]
+    have = [int(size), int(size)] if isinstance(size, int) else [int(v) for v in size]
+    if have != want:
+        raise InputError(f"data.image_size={have} must equal [backbone.height, backbone.width]={want}")
+    if int(cfg.data.num_frames) != int(cfg.backbone.num_frames):
+        raise InputError(f"data.num_frames={cfg.data.num_frames} must equal backbone.num_frames="
+                         f"{cfg.backbone.num_frames}")
+
+
 def run_training(cfg: Any) -> dict[str, Path | None]:
     """Fit the backbone on the DataModule of `cfg.data`, then export it; returns the output paths."""
     import lightning as L
@@ -57,6 +69,7 @@ def run_training(cfg: Any) -> dict[str, Path | None]:
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
+    check_data_matches_backbone(cfg)
     module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"))
     datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
