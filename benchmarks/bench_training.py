@@ -135,10 +135,15 @@ def bench_steps(repeats: int, steps: int) -> list[tuple[str, float, float, float
 
 def bench_edit(repeats: int) -> tuple[float, float]:
     """(vectorised ms, per-frame loop ms) for 49 frames at 60x90x16 including pooling."""
-    from md3d.latent_edit import (build_edited_latent, circle_masks, cogvideox_temporal_pool, gripper_vectors,
-                                  pool_object_vector, project_spheres)
+    from md3d.latent_edit import (
+        build_edited_latent,
+        circle_masks,
+        cogvideox_temporal_pool,
+        gripper_vectors,
+        pool_object_vector,
+        project_spheres,
+    )
 
-    rng = np.random.default_rng(0)
     K = np.array([[720.0, 0, 359.5], [0, 720.0, 239.5], [0, 0, 1]])
     t = 49
     s = np.linspace(0, 1, t)[:, None]
@@ -148,7 +153,6 @@ def bench_edit(repeats: int) -> tuple[float, float]:
     first = torch.randn(16, 60, 90)
     mask = np.zeros((480, 720), bool)
     mask[200:260, 300:380] = True
-    del rng
 
     def vectorised():
         vo = pool_object_vector(first, mask)
