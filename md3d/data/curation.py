@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from md3d.data.episode import Episode
-from md3d.data.labelling.filters import Rejected
+from md3d.data.labelling.filters import STAGES, Rejected
 from md3d.data.shards import (
     DEFAULT_MAX_BYTES,
     DEFAULT_MAX_COUNT,
@@ -311,7 +311,7 @@ def labelling_table(manifest: dict[str, Any]) -> Any:
     table.add_row("kept", str(kept), f"{100 * kept / max(seen, 1):.1f}%")
     for reason, n in sorted(rejected.items(), key=lambda kv: -kv[1]):
         table.add_row(f"rejected: {reason}", str(n), f"{100 * n / max(seen, 1):.1f}%")
-    for stage, sec in seconds.items():
+    for stage, sec in sorted(seconds.items(), key=lambda kv: (STAGES.index(kv[0]) if kv[0] in STAGES else len(STAGES), kv[0])):
         table.add_row(f"time: {stage}", f"{sec:.2f} s", f"{1000 * sec / max(seen, 1):.1f} ms/ep")
     return table
 

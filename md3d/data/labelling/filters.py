@@ -4,6 +4,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+# Labelling stages in the order they run (timed per episode, reported in this order).
+STAGES = ("events", "pointmap", "gripper", "object", "validation")
+
 # Reasons an episode is rejected; the summary table counts each one.
 NO_GRASP = "no_grasp"
 NO_RELEASE = "no_release"

@@ -25,7 +25,6 @@ if TYPE_CHECKING:
     from md3d.data.bridge import BridgeEpisode
     from md3d.data.labelling.pointmaps import ClipGeometry
 
-STAGES = ("events", "pointmap", "gripper", "object", "validation")
 
 
 @dataclass
