@@ -328,7 +328,7 @@ _DEFAULT_SPEC: dict[str, dict[str, Any]] = {
 }
 
 
-def decode_example(record: bytes, spec: dict[str, dict[str, Any]]) -> dict[str, Any]:
+def decode_example(record: bytes, spec: dict[str, dict[str, Any]], keys: set[str] | None = None) -> dict[str, Any]:
     """Parse one serialized tf.train.Example into numpy arrays / lists of bytes / strings per `spec`.
 
     Tensors become arrays of shape (T, *shape) for step features and `shape` otherwise; images stay
@@ -345,19 +345,19 @@ def decode_example(record: bytes, spec: dict[str, dict[str, Any]]) -> dict[str, 
     fmap = ex.features.feature
     out: dict[str, Any] = {}
     for key, s in spec.items():
-        if key not in fmap:
+        if key not in fmap or (keys is not None and key not in keys):
             continue
         feat = fmap[key]
         kind = feat.WhichOneof("kind")
-        values = list(getattr(feat, kind).value) if kind else []
+        values = getattr(feat, kind).value if kind else []
         if s["kind"] == "image":
-            out[key] = values
+            out[key] = list(values)
         elif s["kind"] == "text":
             texts = [v.decode("utf-8", errors="replace") for v in values]
             out[key] = texts if s["in_steps"] else (texts[0] if texts else "")
         else:
             dtype = np.dtype("bool" if s["dtype"] == "bool" else s["dtype"])
-            arr = np.asarray(values).astype(dtype)
+            arr = np.array(values, dtype=np.float32 if kind == "float_list" else np.int64).astype(dtype, copy=False)
             shape = tuple(s["shape"])
             out[key] = arr.reshape((-1, *shape)) if s["in_steps"] else arr.reshape(shape or ())
     return out
@@ -395,11 +395,13 @@ def read_rlds(path: str | os.PathLike, split: str = "train", camera: int = 0) ->
     image_key = f"steps/observation/image_{camera}"
     if image_key not in spec:
         raise DataError(f"bridge_rlds: no camera {camera} ({image_key}) in {folder / 'features.json'}")
+    keys = {"steps/observation/state", "steps/action", "steps/language_instruction", "steps/is_first",
+            "episode_metadata/file_path", "episode_metadata/episode_id", image_key}
     seen: set[str] = set()
     for file in files:
         for index, record in enumerate(tfrecord_iterator(str(file))):
             try:
-                ex = decode_example(record, spec)
+                ex = decode_example(record, spec, keys)
             except DataError as exc:
                 raise DataError(f"{file} record {index}: {exc}") from None
             yield _rlds_episode(ex, file, index, image_key, seen)

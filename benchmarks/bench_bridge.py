@@ -1,0 +1,87 @@
+"""Bridge curation throughput: the RLDS reader against the tfrecord package's own loader, and the labelling
+stages (weight-free components) per episode. Prints a table; medians of several runs in one process."""
+
+from __future__ import annotations
+
+import statistics
+import time
+from pathlib import Path
+
+import numpy as np
+
+RLDS = Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "bridge_rlds_debug"
+REPEATS = 5
+
+
+def _median_seconds(fn, repeats: int = REPEATS) -> float:
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
+
+
+def read_md3d() -> int:
+    """All episodes with frames decoded, through md3d's reader."""
+    from md3d.data.bridge import read_rlds
+
+    return sum(len(ep.frames) for ep in read_rlds(RLDS))
+
+
+def read_baseline() -> int:
+    """The same with tfrecord's example loader (no feature spec) and PIL decoding of image_0."""
+    from tfrecord.reader import tfrecord_loader
+
+    from md3d.data.bridge import decode_image
+
+    n = 0
+    for ex in tfrecord_loader(str(next(RLDS.glob("*.tfrecord-*"))), None):
+        imgs = ex["steps/observation/image_0"]
+        n += len([decode_image(b) for b in imgs])
+        np.asarray(ex["steps/observation/state"]).reshape(-1, 7)
+    return n
+
+
+def label_synthetic(num: int = 4) -> dict[str, float]:
+    """Median seconds per stage per episode of the weight-free labeller on 96x96 synthetic episodes."""
+    from md3d.data.labelling.gripper import ColorFingerDetector
+    from md3d.data.labelling.grounding import HintBoxGrounder
+    from md3d.data.labelling.labeller import BridgeLabeller
+    from md3d.data.labelling.pointmaps import DepthPointMaps
+    from md3d.data.labelling.synthetic import synthetic_bridge_episode
+    from md3d.perception.segmenters import GeometricSegmenter
+
+    lab = BridgeLabeller(DepthPointMaps(intrinsics=None), ColorFingerDetector(), HintBoxGrounder(0.3),
+                         GeometricSegmenter(cell_size=1.0))
+    eps = [synthetic_bridge_episode(s, {"image_size": 96, "num_frames": 14})[0] for s in range(num)]
+    per_stage: dict[str, list[float]] = {}
+    for ep in eps:
+        out = lab(ep)
+        if out is not None:
+            for k, v in out.meta["label_seconds"].items():
+                per_stage.setdefault(k, []).append(v)
+    return {k: statistics.median(v) for k, v in per_stage.items()}
+
+
+def main() -> None:
+    """Print the comparison table."""
+    if not RLDS.is_dir():
+        print(f"skip: {RLDS} not found")
+        return
+    frames = read_md3d()
+    ours, base = _median_seconds(read_md3d), _median_seconds(read_baseline)
+    print(f"RLDS debug file: 25 episodes, {frames} frames, median of {REPEATS} runs")
+    print(f"{'reader':<34}{'s':>9}{'episodes/s':>12}{'ratio':>8}")
+    print(f"{'tfrecord_loader + PIL (baseline)':<34}{base:>9.4f}{25 / base:>12.1f}{1.0:>8.2f}")
+    print(f"{'md3d read_rlds (features.json)':<34}{ours:>9.4f}{25 / ours:>12.1f}{base / ours:>8.2f}")
+    stages = label_synthetic()
+    total = sum(stages.values())
+    print("\nweight-free labelling, 96x96 x 14 frames, median seconds per episode")
+    for k, v in stages.items():
+        print(f"  {k:<12}{v:>9.4f}  ({100 * v / total:4.1f}%)")
+    print(f"  {'total':<12}{total:>9.4f}  ({1 / total:.1f} episodes/s)")
+
+
+if __name__ == "__main__":
+    main()
