@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> Path:
     with atomic_dir(out) as tmp:
         plan.save(tmp / "plan.npz")
         plot_motion_3d(tmp / "plan_3d.png", scene.grid, plan.gripper_xyz, plan.object_xyz, plan=plan,
-                       object_voxels=scene.object_voxels, title=f"tabletop {args.grid}^3, seed {args.seed}")
+                       object_voxels=scene.object_voxels, title=f"tabletop {args.grid}^3, seed {args.seed}", up="z")
         plot_speeds(tmp / "velocity.png", plan.gripper_xyz, plan=plan, title=f"velocity profile: {args.velocity}")
     counts = [int((plan.stage == k).sum()) for k in range(3)]
     print(f"planned {plan.num_frames} frames (approach/manipulate/return: {counts[0]}/{counts[1]}/{counts[2]}) "

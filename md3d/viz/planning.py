@@ -13,6 +13,17 @@ from md3d.utils.atomic import atomic_path
 STAGE_NAMES = ("approach", "manipulate", "return")
 STAGE_COLORS = ("tab:blue", "tab:orange", "tab:green")
 MAX_SIDE = 32  # voxels per axis drawn; larger grids are max-pooled
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+
+
+def _display(up: str) -> tuple[list[int], float, list[str]]:
+    """(world axes shown as plot x, y, z; sign of the vertical one; axis labels) for an `up` axis name."""
+    if up not in UP_AXES:
+        raise ValueError(f"up: expected one of {UP_AXES}, got {up!r}")
+    a = "xyz".index(up[-1])
+    rest = [d for d in range(3) if d != a]
+    labels = ["xyz"[rest[0]], "xyz"[rest[1]], f"{up} (up)"]
+    return [rest[0], rest[1], a], (-1.0 if up.startswith("-") else 1.0), labels
 
 
 def _figure(size: tuple[float, float]) -> Any:
@@ -66,7 +77,16 @@ def _exposed_faces(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.concatenate(quads), np.concatenate(normals)
 
 
-def _draw_voxels(ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float) -> None:
+def _to_display(xyz: np.ndarray, order: list[int], sign: float) -> np.ndarray:
+    """World points (..., 3) in plot axes: the `order` axes, the last (vertical) one times `sign`."""
+    out = np.asarray(xyz, dtype=np.float64)[..., order]
+    out[..., 2] *= sign
+    return out
+
+
+def _draw_voxels(
+    ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float, order: list[int], sign: float
+) -> None:
     """Draw `mask` as translucent boxes (one polygon collection of exposed faces), pooled to MAX_SIDE."""
     from matplotlib.colors import to_rgb
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
@@ -75,8 +95,8 @@ def _draw_voxels(ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float)
     faces, normals = _exposed_faces(pooled)
     if not len(faces):
         return
-    world = grid.origin + faces * factor * grid.voxel_size
-    shade = np.array([0.8, 0.65, 1.0])[normals]  # a fixed light: tops bright, sides darker
+    world = _to_display(grid.origin + faces * factor * grid.voxel_size, order, sign)
+    shade = np.array([0.8, 0.65, 1.0])[np.argsort(order)][normals]  # fixed light: tops bright, sides darker
     colors = np.concatenate([np.asarray(to_rgb(color))[None] * shade[:, None], np.full((len(shade), 1), alpha)], 1)
     ax.add_collection3d(Poly3DCollection(world, facecolors=colors, edgecolors="none"))
 
@@ -89,42 +109,52 @@ def plot_motion_3d(
     plan: Any = None,
     object_voxels: np.ndarray | None = None,
     title: str | None = None,
+    up: str = "-y",
 ) -> Path:
     """plan_3d.png: the occupancy (max-pooled voxels), the three A* paths (dashed) and optimised paths (solid).
 
-    Without a `plan` (e.g. a given trajectory) the gripper (and object) tracks are drawn instead.
+    Without a `plan` (e.g. a given trajectory) the gripper (and object) tracks are drawn instead. `up` is the
+    world axis drawn vertically: "-y" for camera coordinates (the default), "z" for z-up worlds.
     """
+    order, sign, labels = _display(up)
+
+    def view(xyz: np.ndarray) -> np.ndarray:
+        return _to_display(xyz, order, sign)
+
     fig = _figure((7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     occupied = np.asarray(grid.occupied, dtype=bool)
     obj = None if object_voxels is None else np.asarray(object_voxels, dtype=bool)
     scene = occupied & ~obj if obj is not None and obj.shape == occupied.shape else occupied
-    _draw_voxels(ax, grid, scene, "0.75", 0.25)
+    _draw_voxels(ax, grid, scene, "0.75", 0.25, order, sign)
     if obj is not None and obj.shape == occupied.shape and obj.any():
-        _draw_voxels(ax, grid, obj, "tab:red", 0.35)
+        _draw_voxels(ax, grid, obj, "tab:red", 0.35, order, sign)
     if plan is not None:
         for k, (initial, optimised) in enumerate(zip(plan.initial_paths, plan.optimized_paths, strict=True)):
             color = STAGE_COLORS[k % 3]
-            ax.plot(*np.asarray(initial).T, ls="--", lw=1.2, c=color, alpha=0.8)
-            ax.plot(*np.asarray(optimised).T, ls="-", lw=2.2, c=color, label=f"{STAGE_NAMES[k % 3]}")
+            ax.plot(*view(initial).T, ls="--", lw=1.2, c=color, alpha=0.8)
+            ax.plot(*view(optimised).T, ls="-", lw=2.2, c=color, label=f"{STAGE_NAMES[k % 3]}")
         ax.plot([], [], ls="--", c="k", label="A* (initial)")
         ax.plot([], [], ls="-", c="k", label="optimised")
     else:
-        ax.plot(*np.asarray(gripper_xyz).T, "-", lw=2, c="tab:blue", label="gripper")
+        ax.plot(*view(gripper_xyz).T, "-", lw=2, c="tab:blue", label="gripper")
     if object_xyz is not None:
-        ax.plot(*np.asarray(object_xyz).T, ":", lw=1.5, c="tab:red", label="object centre")
-    g = np.asarray(gripper_xyz)
-    ax.scatter(*g[0], s=40, c="k", marker="o", label="start")
-    lo, hi = grid.bounds
+        ax.plot(*view(object_xyz).T, ":", lw=1.5, c="tab:red", label="object centre")
+    ax.scatter(*view(gripper_xyz)[0], s=40, c="k", marker="o", label="start")
+    lo, hi = (view(c) for c in grid.bounds)
+    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_box_aspect(hi - lo)
-    ax.set_xlabel("x")
-    ax.set_ylabel("y")
-    ax.set_zlabel("z")
+    ax.set_xlabel(labels[0])
+    ax.set_ylabel(labels[1])
+    ax.set_zlabel(labels[2])
     ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
-    ax.view_init(elev=25, azim=-60)
+    if up == "-y":  # camera coordinates: look roughly the way the camera does
+        ax.view_init(elev=20, azim=-80)
+    else:
+        ax.view_init(elev=25, azim=-60)
     ax.set_title(title or "occupancy and planned paths")
     return _save(fig, path)
 
