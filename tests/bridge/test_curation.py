@@ -192,3 +192,18 @@ def test_cli_names_the_missing_checkpoint_before_any_work(rlds_dir, tmp_path):
 def test_manifest_meta_is_json(labelled):
     _, _, ep = labelled[0]
     json.dumps(ep.meta)  # everything in meta.json serialises
+
+
+def test_label_sheets_show_the_tracks(labelled, tmp_path):
+    from md3d.geometry import project
+    from md3d.viz.curation import GRIPPER_COLOR, label_sheet, main
+
+    _, _, ep = labelled[0]
+    sheet = label_sheet(ep, panels=3, scale=1)
+    h, w = ep.frames.shape[1:3]
+    assert sheet.shape == (h + 16, 4 * w, 3) and sheet.dtype == np.uint8
+    (u, v), _ = project(ep.gripper[-1], ep.K)  # the last panel is the last frame: its gripper marker
+    assert tuple(sheet[16 + int(round(v)), 3 * w + int(round(u))]) == GRIPPER_COLOR
+    write_shards([e for _, _, e in labelled[:2]], tmp_path / "shards")
+    main([str(tmp_path / "shards"), "--count", "1"])
+    assert len(list((tmp_path / "shards" / "preview").glob("*.png"))) == 1
