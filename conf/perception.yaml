@@ -31,6 +31,7 @@ grid:                   # md3d.perception.GridConfig; lengths in voxels
   num_planes: 3
   up_hint: [0.0, -1.0, 0.0]   # rough "up" in the camera frame; the table normal lies within max_tilt_deg of it
   max_tilt_deg: 60.0
+  clear_gripper: true   # with a gripper click: its connected component (gripper + arm) is not an obstacle
   poisson_depth: 8
   poisson_density_quantile: 0.05
   seed: 0

@@ -29,6 +29,7 @@ class GridConfig:
     num_planes: int = 3
     up_hint: tuple[float, float, float] = (0.0, -1.0, 0.0)
     max_tilt_deg: float = 60.0
+    clear_gripper: bool = True  # remove the clicked gripper's (and arm's) voxels from the obstacles
     poisson_depth: int = 8
     poisson_density_quantile: float = 0.05
     seed: int = 0

@@ -112,18 +112,22 @@ def choose_support_plane(
     above: np.ndarray | None = None,
     min_height: float = 0.0,
 ) -> Plane:
-    """The support plane: among planes facing roughly `up_hint`, the nearest one below `above` (if given).
+    """The support plane: among planes facing roughly `up_hint`, the one under the point `above` (if given).
 
-    Without a reference point (or when none lies below it) the largest up-facing plane wins; with no
-    up-facing plane the largest plane.
+    A point lying on a facing plane (within `min_height`) is on that support itself (a click on the table);
+    otherwise the nearest facing plane below it wins. Without a reference point (or with none below it) the
+    largest facing plane wins; with no facing plane the largest plane.
     """
     up = np.asarray(up_hint, dtype=np.float64)
     up = up / np.linalg.norm(up)
     cos_tilt = np.cos(np.deg2rad(max_tilt_deg))
     facing = [p for p in planes if abs(float(p.normal @ up)) >= cos_tilt] or planes[:1]
     if above is not None:
-        below = [(float(p.distance(above)), p) for p in facing]
-        below = [(h, p) for h, p in below if h > min_height]
+        heights = [(float(p.distance(above)), p) for p in facing]
+        on = [(abs(h), p) for h, p in heights if abs(h) <= min_height]
+        if on:
+            return min(on, key=lambda hp: hp[0])[1]
+        below = [(h, p) for h, p in heights if h > min_height]
         if below:
             return min(below, key=lambda hp: hp[0])[1]
     return facing[0]

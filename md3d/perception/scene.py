@@ -37,6 +37,7 @@ class SceneEstimate:
     plane: Plane
     object_mask: np.ndarray  # (H, W) bool
     object_voxels: np.ndarray  # bool grid
+    gripper_voxels: np.ndarray  # bool grid: the clicked robot's voxels, removed from `grid.occupied`
     object_centre: np.ndarray
     object_radius: float
     object_sides: np.ndarray
@@ -117,16 +118,33 @@ def perceive(
     else:
         gripper = surface_point(pm.points, valid, clicks.gripper, "gripper")  # type: ignore[arg-type]
 
+    gripper_voxels = np.zeros_like(occupied)
+    if cfg.clear_gripper and clicks.gripper is not None:
+        # The robot seen in the image moves with the trajectory: it is not an obstacle to its own path.
+        try:
+            gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs)
+        except PerceptionError:
+            gmask = None  # e.g. a gripper touching the table; keep the grid as observed
+        if gmask is not None:
+            gpts = pm.points[np.asarray(gmask, dtype=bool) & valid & ~mask]
+            gripper_voxels = extrude(voxelise(gpts, origin, vs, cfg.shape), origin, vs, cfg.extrude)
+            gripper_voxels &= occupied & ~object_voxels
+            occupied = occupied & ~gripper_voxels
+
     return SceneEstimate(
         points=pm.points,
         confidence=pm.confidence,
         K=pm.K,
         valid=valid,
-        grid=OccupancyGrid(occupied, origin, vs, extras={"object_voxels": object_voxels, "unknown": occ.unknown}),
+        grid=OccupancyGrid(
+            occupied, origin, vs,
+            extras={"object_voxels": object_voxels, "unknown": occ.unknown, "gripper_voxels": gripper_voxels},
+        ),
         unknown=occ.unknown,
         plane=plane,
         object_mask=mask,
         object_voxels=object_voxels,
+        gripper_voxels=gripper_voxels,
         object_centre=box.centre,
         object_radius=box.radius,
         object_sides=box.sides,

@@ -162,8 +162,12 @@ def test_synthetic_demo_scene_matches_its_ground_truth():
     assert np.linalg.norm(s.object_centre - demo.object_centre) < 1.5 * vs
     iou = (s.object_mask & demo.object_mask).sum() / (s.object_mask | demo.object_mask).sum()
     assert iou > 0.75
-    # The exact occupancy knows the object's voxels; ours must overlap its visible part.
     assert s.object_voxels.any() and s.metric
+    # The clicked gripper is not an obstacle to its own start.
+    assert s.gripper_voxels.any() and not (s.grid.occupied & s.gripper_voxels).any()
+    assert not s.grid.occupied[tuple(s.grid.voxel_index(s.gripper_start))]
+    kept = perceive(demo.rgb, cfg, dict(demo.clicks), {"clear_gripper": False})
+    assert kept.grid.occupied[tuple(kept.grid.voxel_index(kept.gripper_start))]
 
 
 def test_icl_living_room_chair_from_millimetre_depth_and_open3d_json():
@@ -203,3 +207,18 @@ def test_perceive_is_deterministic(tum):
     np.testing.assert_array_equal(a.grid.occupied, b.grid.occupied)
     np.testing.assert_array_equal(a.object_mask, b.object_mask)
     np.testing.assert_array_equal(a.place_point, b.place_point)
+
+
+def test_choose_support_plane_for_a_click_on_the_table_is_the_table():
+    up = np.array([0.0, -1.0, 0.0])
+    floor, desk = Plane(up, 1.5, 900), Plane(up, 0.8, 300)
+    on_desk = np.array([0.0, 0.8, 2.0])
+    assert choose_support_plane([floor, desk], above=on_desk, min_height=0.02) is desk
+
+
+def test_click_on_the_demo_table_segments_nothing():
+    synthetic = pytest.importorskip("md3d.data.synthetic", reason="the data part's synthetic world is not installed")
+    demo = synthetic.demo_scene()
+    cfg = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": demo.depth, "K": demo.K}
+    with pytest.raises(PerceptionError, match="nothing above the support plane"):
+        perceive(demo.rgb, cfg, {**demo.clicks, "object": (30, 220)})
