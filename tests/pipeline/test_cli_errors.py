@@ -35,9 +35,6 @@ def test_empty_prompt_and_clicks(user_scene, tmp_path, capsys):
     _fails(user_overrides(user_scene, object="[9999,10]"), capsys, tmp_path / "o2", "outside")
 
 
-@pytest.mark.xfail(strict=True, reason="perception: on the demo scene a click on the table picks another plane as "
-                   "the support (choose_support_plane wants the table strictly below the click), so the table "
-                   "itself is segmented as the object instead of 'segments nothing'")
 def test_click_on_the_table_segments_nothing(user_scene, tmp_path, capsys):
     _fails(user_overrides(user_scene, object="[30,220]", num_inference_steps=1), capsys, tmp_path / "o", "object")
 
