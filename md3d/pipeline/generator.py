@@ -29,13 +29,22 @@ def load_generator(cfg: Any) -> Any:
 
 
 def _offload(module: Any, device: str) -> None:
-    """Keep weights on the CPU and move each part to `device` only while it runs."""
+    """Model CPU offload, as diffusers' enable_model_cpu_offload: every component stays on the CPU and is
+    moved to `device` when it runs (accelerate hooks; diffusers VAEs trigger them from encode/decode too),
+    pushing the previously used one back. Inputs are created on `device` (the module's device)."""
+    import torch
+
     if hasattr(module, "enable_cpu_offload"):
         module.enable_cpu_offload(device)
         return
-    from accelerate import cpu_offload
+    from accelerate import cpu_offload_with_hook
 
-    cpu_offload(module, execution_device=device)
+    module.to("cpu")
+    hook = None
+    for child in module.children():
+        if any(True for _ in child.parameters()):
+            _, hook = cpu_offload_with_hook(child, device, prev_module_hook=hook)
+    module._device = torch.device(device)  # LightningModule.device: where generate() builds its tensors
 
 
 class LazyGenerator:

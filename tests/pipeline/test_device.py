@@ -1,0 +1,28 @@
+"""Device and dtype choice: auto picks CUDA + bf16 only where CUDA exists; bad names are one clear error."""
+
+import pytest
+import torch
+
+from md3d.errors import InputError
+from md3d.pipeline.device import resolve_device, resolve_dtype
+
+
+def test_auto_follows_the_machine():
+    expected = "cuda" if torch.cuda.is_available() else "cpu"
+    assert resolve_device("auto") == expected
+    assert resolve_dtype("auto", "cpu") == torch.float32
+    if torch.cuda.is_available():
+        assert resolve_dtype("auto", "cuda") in (torch.bfloat16, torch.float16)
+
+
+def test_explicit_choices_and_errors():
+    assert resolve_device("cpu") == "cpu"
+    assert resolve_dtype("bf16", "cpu") == torch.bfloat16
+    assert resolve_dtype("fp16", "cpu") == torch.float16
+    with pytest.raises(InputError, match="dtype"):
+        resolve_dtype("int3", "cpu")
+    with pytest.raises(InputError, match="device"):
+        resolve_device("toaster")
+    if not torch.cuda.is_available():
+        with pytest.raises(InputError, match="CUDA is not available"):
+            resolve_device("cuda")
