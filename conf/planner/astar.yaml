@@ -1,15 +1,5 @@
-# Ablation: the A* paths only (resampled), no optimisation; sizes in voxels.
-# Sizes are in voxels. Read by md3d.planning.make_config(planner_cfg, velocity_cfg).
-name: astar                # astar_chomp | astar | linear
+# Ablation: the A* paths as they are, no optimisation. Sizes are in voxels.
+name: astar                # astar_chomp | astar (no optimisation) | linear (straight lines)
 clearance_vox: 2.0         # A* keeps the gripper point farther than this from occupied voxel centres
-safe_distance_vox: 2.0     # d_safe of the collision hinge max(0, d_safe - SDF)
-points_per_path: 48        # the A* path is resampled to this many points before optimisation
-iterations: 200
-lr: 0.1
-w_len: 1.0
-w_acc: 5.0
-w_cur: 1.0
-w_col: 10.0
-curvature_eps: 1.0e-6
 object_radius_vox: null    # carried object's radius; null = bounding radius of the object's voxels
 astar_heuristic: euclidean # euclidean | octile (tighter, same paths, fewer expansions)

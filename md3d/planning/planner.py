@@ -276,12 +276,14 @@ def _plan_stage(
     st: _Stage, sdf: np.ndarray, blocked: np.ndarray, cfg: PlannerConfig, adjustments: list[str],
     timings: dict[str, float],
 ) -> tuple[np.ndarray, np.ndarray]:
-    """(initial path, optimised path) of one stage in voxel coordinates, end points exact."""
-    t0 = time.perf_counter()
+    """(initial path, optimised path) of one stage in voxel coordinates, end points exact.
+
+    linear: the straight segment for both; astar: the A* path for both; astar_chomp: A*, then Eq. 1-5.
+    """
     if cfg.method == "linear":
         straight = np.stack([st.start, st.goal])
-        timings["astar"] += time.perf_counter() - t0
         return straight, resample_polyline(straight, cfg.points_per_path)
+    t0 = time.perf_counter()
     inflate = cfg.clearance_vox + st.extra_radius
     ends = [st.start, st.goal]
     s_idx, g_idx = (np.floor(p + 0.5).astype(np.int64) for p in ends)
@@ -299,10 +301,10 @@ def _plan_stage(
     initial = path.astype(np.float64)
     initial[0], initial[-1] = st.start, st.goal
     timings["astar"] += time.perf_counter() - t0
+    if cfg.method == "astar":
+        return initial, initial.copy()
     t0 = time.perf_counter()
     resampled = resample_polyline(initial, cfg.points_per_path)
-    if cfg.method == "astar":
-        return initial, resampled
     optimised = optimize_path(
         resampled, sdf, cfg.safe_distance_vox + st.extra_radius, cfg.w_len, cfg.w_acc, cfg.w_cur, cfg.w_col,
         cfg.curvature_eps, cfg.iterations, cfg.lr,

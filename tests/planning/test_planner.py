@@ -224,6 +224,20 @@ def test_config_groups_build_and_plan(planner, velocity):
         for path in plan.optimized_paths:
             d = np.diff(path, axis=0)
             np.testing.assert_allclose(np.cross(d[:-1], d[1:]), 0, atol=1e-6)
+    if planner == "astar":
+        for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
+            np.testing.assert_array_equal(initial, optimised)
+
+
+def test_narrow_gap_drops_the_clearance_and_says_so(occupied_hits):
+    grid = _box_world()
+    grid.occupied[9:11, :, :] = True
+    grid.occupied[9:11, 9:11, 8:10] = False  # a 2x2 voxel window: free, but nowhere 2 voxels from the wall
+    a, b = grid.voxel_to_world([3, 10, 9]), grid.voxel_to_world([16, 10, 9])
+    plan = plan_pick_and_place(grid, a, b, grid.voxel_to_world([16, 4, 9]))
+    assert any("no path keeps 2 voxels" in note for note in plan.adjustments)
+    for path in plan.optimized_paths:
+        assert occupied_hits(grid, grid.occupied, path) == 0
 
 
 def test_default_config_is_the_paper():
