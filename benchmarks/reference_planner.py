@@ -119,7 +119,8 @@ def reference_plan(grid, start, grasp, place, num_frames, object_voxels, cfg, ob
     """The planner's pipeline, stage by stage, with the reference pieces; returns paths and stage timings."""
     import time
 
-    from md3d.planning.polyline import resample_polyline
+    from md3d.planning.optimize import num_points
+    from md3d.planning.polyline import path_length, resample_polyline
     from md3d.planning.retime import retime
     from md3d.planning.velocity import get_profile
 
@@ -142,9 +143,12 @@ def reference_plan(grid, start, grasp, place, num_frames, object_voxels, cfg, ob
         path[0], path[-1] = a, b
         timings["astar"] += time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = resample_polyline(path, cfg.points_per_path)
-        opt = reference_optimize(res, sdf, cfg.safe_distance_vox + extra, cfg.w_len, cfg.w_acc, cfg.w_cur,
-                                 cfg.w_col, cfg.curvature_eps, cfg.iterations, cfg.lr)
+        if len(path) <= 2:
+            opt = path.copy()
+        else:
+            res = resample_polyline(path, num_points(path_length(path), cfg.points_per_path))
+            opt = reference_optimize(res, sdf, cfg.safe_distance_vox + extra, cfg.w_len, cfg.w_acc, cfg.w_cur,
+                                     cfg.w_col, cfg.curvature_eps, cfg.iterations, cfg.lr)
         timings["optimize"] += time.perf_counter() - t0
         initial.append(grid.voxel_to_world(path))
         optimised.append(grid.voxel_to_world(opt))

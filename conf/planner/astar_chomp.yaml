@@ -3,7 +3,7 @@
 name: astar_chomp          # astar_chomp | astar (no optimisation) | linear (straight lines)
 clearance_vox: 2.0         # A* keeps the gripper point farther than this from occupied voxel centres
 safe_distance_vox: 2.0     # d_safe of the collision hinge max(0, d_safe - SDF)
-points_per_path: 48        # the A* path is resampled to this many points before optimisation
+points_per_path: 48        # the A* path is resampled to this many points (about 1 per voxel if shorter)
 iterations: 200
 lr: 0.1
 w_len: 1.0

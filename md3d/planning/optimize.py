@@ -136,6 +136,15 @@ def _adam(
     return p
 
 
+def num_points(length_vox: float, max_points: int) -> int:
+    """Points to resample a path of `length_vox` voxels to: `max_points`, but no closer than ~1 voxel apart.
+
+    Adam moves points by about lr = 0.1 voxel per step whatever the gradient's scale, so points much closer
+    than a voxel would jitter relative to their spacing; the paper optimises the A* points (1 voxel apart).
+    """
+    return int(max(3, min(max_points, np.ceil(length_vox) + 1)))
+
+
 def _prepare(points: np.ndarray, sdf: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return (
         np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3),

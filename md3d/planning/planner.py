@@ -16,8 +16,8 @@ import numpy as np
 from md3d.errors import InputError, PlanningError
 from md3d.planning.astar import HEURISTICS, astar
 from md3d.planning.grid import OccupancyGrid
-from md3d.planning.optimize import optimize_path
-from md3d.planning.polyline import resample_polyline
+from md3d.planning.optimize import num_points, optimize_path
+from md3d.planning.polyline import path_length, resample_polyline
 from md3d.planning.retime import retime
 from md3d.planning.sdf import compute_sdf
 from md3d.planning.velocity import PROFILES, get_profile
@@ -41,6 +41,8 @@ class PlannerConfig:
 
     method: astar_chomp (A* then Eq. 1-5), astar (A* only), linear (straight lines, an ablation baseline).
     clearance_vox: A* keeps the gripper point more than this from occupied voxel centres (where it can).
+    points_per_path: the A* path is resampled to this many points (fewer on paths shorter than that in
+    voxels: about one per voxel) before optimisation.
     safe_distance_vox: d_safe of the collision hinge. object_radius_vox: the carried object's radius; the
     carried segment adds it to both (None: the bounding radius of `object_voxels`, or 0 without them).
     """
@@ -298,13 +300,13 @@ def _plan_stage(
         raise PlanningError(
             f"{st.name}: the {st.goal_name} at voxel {g_idx.tolist()} is unreachable from voxel {s_idx.tolist()}"
         )
-    initial = path.astype(np.float64)
+    initial = path.astype(np.float64) if len(path) > 1 else np.zeros((2, 3))  # same voxel: keep both ends
     initial[0], initial[-1] = st.start, st.goal
     timings["astar"] += time.perf_counter() - t0
-    if cfg.method == "astar":
+    if cfg.method == "astar" or len(path) <= 2:  # a straight step is already optimal
         return initial, initial.copy()
     t0 = time.perf_counter()
-    resampled = resample_polyline(initial, cfg.points_per_path)
+    resampled = resample_polyline(initial, num_points(path_length(initial), cfg.points_per_path))
     optimised = optimize_path(
         resampled, sdf, cfg.safe_distance_vox + st.extra_radius, cfg.w_len, cfg.w_acc, cfg.w_cur, cfg.w_col,
         cfg.curvature_eps, cfg.iterations, cfg.lr,

@@ -70,11 +70,10 @@ def test_safe_distance_kept_where_the_astar_path_had_it(tabletop, tabletop_plan)
 
 def test_optimised_paths_are_shorter_and_smoother(tabletop, tabletop_plan):
     s, plan = tabletop, tabletop_plan
-    cfg = PlannerConfig()
     sdf = compute_sdf(s.grid.occupied & ~s.object_voxels)
     for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
         assert path_length(optimised) <= path_length(initial)
-        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), cfg.points_per_path), sdf, 1)[2]
+        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1)[2]
         after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1)[2]
         assert after["acc"] < before["acc"]
         assert after["cur"] < before["cur"]
@@ -247,3 +246,19 @@ def test_default_config_is_the_paper():
     yaml_cfg = make_config(OmegaConf.load(CONF / "planner" / "astar_chomp.yaml"),
                            OmegaConf.load(CONF / "velocity" / "sine.yaml"))
     assert yaml_cfg == cfg
+
+
+@pytest.mark.parametrize("kind, seed", [("tabletop", 0), ("tabletop", 5), ("cluttered", 1), ("cluttered", 2)])
+def test_safety_length_and_smoothness_across_scenes(kind, seed, occupied_hits):
+    from md3d.planning.scenes import cluttered_scene, tabletop_scene
+
+    s = (tabletop_scene if kind == "tabletop" else cluttered_scene)(40, seed=seed)
+    plan = plan_pick_and_place(s.grid, s.start, s.grasp, s.place, object_voxels=s.object_voxels)
+    obstacles = s.grid.occupied & ~s.object_voxels
+    sdf = compute_sdf(obstacles)
+    for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
+        assert occupied_hits(s.grid, obstacles, optimised) == 0
+        assert path_length(optimised) <= path_length(initial)
+        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1)[2]
+        after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1)[2]
+        assert after["acc"] < before["acc"] and after["cur"] < before["cur"]
