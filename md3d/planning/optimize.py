@@ -8,9 +8,9 @@ For points p_1..p_N (voxel coordinates), v_i = p_{i+1} - p_i and a_i = p_{i+2} -
     L_cur = 1/2 sum_{i=1..N-2} ||v_i x a_i||^2 / ((||v_i||^3)^2 + eps)  (Eq. 4, eps = 1e-6)
     L     = w_len L_len + w_cur L_cur + w_acc L_acc + w_col L_col        (Eq. 5)
 
-The collision term is the hinge CHOMP uses for its obstacle cost far from the surface: zero beyond the
-safe distance, growing linearly with the penetration into it (SDF sampled trilinearly, in voxels; its
-gradient is the exact gradient of the trilinear interpolant). The interior points are optimised by Adam
+The collision term is a linear hinge: zero beyond the safe distance, growing linearly with the penetration
+into it -- CHOMP's obstacle cost without the quadratic blend CHOMP puts just inside d_safe (SDF sampled
+trilinearly, in voxels; its gradient is the exact gradient of the trilinear interpolant). The interior points are optimised by Adam
 (lr 0.1, torch's defaults beta = (0.9, 0.999), eps = 1e-8) for a fixed number of iterations; p_1 and p_N
 stay where they are. Everything runs in one compiled loop: no per-iteration Python.
 """
