@@ -18,7 +18,7 @@ from md3d.planning.astar import HEURISTICS, astar
 from md3d.planning.grid import OccupancyGrid
 from md3d.planning.optimize import num_points, optimize_path
 from md3d.planning.polyline import path_length, resample_polyline
-from md3d.planning.retime import retime
+from md3d.planning.retime import MIN_FRAMES_PER_STAGE, retime
 from md3d.planning.sdf import compute_sdf
 from md3d.planning.velocity import PROFILES, get_profile
 from md3d.utils.atomic import atomic_path
@@ -391,8 +391,9 @@ def plan_pick_and_place(
         cfg = config
     else:
         cfg = make_config(config)
-    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)):
-        raise InputError(f"num_frames: expected an integer, got {num_frames!r}")
+    min_frames = MIN_FRAMES_PER_STAGE * len(STAGES) + 1
+    if isinstance(num_frames, bool) or not isinstance(num_frames, (int, np.integer)) or num_frames < min_frames:
+        raise InputError(f"num_frames: expected an integer >= {min_frames}, got {num_frames!r}")
     points = {name: _point(v, name, grid) for name, v in (("start", start), ("grasp", grasp), ("place", place))}
     obj_mask = _object_voxels(object_voxels, grid)
     has_object = obj_mask is not None and obj_mask.any()
