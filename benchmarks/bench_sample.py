@@ -2,8 +2,8 @@
 
 Measured here (median of --repeats runs): every stage of the pipeline with the tiny demo backbone; the
 planner on the same 64^3 grid for 14 and 49 frames; the latent editing at the real backbones' latent sizes
-(SVD 14x4x40x64, CogVideoX 49x16x60x90 + temporal pooling); the CPU's dense fp32 matmul rate; and the
-tiny backbone's time and FLOPs per denoising step.
+(SVD 14x4x40x64, CogVideoX 49x16x60x90 + temporal pooling, one thread); the CPU's dense fp32 matmul rate
+(all threads); and the tiny backbone's time and FLOPs per denoising step.
 Extrapolated (no pretrained weights or GPU here): the real backbones' generation time = steps x CFG x the
 FLOPs of one full-size denoiser forward (counted exactly with torch's FlopCounterMode on fake tensors, no
 memory) / the faster of the two measured CPU rates (which makes generation look as short as possible, so
@@ -140,7 +140,8 @@ def planning_seconds(scene, frames: int, repeats: int) -> tuple[float, object]:
 
 
 def editing_seconds(scene, plan, spec, repeats: int) -> float:
-    """Median time of the condition of one sample at a real backbone's latent size (pool, edit, align)."""
+    """Median time of the condition of one sample at a real backbone's latent size (pool, edit, align),
+    single-threaded."""
     import torch
 
     from md3d.geometry import scale_intrinsics
@@ -159,6 +160,8 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
     mask = scene.object_mask[rows][:, cols]
     first = torch.randn(channels, height // factor, width // factor)
     times = []
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # small ops: a thread pool on a shared 2-core machine only adds waiting
     for _ in range(repeats + 1):
         t0 = time.perf_counter()
         obj_v = pool_object_vector(first, mask)
@@ -168,6 +171,7 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
         if frames == 49:
             edited = cogvideox_temporal_pool(edited, dim=0)
         times.append(time.perf_counter() - t0)
+    torch.set_num_threads(threads)
     return median(times[1:])
 
 
