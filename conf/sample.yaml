@@ -25,8 +25,8 @@ ckpt: null               # trained weights: a folder exported by train.py (md3d.
 num_frames: null         # null = the backbone's num_frames (or the trajectory file's length)
 num_inference_steps: null  # null = backbone.sampling.num_inference_steps
 guidance_scale: null     # null = backbone.sampling.guidance_scale
-gripper_radius: null     # gripper sphere radius in scene units (metres when metric); null = gripper_radius_vox voxels
-gripper_radius_vox: 1.5
+gripper_radius: 0.03     # gripper sphere radius in metres, as in the training data (meta.gripper_radius)
+nominal_depth: 0.75      # up-to-scale scenes (scene=vggt): the radius is scaled by median depth / nominal_depth
 fps: null                # frame rate of the written videos; null = backbone.sampling.fps (else 8)
 seed: 0
 device: auto             # auto (cuda if present, else cpu) | cpu | cuda | cuda:N

@@ -22,16 +22,11 @@ def inputs_from_config(cfg: Any) -> SampleInputs:
 
 
 def check_trajectory_file(cfg: Any) -> None:
-    """Fail fast (before loading any model) on a trajectory file that cannot be read or has the wrong shape."""
-    from md3d.errors import InputError
-    from md3d.pipeline.control import read_trajectory_file
+    """Fail fast (before any work) on a trajectory file that cannot be read or has the wrong shape."""
+    from md3d.pipeline.control import check_trajectory_shape, read_trajectory_file
 
-    if not cfg.get("trajectory"):
-        return
-    pts = read_trajectory_file(cfg.trajectory)["points"]
-    if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) < 2:
-        raise InputError(f"trajectory: {cfg.trajectory}: expected (N, 3) camera points or (N, 2) pixels with "
-                         f"N >= 2, got shape {pts.shape}")
+    if cfg.get("trajectory"):
+        check_trajectory_shape(read_trajectory_file(cfg.trajectory)["points"])
 
 
 def sample_main(cfg: Any) -> Path:

@@ -142,11 +142,17 @@ def read_trajectory_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     return out
 
 
-def lift_trajectory(points: np.ndarray, point_map: np.ndarray) -> np.ndarray:
-    """Camera-frame points (N, 3) from a given trajectory: (N, 3) unchanged, (N, 2) pixels via the point map."""
+def check_trajectory_shape(points: np.ndarray) -> np.ndarray:
+    """The points as float64 (N, 2|3) with N >= 2; InputError otherwise."""
     pts = np.asarray(points, dtype=np.float64)
     if pts.ndim != 2 or pts.shape[1] not in (2, 3) or len(pts) < 2:
         raise InputError(f"trajectory: expected (N, 3) camera points or (N, 2) pixels with N >= 2, got shape {pts.shape}")
+    return pts
+
+
+def lift_trajectory(points: np.ndarray, point_map: np.ndarray) -> np.ndarray:
+    """Camera-frame points (N, 3) from a given trajectory: (N, 3) unchanged, (N, 2) pixels via the point map."""
+    pts = check_trajectory_shape(points)
     if not np.all(np.isfinite(pts)):
         raise InputError("trajectory: contains NaN or infinite values")
     if pts.shape[1] == 3:

@@ -105,10 +105,13 @@ def num_frames(cfg: Any) -> int | None:
 
 
 def gripper_radius(cfg: Any, scene: Any) -> float:
-    """The gripper sphere's radius in scene units: `gripper_radius` if set, else `gripper_radius_vox` voxels."""
-    if cfg.get("gripper_radius") is not None:
-        return float(cfg.gripper_radius)
-    return float(_get(cfg, "gripper_radius_vox", 1.5)) * float(scene.grid.voxel_size)
+    """The gripper sphere's radius in the scene's units: `gripper_radius` metres (as in the training data);
+    for an up-to-scale scene (VGGT) scaled by its median depth over `nominal_depth`, as curation does."""
+    radius = float(_get(cfg, "gripper_radius", 0.03))
+    if getattr(scene, "metric", True):
+        return radius
+    depth = scene.points[..., 2][scene.valid]
+    return radius * float(np.median(depth)) / float(_get(cfg, "nominal_depth", 0.75))
 
 
 def generate_video(generator: Any, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion,

@@ -134,7 +134,7 @@ def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, moti
         timings=ordered(timings),
         settings=settings_yaml,
         info=info,
-        images={name: name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
+        images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
                 if (folder / name).is_file()},
     )
     write_json(folder / DONE_MARKER, {"finished": _dt.datetime.now(_dt.timezone.utc).isoformat(),

@@ -42,6 +42,10 @@ def _jpeg_uris(frames: np.ndarray, max_side: int = MAX_SIDE) -> list[str]:
     return out
 
 
+def _png_uri(path: str | os.PathLike) -> str:
+    return "data:image/png;base64," + base64.b64encode(Path(path).read_bytes()).decode("ascii")
+
+
 def _voxel_centres(occupied: np.ndarray, origin: np.ndarray, voxel_size: float, limit: int, seed: int = 0) -> list:
     idx = np.argwhere(np.asarray(occupied, dtype=bool))
     if len(idx) > limit:  # keep the picture readable and the file small
@@ -87,7 +91,7 @@ def build_report_html(
     images: Mapping[str, str] | None = None,
 ) -> str:
     """The whole page as one string: `videos` name -> (T, H, W, 3) uint8, `scene` from scene_payload,
-    `settings` as YAML text, `info` a flat dict of facts, `images` name -> PNG file beside the report."""
+    `settings` as YAML text, `info` a flat dict of facts, `images` name -> PNG file (embedded inline)."""
     data = {
         "videos": {name: _jpeg_uris(frames) for name, frames in videos.items()},
         "scene": scene,
@@ -102,7 +106,7 @@ def build_report_html(
     facts = "".join(f"<tr><td>{html.escape(str(k))}</td><td>{html.escape(str(v))}</td></tr>"
                     for k, v in (info or {}).items())
     pictures = "".join(
-        f'<figure><img src="{html.escape(src)}" alt="{html.escape(name)}"><figcaption>{html.escape(name)}'
+        f'<figure><img src="{_png_uri(src)}" alt="{html.escape(name)}"><figcaption>{html.escape(name)}'
         f"</figcaption></figure>" for name, src in (images or {}).items()
     )
     video_cells = "".join(
