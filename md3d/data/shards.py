@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import glob
 import io
+import itertools
 import json
 import logging
 import multiprocessing
@@ -319,25 +320,57 @@ class SkipCounter:
         return True
 
 
-def _safe_map(fn: Callable[[dict], Any], counter: SkipCounter) -> Callable[[Iterable[dict]], Iterator[Any]]:
-    def stage(src: Iterable[dict]) -> Iterator[Any]:
+class _DecodeStage:
+    """Pipeline stage: sample dicts -> episodes (or transform(episode)); bad samples are counted, not raised."""
+
+    def __init__(self, transform: Callable[[Episode], Any] | None, counter: SkipCounter, decode_frames: bool) -> None:
+        self.transform, self.counter, self.decode_frames = transform, counter, decode_frames
+
+    def __call__(self, src: Iterable[dict]) -> Iterator[Any]:
         for sample in src:
             try:
-                yield fn(sample)
+                ep = sample_to_episode(sample, self.decode_frames)
+                yield ep if self.transform is None else self.transform(ep)
             except (DataError, ValueError, KeyError, OSError) as exc:
-                counter(DataError(f"{sample.get('__key__', '?')} from {sample.get('__url__', '?')}: {exc}"))
-    return stage
+                self.counter(DataError(f"{sample.get('__key__', '?')} from {sample.get('__url__', '?')}: {exc}"))
+
+
+class NodeSplit:
+    """WebDataset node splitter with the rank fixed when the pipeline is made (picklable, for spawned workers).
+
+    `webdataset.split_by_node` asks torch.distributed or the environment inside the worker process, where
+    spawned or forkserver workers see neither the process group nor the launcher's current environment.
+    """
+
+    def __init__(self, rank: int = 0, world_size: int = 1) -> None:
+        if not 0 <= rank < world_size:
+            raise InputError(f"rank/world_size: expected 0 <= rank < world_size, got {rank}, {world_size}")
+        self.rank, self.world_size = int(rank), int(world_size)
+
+    def __call__(self, src: Iterable[Any]) -> Iterator[Any]:
+        yield from itertools.islice(src, self.rank, None, self.world_size)
+
+
+def current_rank() -> tuple[int, int]:
+    """(rank, world size) of this process from torch.distributed or the RANK/WORLD_SIZE environment."""
+    from webdataset.utils import pytorch_worker_info
+
+    rank, world, _, _ = pytorch_worker_info()
+    return rank, world
 
 
 def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = None,
                      transform: Callable[[Episode], Any] | None = None, shuffle_shards: bool = False,
                      shuffle_buffer: int = 0, resampled: bool = False, epoch_size: int | None = None,
-                     seed: int = 0, counter: SkipCounter | None = None, decode_frames: bool = True):  # noqa: ANN201
+                     seed: int = 0, counter: SkipCounter | None = None, decode_frames: bool = True,
+                     split_nodes: bool = True, rank: tuple[int, int] | None = None):  # noqa: ANN201
     """A WebDataset pipeline yielding decoded episodes (or `transform(episode)`), split by node and worker.
 
     Corrupt or incomplete samples (and unreadable shards) are skipped with a warning and counted in
     `counter`. `resampled=True` draws shards with replacement (use it under DDP so every rank gets data)
-    and then needs `epoch_size`, the samples each worker yields per epoch.
+    and then needs `epoch_size`, the samples each worker yields per epoch. `split_nodes=False` gives every
+    rank all shards (validation). `rank=(rank, world_size)` fixes the node split (default: this process's,
+    read now, so the pipeline can be shipped to spawned loader workers).
     """
     import webdataset as wds
 
@@ -348,14 +381,12 @@ def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = N
     ds = wds.WebDataset(
         urls, handler=counter, resampled=resampled,
         shardshuffle=(len(urls) if shuffle_shards else False) if not resampled else False,
-        nodesplitter=wds.split_by_node, workersplitter=wds.split_by_worker,
+        nodesplitter=NodeSplit(*(rank or current_rank())) if split_nodes else NodeSplit(), workersplitter=wds.split_by_worker,
         empty_check=False, seed=seed, detshuffle=True,
     )
     if shuffle_buffer > 0:
         ds = ds.shuffle(shuffle_buffer, seed=seed)
-    decode = (lambda s: sample_to_episode(s, decode_frames)) if transform is None else (
-        lambda s: transform(sample_to_episode(s, decode_frames)))
-    ds = ds.compose(_safe_map(decode, counter))
+    ds = ds.compose(_DecodeStage(transform, counter, decode_frames))
     if epoch_size:
         ds = ds.with_epoch(int(epoch_size))
     ds.skip_counter = counter

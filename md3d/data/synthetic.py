@@ -138,13 +138,17 @@ def object_radius(shape: Box | Any) -> float:
 
 
 def carried_track(centre: np.ndarray, gripper: np.ndarray, closed: np.ndarray) -> np.ndarray:
-    """Object centre per frame: at rest, rigidly carried while the gripper is closed, left where released."""
+    """Object centre per frame: at rest, rigidly carried while the gripper is closed, left where released.
+
+    The grip is taken at the last open frame before the first closed one (where the gripper reached the
+    grasp point), as in `md3d.planning`'s plans.
+    """
     out = np.repeat(np.asarray(centre, np.float64)[None], len(gripper), 0)
     grasp = np.flatnonzero(closed)
     if len(grasp) == 0:
         return out
     g0 = grasp[0]
-    offset = centre - gripper[g0]
+    offset = centre - gripper[max(g0 - 1, 0)]
     pos = np.asarray(centre, np.float64)
     for t in range(g0, len(gripper)):
         if closed[t]:
@@ -206,8 +210,7 @@ def generate(seed: int, cfg: SyntheticConfig | dict | None = None, key: str | No
     cam = scene.camera
     gripper = np.asarray(plan.gripper_xyz, np.float64)
     closed = np.asarray(plan.gripper_closed, bool)
-    centre = cam.world_to_cam(np.asarray(scene.object.shape.centre))
-    obj = carried_track(centre, gripper, closed)
+    obj = np.asarray(plan.object_xyz, np.float64)
     renderer = SceneRenderer(scene, nthreads=cfg.nthreads)
     frames = [renderer.render(g, bool(c), o) for g, c, o in zip(gripper, closed, obj, strict=True)]
     grasp_frame, release_frame = _transitions(closed)

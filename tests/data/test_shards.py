@@ -144,14 +144,15 @@ def test_two_ranks_read_disjoint_shards(tmp_path, small_episodes, monkeypatch):
     assert seen[0] | seen[1] == {e.key for e in small_episodes}
 
 
-@pytest.mark.filterwarnings("ignore:This DataLoader will create")
 def test_more_workers_than_shards(tmp_path, small_episodes):
     import torch
 
-    write_shards(small_episodes, tmp_path, max_count=4)  # 2 shards
-    ds = episode_pipeline(tmp_path, transform=lambda e: e.key, decode_frames=False)
-    loader = torch.utils.data.DataLoader(ds, batch_size=None, num_workers=3)
-    keys = list(loader)
+    from md3d.data.clips import EpisodeStream
+
+    write_shards(small_episodes, tmp_path)  # 1 shard, 2 workers
+    ds = EpisodeStream(shards=tmp_path, decode_frames=False)
+    loader = torch.utils.data.DataLoader(ds, batch_size=None, num_workers=2, multiprocessing_context="forkserver")
+    keys = [e.key for e in loader]
     assert sorted(keys) == sorted(e.key for e in small_episodes)
 
 
