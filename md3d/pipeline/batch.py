@@ -77,8 +77,9 @@ def job_id(job: dict[str, Any], index: int) -> str:
     return f"{index:05d}" if raw is None else re.sub(r"[^A-Za-z0-9_-]", "_", str(raw))
 
 
-def job_config(cfg: Any, job: dict[str, Any], base_dir: Path) -> Any:
-    """The run config of one job: `cfg` with the job's keys (paths resolved against `base_dir`)."""
+def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) -> Any:
+    """The run config of one job: `cfg` with the job's keys (paths resolved against `base_dir`); a job
+    without a seed gets `cfg.seed + index`, so the jobs of a batch differ yet repeat exactly."""
     from omegaconf import OmegaConf
 
     def resolve(value: Any) -> Any:
@@ -88,9 +89,12 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path) -> Any:
     job_cfg.batch = None
     overrides = {k: (resolve(job[k]) if k in PATH_KEYS else job[k]) for k in JOB_KEYS if k in job}
     overrides.setdefault("image", None)
+    overrides.setdefault("seed", int(cfg.get("seed") or 0) + index)
     if overrides["image"] is None:
         raise InputError("image: every batch job needs an image")
     scene = dict(job.get("scene") or {})
+    if "_target_" in scene:  # a whole other point-map source replaces the configured one
+        job_cfg.scene = OmegaConf.create({})
     scene.update({k: job[k] for k in SCENE_KEYS if k in job})
     if "depth" in scene:
         scene["depth"] = resolve(scene["depth"])
@@ -130,7 +134,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
             continue
         bar.set_postfix_str(name)
         try:
-            job_cfg = job_config(cfg, job, jobs_file.parent)
+            job_cfg = job_config(cfg, job, jobs_file.parent, index)
             run_job(job_cfg, _inputs(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept

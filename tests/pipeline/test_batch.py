@@ -65,3 +65,17 @@ def test_malformed_jobs_file(tmp_path):
         read_jobs(bad)
     with pytest.raises(InputError, match="no such jobs file"):
         read_jobs(tmp_path / "none.jsonl")
+
+
+def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
+    from md3d.pipeline.batch import job_config
+
+    cfg = compose_cfg("seed=10")
+    job = {"image": "a.png", "depth": "d.npy", "intrinsics": [1, 2, 3, 4], "prompt": "p", "object": [1, 2]}
+    jc = job_config(cfg, job, tmp_path, index=3)
+    assert jc.image == str(tmp_path / "a.png") and jc.seed == 13
+    assert jc.scene._target_.endswith("DepthSource") and jc.scene.depth == str(tmp_path / "d.npy")
+    assert list(jc.scene.intrinsics) == [1, 2, 3, 4] and jc.batch is None
+    other = {"_target_": "md3d.perception.sources.VGGTSource", "checkpoint": "/w"}
+    jc = job_config(cfg, {"image": "/abs.png", "seed": 5, "scene": other}, tmp_path, index=1)
+    assert jc.image == "/abs.png" and jc.seed == 5 and dict(jc.scene) == other
