@@ -52,9 +52,12 @@ def _envelope_1d(f: np.ndarray, d: np.ndarray, v: np.ndarray, z: np.ndarray) -> 
 
 
 @nb.njit(cache=True)
-def _squared_edt(feature: np.ndarray) -> np.ndarray:
-    """Squared Euclidean distance (voxels) from every voxel centre to the nearest `feature` voxel centre."""
-    nx, ny, nz = feature.shape
+def _squared_edt(occupied: np.ndarray, to_free: bool) -> np.ndarray:
+    """Squared Euclidean distance (voxels) from every voxel centre to the nearest feature voxel centre.
+
+    Features are the occupied voxels, or the free ones with `to_free` (no inverted copy is made).
+    """
+    nx, ny, nz = occupied.shape
     # squared distances are integers < 2^24 for any grid up to ~2000 per side: exact in float32
     out = np.empty((nx, ny, nz), dtype=np.float32)
     m = max(nx, ny, nz)
@@ -67,12 +70,12 @@ def _squared_edt(feature: np.ndarray) -> np.ndarray:
         for j in range(ny):
             last = -1
             for k in range(nz):
-                if feature[i, j, k]:
+                if occupied[i, j, k] != to_free:
                     last = k
                 out[i, j, k] = _BIG if last < 0 else (k - last) * (k - last)
             last = -1
             for k in range(nz - 1, -1, -1):
-                if feature[i, j, k]:
+                if occupied[i, j, k] != to_free:
                     last = k
                 if last >= 0:
                     dk = (last - k) * (last - k)
@@ -102,6 +105,18 @@ def _squared_edt(feature: np.ndarray) -> np.ndarray:
     return out
 
 
+@nb.njit(cache=True)
+def _signed_edt(occupied: np.ndarray) -> np.ndarray:
+    """sqrt(squared EDT to occupied) - sqrt(squared EDT to free), fused to avoid temporaries."""
+    out = _squared_edt(occupied, False)
+    inside = _squared_edt(occupied, True)
+    flat = out.ravel()
+    flat_in = inside.ravel()
+    for n in range(flat.shape[0]):
+        flat[n] = np.sqrt(flat[n]) - np.sqrt(flat_in[n])
+    return out
+
+
 def _as_occupied(occupied) -> np.ndarray:
     arr = getattr(occupied, "occupied", occupied)
     arr = np.asarray(arr)
@@ -121,7 +136,7 @@ def distance_to_occupied(occupied) -> np.ndarray:
     cap = float(np.sqrt(np.sum(np.square(occ.shape))))
     if not occ.any():
         return np.full(occ.shape, cap, dtype=np.float32)
-    return np.sqrt(_squared_edt(occ)).astype(np.float32)
+    return np.sqrt(_squared_edt(occ, False))
 
 
 def compute_sdf(occupied) -> np.ndarray:
@@ -131,10 +146,11 @@ def compute_sdf(occupied) -> np.ndarray:
     Accepts a boolean (X, Y, Z) array or an `OccupancyGrid`.
     """
     occ = _as_occupied(occupied)
-    outside = distance_to_occupied(occ)
+    if not occ.any():
+        return distance_to_occupied(occ)
     if occ.all():
         return -distance_to_occupied(~occ)
-    return outside - distance_to_occupied(~occ)
+    return _signed_edt(occ)
 
 
 @nb.njit(cache=True)
