@@ -18,9 +18,11 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLA
 os.environ["NUMBA_CACHE_DIR"] = tempfile.mkdtemp(prefix="md3d-bench-numba-")
 
 import argparse  # noqa: E402
+import contextlib  # noqa: E402
 import statistics  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+import types  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -43,6 +45,19 @@ def _scenes(quick: bool):
 
 def _median(runs: list[dict[str, float]]) -> dict[str, float]:
     return {k: statistics.median(r[k] for r in runs) * 1e3 for k in STAGES}
+
+
+@contextlib.contextmanager
+def _cpu_clock():
+    """Make the planner's stage timings read this thread's CPU time instead of the wall clock."""
+    from md3d.planning import planner
+
+    original = planner.time
+    planner.time = types.SimpleNamespace(perf_counter=time.thread_time)
+    try:
+        yield
+    finally:
+        planner.time = original
 
 
 def main() -> None:
@@ -71,20 +86,19 @@ def main() -> None:
     rows = []
     for name, s in _scenes(args.quick):
         occupancy = s.grid.occupied.mean()
-        ours_runs, ours_cpu = [], []
+        ours_wall, ours_cpu = [], []
         for _ in range(args.repeats):
-            c0 = time.process_time()
             plan = plan_pick_and_place(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg)
-            ours_cpu.append(time.process_time() - c0)
-            ours_runs.append(plan.timings)
+            ours_wall.append(plan.timings)
+        with _cpu_clock():
+            for _ in range(args.repeats):
+                ours_cpu.append(plan_pick_and_place(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels,
+                                                    cfg).timings)
         centre, radius = object_geometry(s.grid, s.object_voxels, s.grasp)
         carry = radius + float(np.linalg.norm(centre - s.grasp)) / s.grid.voxel_size
-        ref_runs, ref_cpu = [], []
-        for _ in range(args.ref_repeats):
-            c0 = time.process_time()
-            ref = reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, carry)
-            ref_cpu.append(time.process_time() - c0)
-            ref_runs.append(ref["timings"])
+        refs = [reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, carry)
+                for _ in range(args.ref_repeats)]
+        ref = refs[-1]
         same = all(
             abs(path_length(a) - path_length(b)) <= 1e-6 * max(1.0, path_length(b))
             for a, b in zip(plan.initial_paths, ref["initial_paths"], strict=True)
@@ -93,27 +107,32 @@ def main() -> None:
             float(np.abs(a - b).max()) / s.grid.voxel_size
             for a, b in zip(plan.optimized_paths, ref["optimized_paths"], strict=True)
         )
-        cpu = (statistics.median(ours_cpu) * 1e3, statistics.median(ref_cpu) * 1e3)
-        rows.append((name, occupancy, _median(ours_runs), _median(ref_runs), same, gap, plan.adjustments, cpu))
+        rows.append(dict(name=name, occupancy=occupancy, ours=_median(ours_wall), ours_cpu=_median(ours_cpu),
+                         ref=_median([r["timings"] for r in refs]), ref_cpu=_median([r["cpu"] for r in refs]),
+                         same=same, gap=gap, notes=plan.adjustments))
 
     print()
-    print("| scene | stage | md3d (ms) | reference (ms) | speed-up |")
-    print("|---|---|---:|---:|---:|")
-    for name, occ, ours, ref, *_ in rows:
+    print("| scene | stage | md3d wall (ms) | md3d CPU (ms) | reference wall (ms) | reference CPU (ms) "
+          "| speed-up (wall) | speed-up (CPU) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
         for k in STAGES:
-            ratio = ref[k] / ours[k] if ours[k] > 0 else float("inf")
-            label = f"{name} ({occ:.0%} occupied)" if k == "sdf" else ""
-            print(f"| {label} | {k} | {ours[k]:.1f} | {ref[k]:.1f} | {ratio:.1f}x |")
+            label = f"{r['name']} ({r['occupancy']:.0%} occupied)" if k == "sdf" else ""
+            wall = r["ref"][k] / max(r["ours"][k], 1e-9)
+            cpu = r["ref_cpu"][k] / max(r["ours_cpu"][k], 1e-9)
+            print(f"| {label} | {k} | {r['ours'][k]:.1f} | {r['ours_cpu'][k]:.1f} | {r['ref'][k]:.1f} "
+                  f"| {r['ref_cpu'][k]:.1f} | {wall:.1f}x | {cpu:.1f}x |")
     print()
-    for name, _, ours, ref, same, gap, notes, cpu in rows:
-        target = TARGETS_MS[name]
-        verdict = "meets" if ours["total"] <= target else "MISSES"
-        print(f"{name}: total {ours['total']:.1f} ms {verdict} the {target} ms target, "
-              f"{ref['total'] / ours['total']:.1f}x the reference (CPU time {cpu[0]:.1f} vs {cpu[1]:.1f} ms); "
-              f"A* path lengths equal: {same}; max |optimised - reference| {gap:.2g} voxels"
-              + (f"; notes: {notes}" if notes else ""))
+    for r in rows:
+        target = TARGETS_MS[r["name"]]
+        wall_ok, cpu_ok = ("meets" if r[k]["total"] <= target else "MISSES" for k in ("ours", "ours_cpu"))
+        print(f"{r['name']}: total {r['ours']['total']:.1f} ms wall ({wall_ok}), "
+              f"{r['ours_cpu']['total']:.1f} ms CPU ({cpu_ok}) against the {target} ms "
+              f"target; {r['ref']['total'] / r['ours']['total']:.1f}x the reference (wall); A* path lengths "
+              f"equal: {r['same']}; max |optimised - reference| {r['gap']:.2g} voxels"
+              + (f"; notes: {r['notes']}" if r["notes"] else ""))
     print(f"machine: {os.cpu_count()} CPUs, load average {os.getloadavg()[0]:.1f} at the end (wall times stretch "
-          "when other processes share the cores; CPU times less so)")
+          "when other processes share the cores; CPU times much less)")
 
 
 if __name__ == "__main__":

@@ -7,8 +7,10 @@ fast path can be checked against it and timed against it.
 
 from __future__ import annotations
 
+import contextlib
 import heapq
 import math
+import time
 
 import numpy as np
 import torch
@@ -115,45 +117,55 @@ def _traversable(sdf: np.ndarray, inflate: float, ends: list[np.ndarray]) -> np.
     return trav
 
 
-def reference_plan(grid, start, grasp, place, num_frames, object_voxels, cfg, object_radius_vox) -> dict:
-    """The planner's pipeline, stage by stage, with the reference pieces; returns paths and stage timings."""
-    import time
+class StageTimer:
+    """Accumulates wall-clock and CPU (thread) seconds per stage name."""
 
+    def __init__(self) -> None:
+        self.wall: dict[str, float] = {}
+        self.cpu: dict[str, float] = {}
+
+    @contextlib.contextmanager
+    def __call__(self, stage: str):
+        w, c = time.perf_counter(), time.thread_time()
+        try:
+            yield
+        finally:
+            self.wall[stage] = self.wall.get(stage, 0.0) + time.perf_counter() - w
+            self.cpu[stage] = self.cpu.get(stage, 0.0) + time.thread_time() - c
+
+
+def reference_plan(grid, start, grasp, place, num_frames, object_voxels, cfg, object_radius_vox) -> dict:
+    """The planner's pipeline, stage by stage, with the reference pieces; paths and wall/CPU stage times."""
     from md3d.planning.optimize import num_points
     from md3d.planning.polyline import path_length, resample_polyline
     from md3d.planning.retime import retime
     from md3d.planning.velocity import get_profile
 
-    timings = {"sdf": 0.0, "astar": 0.0, "optimize": 0.0, "retime": 0.0}
-    t_all = time.perf_counter()
-    t0 = time.perf_counter()
-    blocked = grid.occupied & ~object_voxels if object_voxels is not None else grid.occupied
-    sdf = reference_sdf(blocked)
-    timings["sdf"] = time.perf_counter() - t0
-    vox = [grid.world_to_voxel(p) for p in (start, grasp, place)]
-    stages = [(vox[0], vox[1], 0.0), (vox[1], vox[2], object_radius_vox), (vox[2], vox[0], 0.0)]
-    initial, optimised = [], []
-    for a, b, extra in stages:
-        t0 = time.perf_counter()
-        trav = _traversable(sdf, cfg.clearance_vox + extra, [a, b])
-        path = reference_astar(trav, np.floor(a + 0.5), np.floor(b + 0.5))
-        if path is None:
-            raise RuntimeError("reference A*: no path")
-        path = np.asarray(path, dtype=np.float64)
-        path[0], path[-1] = a, b
-        timings["astar"] += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        if len(path) <= 2:
-            opt = path.copy()
-        else:
-            res = resample_polyline(path, num_points(path_length(path), cfg.points_per_path))
-            opt = reference_optimize(res, sdf, cfg.safe_distance_vox + extra, cfg.w_len, cfg.w_acc, cfg.w_cur,
-                                     cfg.w_col, cfg.curvature_eps, cfg.iterations, cfg.lr)
-        timings["optimize"] += time.perf_counter() - t0
-        initial.append(grid.voxel_to_world(path))
-        optimised.append(grid.voxel_to_world(opt))
-    t0 = time.perf_counter()
-    retime(optimised, num_frames, get_profile(cfg.velocity, cfg.velocity_ramp))
-    timings["retime"] = time.perf_counter() - t0
-    timings["total"] = time.perf_counter() - t_all
-    return {"initial_paths": initial, "optimized_paths": optimised, "timings": timings}
+    timer = StageTimer()
+    with timer("total"):
+        with timer("sdf"):
+            blocked = grid.occupied & ~object_voxels if object_voxels is not None else grid.occupied
+            sdf = reference_sdf(blocked)
+        vox = [grid.world_to_voxel(p) for p in (start, grasp, place)]
+        stages = [(vox[0], vox[1], 0.0), (vox[1], vox[2], object_radius_vox), (vox[2], vox[0], 0.0)]
+        initial, optimised = [], []
+        for a, b, extra in stages:
+            with timer("astar"):
+                trav = _traversable(sdf, cfg.clearance_vox + extra, [a, b])
+                path = reference_astar(trav, np.floor(a + 0.5), np.floor(b + 0.5))
+                if path is None:
+                    raise RuntimeError("reference A*: no path")
+                path = np.asarray(path, dtype=np.float64)
+                path[0], path[-1] = a, b
+            with timer("optimize"):
+                if len(path) <= 2:
+                    opt = path.copy()
+                else:
+                    res = resample_polyline(path, num_points(path_length(path), cfg.points_per_path))
+                    opt = reference_optimize(res, sdf, cfg.safe_distance_vox + extra, cfg.w_len, cfg.w_acc,
+                                             cfg.w_cur, cfg.w_col, cfg.curvature_eps, cfg.iterations, cfg.lr)
+            initial.append(grid.voxel_to_world(path))
+            optimised.append(grid.voxel_to_world(opt))
+        with timer("retime"):
+            retime(optimised, num_frames, get_profile(cfg.velocity, cfg.velocity_ramp))
+    return {"initial_paths": initial, "optimized_paths": optimised, "timings": timer.wall, "cpu": timer.cpu}
