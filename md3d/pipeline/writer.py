@@ -58,8 +58,11 @@ def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
             for name, pts in zip(STAGE_NAMES, arrays, strict=False):
                 paths[f"{kind} {name}"] = np.asarray(pts)
     points = {"start": scene.gripper_start, "grasp": scene.grasp_point, "place": scene.place_point}
+    up = np.asarray(getattr(scene, "plane_normal", (0.0, -1.0, 0.0)), dtype=np.float64)
+    if up[1] > 0:  # the table normal, pointing away from the table (towards camera -y)
+        up = -up
     return scene_payload(scene.grid.occupied, scene.grid.origin, scene.grid.voxel_size, paths, points,
-                         object_voxels=scene.object_voxels)
+                         object_voxels=scene.object_voxels, up=up)
 
 
 def _name(group: Any) -> str:

@@ -61,13 +61,16 @@ def scene_payload(
     paths: Mapping[str, np.ndarray],
     points: Mapping[str, Sequence[float]] | None = None,
     object_voxels: np.ndarray | None = None,
+    up: Sequence[float] = (0.0, -1.0, 0.0),
 ) -> dict[str, Any]:
     """The 3D part of the report: subsampled occupied voxel centres, named polylines and named points.
 
     Paths named 'gripper' and 'object' are the per-frame tracks (a marker follows the frame slider); others
     named '<initial|optimized> <approach|manipulate|return>' are drawn dashed / solid in their stage colour.
+    `up` (camera frame, e.g. the table normal) is drawn pointing up.
     """
-    payload: dict[str, Any] = {"voxel_size": float(voxel_size), "voxels": [], "object_voxels": []}
+    payload: dict[str, Any] = {"voxel_size": float(voxel_size), "voxels": [], "object_voxels": [],
+                               "up": [float(x) for x in up]}
     if occupied is not None:
         occ = np.asarray(occupied, dtype=bool)
         if object_voxels is not None:
@@ -165,17 +168,21 @@ function show(f){frame=f;slider.value=f;label.textContent=(f+1)+' / '+N;
 slider.oninput=()=>{playing=false;btn.textContent='play';show(+slider.value);};
 const btn=document.getElementById('play');
 btn.onclick=()=>{playing=!playing;btn.textContent=playing?'pause':'play';};
-// --- 3D view: camera frame (x right, y down, z forward) shown with y up.
+// --- 3D view of camera-frame points (x right, y down, z forward) with S.up (the table normal) up.
 const cv=document.getElementById('view'), ctx=cv.getContext('2d');
 const all=[...S.voxels,...S.object_voxels];for(const k in S.paths)all.push(...S.paths[k]);
 for(const k in S.points)all.push(S.points[k]);
 let c=[0,0,0];if(all.length){for(const p of all)for(let i=0;i<3;i++)c[i]+=p[i]/all.length;}
 let ext=1e-6;for(const p of all)ext=Math.max(ext,Math.hypot(p[0]-c[0],p[1]-c[1],p[2]-c[2]));
-let yaw=-0.6,pitch=0.35,zoom=1;
+const VIEW=[-0.4,-0.6,1.2];let [yaw,pitch,zoom]=VIEW;  // seen from the front, above the table
 const COL={gripper:'#ff4040',object:'#40a0ff'};
 const STAGE={approach:'#aa7700',manipulate:'#7a4dbb',return:'#22885a'};
 const stageColor=k=>STAGE[k.split(' ').pop()]||'#888';
-function proj(p){const x=(p[0]-c[0])/ext,y=-(p[1]-c[1])/ext,z=(p[2]-c[2])/ext;
+const dotv=(a,b)=>a[0]*b[0]+a[1]*b[1]+a[2]*b[2];
+const unit=a=>{const n=Math.hypot(a[0],a[1],a[2])||1;return[a[0]/n,a[1]/n,a[2]/n];};
+const U=unit(S.up||[0,-1,0]);let F=[0,0,1];const fu=dotv(F,U);F=unit([F[0]-fu*U[0],F[1]-fu*U[1],F[2]-fu*U[2]]);
+const R=[F[1]*U[2]-F[2]*U[1],F[2]*U[0]-F[0]*U[2],F[0]*U[1]-F[1]*U[0]];
+function proj(p){const d=[(p[0]-c[0])/ext,(p[1]-c[1])/ext,(p[2]-c[2])/ext];const x=dotv(d,R),y=dotv(d,U),z=dotv(d,F);
   const cy=Math.cos(yaw),sy=Math.sin(yaw),cp=Math.cos(pitch),sp=Math.sin(pitch);
   const x1=cy*x+sy*z,z1=-sy*x+cy*z;const y2=cp*y-sp*z1,z2=sp*y+cp*z1;
   const s=Math.min(cv.width,cv.height)*0.45*zoom;return[cv.width/2+s*x1,cv.height/2-s*y2,z2];}
@@ -183,11 +190,18 @@ function line(pts,color,width,dash){if(!pts||pts.length<2)return;ctx.beginPath()
   ctx.strokeStyle=color;ctx.lineWidth=width;pts.forEach((p,i)=>{const q=proj(p);i?ctx.lineTo(q[0],q[1]):ctx.moveTo(q[0],q[1]);});
   ctx.stroke();ctx.setLineDash([]);}
 function dot(p,color,r){const q=proj(p);ctx.beginPath();ctx.fillStyle=color;ctx.arc(q[0],q[1],r,0,7);ctx.fill();}
+const height=p=>dotv([(p[0]-c[0])/ext,(p[1]-c[1])/ext,(p[2]-c[2])/ext],U);
+const hs=S.voxels.map(height).sort((a,b)=>a-b);
+const h0=hs.length?hs[Math.floor(0.2*hs.length)]:0, h1=hs.length?hs[hs.length-1]:1;
+const VOX=S.voxels.map(p=>({p,t:Math.max(0,Math.min(1,(height(p)-h0)/Math.max(h1-h0,1e-9))),obj:false}))
+  .concat(S.object_voxels.map(p=>({p,t:0,obj:true})));
 function draw(){ctx.clearRect(0,0,cv.width,cv.height);
-  const vs=S.voxels.map(p=>proj(p)).concat(S.object_voxels.map(p=>{const q=proj(p);q.push(1);return q;}));
-  vs.sort((a,b)=>b[2]-a[2]);const r=Math.max(1.5,3*zoom*S.voxel_size/ext*Math.min(cv.width,cv.height)*0.45/3);
-  for(const q of vs){const shade=Math.round(150+80*Math.max(-1,Math.min(1,q[2])));
-    ctx.fillStyle=q[3]?'rgba(64,160,255,0.9)':'rgba('+shade+','+shade+','+shade+',0.55)';ctx.fillRect(q[0]-r/2,q[1]-r/2,r,r);}
+  const vs=VOX.map(v=>{const q=proj(v.p);return[q[0],q[1],q[2],v.t,v.obj];});
+  vs.sort((a,b)=>b[2]-a[2]);const r=Math.max(1.5,zoom*S.voxel_size/ext*Math.min(cv.width,cv.height)*0.45);
+  for(const q of vs){const depth=0.85+0.15*Math.max(-1,Math.min(1,q[2])),t=q[3];
+    // grey at the table's height, warmer the higher a voxel stands above it; farther voxels lighter
+    const rgb=[170+60*t,170-30*t,170-130*t].map(x=>Math.round(Math.min(255,x*depth)));
+    ctx.fillStyle=q[4]?'rgba(64,160,255,0.9)':'rgba('+rgb.join(',')+',0.6)';ctx.fillRect(q[0]-r/2,q[1]-r/2,r,r);}
   for(const k in S.paths){if(k==='gripper'||k==='object')continue;const dashed=k.startsWith('initial');
     line(S.paths[k],stageColor(k),dashed?1.5:2.5,dashed?[5,4]:null);}
   for(const k of ['object','gripper']){if(S.paths[k]){line(S.paths[k],COL[k],2.5);
@@ -195,14 +209,14 @@ function draw(){ctx.clearRect(0,0,cv.width,cv.height);
   for(const k in S.points){dot(S.points[k],'#222',3.5);const q=proj(S.points[k]);ctx.fillStyle='#222';
     ctx.font='12px sans-serif';ctx.fillText(k,q[0]+5,q[1]-5);}}
 let drag=null;cv.onpointerdown=e=>{drag=[e.clientX,e.clientY];cv.setPointerCapture(e.pointerId);};
-cv.onpointermove=e=>{if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;pitch+=(e.clientY-drag[1])*0.01;
+cv.onpointermove=e=>{if(!drag)return;yaw+=(e.clientX-drag[0])*0.01;pitch-=(e.clientY-drag[1])*0.01;
   pitch=Math.max(-1.55,Math.min(1.55,pitch));drag=[e.clientX,e.clientY];draw();};
 cv.onpointerup=()=>{drag=null;};
 cv.onwheel=e=>{e.preventDefault();zoom*=Math.exp(-e.deltaY*0.001);draw();};
-cv.ondblclick=()=>{yaw=-0.6;pitch=0.35;zoom=1;draw();};
+cv.ondblclick=()=>{[yaw,pitch,zoom]=VIEW;draw();};
 const lg=document.getElementById('legend');const items=[['gripper (per frame)',COL.gripper],['object (per frame)',COL.object]];
 if(Object.keys(S.paths).some(k=>k!=='gripper'&&k!=='object'))for(const k in STAGE)items.push([k+' (dashed: A*, solid: optimised)',STAGE[k]]);
-items.push(['occupied voxels','#999'],['object voxels','#40a0ff']);
+items.push(['occupied voxels (warmer = higher above the table)','#e6a028'],['object voxels','#40a0ff']);
 lg.innerHTML=items.map(([k,col])=>'<span><i style="background:'+col+'"></i>'+k+'</span>').join('');
 show(0);
 setInterval(()=>{if(playing)show((frame+1)%N);},125);
