@@ -162,10 +162,13 @@ def poisson_points(
     num_samples: int | None = None,
     seed: int = 0,
 ) -> np.ndarray:
-    """Points resampled from an Open3D Poisson surface of the cloud (low-density, extrapolated parts trimmed)."""
+    """Points resampled from an Open3D Poisson surface of the cloud (low-density, extrapolated parts trimmed).
+
+    Open3D's Poisson reconstruction is not bit-reproducible (it varies run to run even on one thread), so
+    this optional path is not exactly deterministic; the default extrusion path is.
+    """
     import open3d as o3d
 
-    o3d.utility.random.seed(seed)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
     pcd = pcd.voxel_down_sample(voxel_size / 2)
     pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * voxel_size, max_nn=30))
@@ -176,10 +179,29 @@ def poisson_points(
     if len(densities) == 0:
         return np.asarray(pcd.points)
     mesh.remove_vertices_by_mask(densities < np.quantile(densities, density_quantile))
-    n = num_samples or max(len(pcd.points), 1)
     if len(mesh.triangles) == 0:
         return np.asarray(pcd.points)
-    return np.asarray(mesh.sample_points_uniformly(number_of_points=n).points)
+    return sample_triangles(np.asarray(mesh.vertices), np.asarray(mesh.triangles), voxel_size, num_samples, seed)
+
+
+def sample_triangles(
+    vertices: np.ndarray, triangles: np.ndarray, voxel_size: float, n: int | None = None, seed: int = 0
+) -> np.ndarray:
+    """Points spread uniformly over a triangle mesh's surface from a seeded generator; by default about eight
+    per voxel-sized patch of area, so every voxel the surface crosses gets some.
+
+    (Open3D's sample_points_uniformly ignores its global seed.)
+    """
+    rng = np.random.default_rng(seed)
+    a, b, c = (vertices[triangles[:, i]] for i in range(3))
+    area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    if n is None:
+        n = int(min(max(8 * area.sum() / voxel_size**2, 1000), 2_000_000))
+    pick = rng.choice(len(area), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s1 = np.sqrt(r1)
+    w0, w1, w2 = 1 - s1, s1 * (1 - r2), s1 * r2
+    return w0[:, None] * a[pick] + w1[:, None] * b[pick] + w2[:, None] * c[pick]
 
 
 @dataclass
