@@ -34,3 +34,17 @@ dtype: auto              # auto (bf16 on CUDA, float32 on CPU) | float32 | bf16 
 cpu_offload: false       # keep weights on the CPU and move each part to the GPU only while it runs
 
 out_dir: outputs/sample/${now:%Y-%m-%d_%H-%M-%S}
+
+hydra:
+  help:
+    app_name: sample.py
+    header: |
+      sample.py: image + instruction + clicks -> 3D occupancy -> planned 3D trajectory -> generated video.
+        python sample.py                                   the built-in demo scene
+        python sample.py image=IMG prompt="put the carrot on the plate" object=[u,v] target=[u,v] \
+            gripper=[u,v] scene=depth scene.depth=D scene.intrinsics=[fx,fy,cx,cy] [grasp=[u,v]]
+        python sample.py ... trajectory=FILE               full-trajectory control (planning skipped)
+        python sample.py batch=jobs.jsonl out_dir=DIR      batch synthesis (resumable, writes shards)
+      The output folder is printed last; README "Sampling" explains the outputs.
+    footer: |
+      Powered by Hydra (https://hydra.cc). Any key below can be overridden as key=value.
