@@ -9,6 +9,9 @@ per frame; `action` is (A, 7) with ``action[t]`` commanded at frame t and ``acti
 command (1 open, 0 closed). RLDS steps carry an action per frame (A = T); raw and numpy trajectories have
 none after their last frame (A = T - 1).
 
+Raw depth (optional `depth_images<camera>/`): `im_<t>.png` 16-bit with metres = value / `depth_scale`
+(default 1000, i.e. millimetres) or `im_<t>.npy` in metres, one per RGB frame.
+
 Latency (raw layout only, the numpy and RLDS converters have already applied it): data collected before
 2021-07-23 has a one-frame camera delay, so, exactly as Bridge's ``bridgedata_raw_to_numpy.py``, the first
 frame and state are dropped and the last action is dropped. The collection date is read from the dated
