@@ -108,23 +108,14 @@ def voxelise(
     return voxelise_flat(flat, keep, np.asarray(origin, dtype=flat.dtype), 1.0 / voxel_size, nx, ny, nz)
 
 
-def voxel_centres(ijk: np.ndarray, origin: np.ndarray, voxel_size: float) -> np.ndarray:
-    """World coordinates (..., 3) of the centres of voxels (..., 3)."""
-    return origin + (np.asarray(ijk, dtype=np.float64) + 0.5) * voxel_size
-
-
 def extrude(surface: np.ndarray, origin: np.ndarray, voxel_size: float, k: int) -> np.ndarray:
     """Surface voxels plus `k` voxels behind each one along its camera ray (the camera is at the origin)."""
-    out = surface.copy()
+    from md3d.perception._kernels import extrude_rays
+
     if k <= 0:
-        return out
-    ijk = np.argwhere(surface)
-    centres = voxel_centres(ijk, origin, voxel_size)
-    rays = centres / np.maximum(np.linalg.norm(centres, axis=1, keepdims=True), 1e-12)
+        return surface.copy()
     # Half-voxel steps so a diagonal ray cannot skip a voxel it crosses.
-    for t in np.arange(1, 2 * k + 1) * 0.5:
-        out |= voxelise(centres + rays * (t * voxel_size), origin, voxel_size, surface.shape)
-    return out
+    return extrude_rays(np.ascontiguousarray(surface), np.asarray(origin, dtype=np.float64), float(voxel_size), 2 * k)
 
 
 def unknown_space(
@@ -139,19 +130,12 @@ def unknown_space(
 
     Voxels outside the image or behind the camera count as unknown too.
     """
-    h, w = depth.shape
-    x = (origin[0] + (np.arange(shape[0]) + 0.5) * voxel_size)[:, None, None]
-    y = (origin[1] + (np.arange(shape[1]) + 0.5) * voxel_size)[None, :, None]
-    z = (origin[2] + (np.arange(shape[2]) + 0.5) * voxel_size)[None, None, :]
-    safe_z = np.where(z > 1e-9, z, 1e-9)
-    u = np.rint(K[0, 0] * x / safe_z + K[0, 2]).astype(np.int64)  # (X, 1, Z)
-    v = np.rint(K[1, 1] * y / safe_z + K[1, 2]).astype(np.int64)  # (1, Y, Z)
-    u, v = np.broadcast_arrays(u, v)
-    seen = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (z > 0)
-    surf = np.zeros(u.shape, dtype=np.float32)
-    surf[seen] = depth[v[seen], u[seen]]
-    zz = np.broadcast_to(z, u.shape)
-    return ~seen | (surf <= 0) | (zz > surf + behind)
+    from md3d.perception._kernels import hidden_voxels
+
+    nx, ny, nz = (int(n) for n in shape)
+    d = np.ascontiguousarray(depth, dtype=np.float32)
+    K = np.ascontiguousarray(K, dtype=np.float64)
+    return hidden_voxels(d, K, np.asarray(origin, dtype=np.float64), float(voxel_size), nx, ny, nz, float(behind))
 
 
 def poisson_points(
@@ -220,7 +204,7 @@ def occupancy_from_pointmap(pm: PointMap, valid: np.ndarray, cfg: GridConfig) ->
     idx = np.flatnonzero(valid)
     if len(idx) < 10:
         raise PerceptionError(f"occupancy: only {len(idx)} valid points after filtering; check the depth input")
-    step = max(1, len(idx) // 50000)  # percentiles of a strided subsample are as robust and much cheaper
+    step = max(1, len(idx) // 20000)  # percentiles of a strided subsample are as robust and much cheaper
     origin, vs = grid_frame(flat[idx[::step]], cfg.shape, cfg.bounds, cfg.margin, cfg.percentile)
     occupied = voxelise(pm.points, origin, vs, cfg.shape, valid)
     if cfg.densify == "extrude":
