@@ -43,25 +43,35 @@ def read_baseline() -> int:
     return n
 
 
-def label_synthetic(num: int = 4) -> dict[str, float]:
-    """Median seconds per stage per episode of the weight-free labeller on 96x96 synthetic episodes."""
+def label_synthetic(num: int = 12) -> tuple[dict[str, float], dict[str, np.ndarray], int]:
+    """Weight-free labeller on 96x96 synthetic episodes: median seconds per stage per episode, label errors
+    against the exact labels (gripper/object metres over all frames, mask IoU), and the number kept."""
     from md3d.data.labelling.gripper import ColorFingerDetector
     from md3d.data.labelling.grounding import HintBoxGrounder
     from md3d.data.labelling.labeller import BridgeLabeller
     from md3d.data.labelling.pointmaps import DepthPointMaps
     from md3d.data.labelling.synthetic import synthetic_bridge_episode
+    from md3d.data.synthetic import episode_seed
     from md3d.perception.segmenters import GeometricSegmenter
 
     lab = BridgeLabeller(DepthPointMaps(intrinsics=None), ColorFingerDetector(), HintBoxGrounder(0.3),
                          GeometricSegmenter(cell_size=1.0))
-    eps = [synthetic_bridge_episode(s, {"image_size": 96, "num_frames": 14})[0] for s in range(num)]
     per_stage: dict[str, list[float]] = {}
-    for ep in eps:
+    errors: dict[str, list] = {"gripper": [], "object": [], "mask IoU": []}
+    kept = 0
+    for i in range(num):
+        ep, gt = synthetic_bridge_episode(episode_seed(0, i), {"image_size": 96, "num_frames": 14})
         out = lab(ep)
-        if out is not None:
-            for k, v in out.meta["label_seconds"].items():
-                per_stage.setdefault(k, []).append(v)
-    return {k: statistics.median(v) for k, v in per_stage.items()}
+        if out is None:
+            continue
+        kept += 1
+        for k, v in out.meta["label_seconds"].items():
+            per_stage.setdefault(k, []).append(v)
+        errors["gripper"].append(np.linalg.norm(out.gripper - gt.gripper, axis=1))
+        errors["object"].append(np.linalg.norm(out.object - gt.object, axis=1))
+        errors["mask IoU"].append([(out.mask & gt.mask).sum() / max(1, (out.mask | gt.mask).sum())])
+    stats = {k: np.concatenate(v) if v else np.zeros(0) for k, v in errors.items()}
+    return {k: statistics.median(v) for k, v in per_stage.items()}, stats, kept
 
 
 def main() -> None:
@@ -75,13 +85,18 @@ def main() -> None:
     print(f"{'reader':<34}{'s':>9}{'episodes/s':>12}{'ratio':>8}")
     print(f"{'tfrecord_loader + PIL (baseline)':<34}{base:>9.4f}{25 / base:>12.1f}{1.0:>8.2f}")
     print(f"{'md3d read_rlds (features.json)':<34}{ours:>9.4f}{25 / ours:>12.1f}{base / ours:>8.2f}")
-    stages = label_synthetic()
+    num = 12
+    stages, errors, kept = label_synthetic(num)
     total = sum(stages.values())
-    print("\nweight-free labelling, 96x96 x 14 frames, median seconds per episode")
+    print(f"\nweight-free labelling, 96x96 x 14 frames, {kept} of {num} scenes kept, median seconds per episode")
     for k, v in stages.items():
         print(f"  {k:<12}{v:>9.4f}  ({100 * v / total:4.1f}%)")
     print(f"  {'total':<12}{total:>9.4f}  ({1 / total:.1f} episodes/s)")
-
+    print(f"\nlabels vs exact synthetic labels (all frames of the kept scenes){'':4}{'median':>8}{'p90':>8}{'max/min':>9}")
+    for k, v in errors.items():
+        last = v.min() if k == "mask IoU" else v.max()
+        unit = "" if k == "mask IoU" else " m"
+        print(f"  {k + unit:<58}{np.median(v):>8.4f}{np.percentile(v, 90):>8.4f}{last:>9.4f}")
 
 if __name__ == "__main__":
     main()

@@ -25,10 +25,10 @@ REPO = Path(__file__).resolve().parents[2]
 WORLD = {"image_size": 96, "num_frames": 14}
 
 # Bounds for the weight-free stages on 96x96 synthetic episodes (exact depth, colour finger detector,
-# hint box + md3d.perception's geometric segmenter). Measured over 24 scenes: gripper error median 9 mm,
-# 90th percentile 12 mm, max 42 mm (the finger midpoint is lifted from the fingers' visible faces); object
-# centre median 17 mm, max 38 mm (the visible surface's box misses the hidden half of the object); mask IoU
-# with the exact mask >= 0.78.
+# hint box + md3d.perception's geometric segmenter). Measured over 24 scenes (benchmarks/bench_bridge.py):
+# gripper error median 9 mm, 90th percentile 13 mm, max 22-42 mm as the synthetic world evolved (the finger
+# midpoint is lifted from the fingers' visible faces); object centre median 16-17 mm, max 35-38 mm (the
+# visible surface's box misses the hidden half of the object); mask IoU with the exact mask >= 0.78.
 GRIPPER_MEDIAN_M, GRIPPER_MAX_M = 0.015, 0.06
 OBJECT_MEDIAN_M, OBJECT_MAX_M = 0.035, 0.05
 MIN_MASK_IOU = 0.5
