@@ -85,7 +85,7 @@ def main() -> None:
     print(f"{'reader':<34}{'s':>9}{'episodes/s':>12}{'ratio':>8}")
     print(f"{'tfrecord_loader + PIL (baseline)':<34}{base:>9.4f}{25 / base:>12.1f}{1.0:>8.2f}")
     print(f"{'md3d read_rlds (features.json)':<34}{ours:>9.4f}{25 / ours:>12.1f}{base / ours:>8.2f}")
-    num = 12
+    num = 24
     stages, errors, kept = label_synthetic(num)
     total = sum(stages.values())
     print(f"\nweight-free labelling, 96x96 x 14 frames, {kept} of {num} scenes kept, median seconds per episode")
