@@ -133,10 +133,11 @@ def bench_steps(repeats: int, steps: int) -> list[tuple[str, float, float, float
     return rows
 
 
-def bench_edit(repeats: int) -> tuple[float, float]:
-    """(vectorised ms, per-frame loop ms) for 49 frames at 60x90x16 including pooling."""
+def bench_edit(repeats: int) -> tuple[float, ...]:
+    """(pooled builder, build 49 frames then pool, per-frame loop) ms for 49 frames at 60x90x16."""
     from md3d.latent_edit import (
         build_edited_latent,
+    build_pooled_edited_latent,
         circle_masks,
         cogvideox_temporal_pool,
         gripper_vectors,
@@ -157,6 +158,11 @@ def bench_edit(repeats: int) -> tuple[float, float]:
     def vectorised():
         vo = pool_object_vector(first, mask)
         vg, bo, bc = gripper_vectors(first, K, 8, grip[0], 0.03)
+        build_pooled_edited_latent(first, K, 8, grip, obj, closed, 0.08, 0.03, vo, vg, bo, bc)
+
+    def build_then_pool():
+        vo = pool_object_vector(first, mask)
+        vg, bo, bc = gripper_vectors(first, K, 8, grip[0], 0.03)
         cogvideox_temporal_pool(build_edited_latent(first, K, 8, grip, obj, closed, 0.08, 0.03, vo, vg, bo, bc))
 
     def per_frame():
@@ -172,7 +178,7 @@ def bench_edit(repeats: int) -> tuple[float, float]:
             frames.append(f)
         cogvideox_temporal_pool(torch.stack(frames))
 
-    return _median_time(vectorised, repeats) * 1e3, _median_time(per_frame, repeats) * 1e3
+    return tuple(_median_time(f, repeats) * 1e3 for f in (vectorised, build_then_pool, per_frame))
 
 
 def main() -> None:
@@ -194,10 +200,10 @@ def main() -> None:
     for name, bare, mod, light in rows:
         print(f"{name:<16}{bare:>16.4f}{mod:>14.4f}{mod / bare:>8.2f}{light:>15.4f}{light / bare:>8.2f}"
               f"{'<= ' + str(TARGET_RATIO):>9}")
-    vec, loop = bench_edit(args.repeats)
-    print("\nEdited latent, 49 frames at 60x90x16, pooling + 49->13 (median ms)")
-    print(f"{'per-frame loop':>16}{'vectorised':>12}{'speed-up':>10}{'target':>10}")
-    print(f"{loop:>16.2f}{vec:>12.2f}{loop / vec:>10.1f}{'<= ' + str(TARGET_EDIT_MS):>10}")
+    fused, full, loop = bench_edit(args.repeats)
+    print("\nEdited latent, 49 frames at 60x90x16, pooled vectors + 49->13 (median ms)")
+    print(f"{'per-frame loop':>16}{'build + pool':>14}{'pooled builder':>16}{'speed-up':>10}{'target':>10}")
+    print(f"{loop:>16.2f}{full:>14.2f}{fused:>16.2f}{loop / fused:>10.1f}{'<= ' + str(TARGET_EDIT_MS):>10}")
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ with the backbone's latent layout (identity for SVD, 49 -> 13 pooling for CogVid
 from md3d.latent_edit.edit import (
     GripperLatentConfig,
     build_edited_latent,
+    build_pooled_edited_latent,
     condition_masks,
     gripper_vectors,
 )
@@ -18,6 +19,7 @@ from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames
 __all__ = [
     "GripperLatentConfig",
     "build_edited_latent",
+    "build_pooled_edited_latent",
     "circle_masks",
     "cogvideox_temporal_pool",
     "condition_masks",

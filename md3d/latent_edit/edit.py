@@ -92,6 +92,35 @@ def gripper_vectors(
     return vec, open_b, closed_b
 
 
+def _paint_plan(first_latent: torch.Tensor, K: object, spatial_factor: int, gripper_xyz: object,
+                object_xyz: object, closed: object, object_radius: float, gripper_radius: float,
+                object_vector: torch.Tensor, gripper_vector: torch.Tensor, open_bias: torch.Tensor,
+                closed_bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Validated (object-only cells, gripper cells) masks (T, h, w) with frame 0 empty, object vector (C,),
+    per-frame gripper vectors (T, C)."""
+    if first_latent.ndim != 3:
+        raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
+    c, h, w = first_latent.shape
+    dev, dt = first_latent.device, first_latent.dtype
+    obj_m, grip_m = trajectory_masks(
+        h, w, K, spatial_factor, gripper_xyz, object_xyz, object_radius, gripper_radius, device=dev
+    )
+    t = obj_m.shape[0]
+    cl = _as_tensor(closed, dtype=torch.bool, device=dev).reshape(-1)
+    if cl.shape[0] != t:
+        raise InputError(f"closed: expected {t} values, got {cl.shape[0]}")
+    for name, v in (("object_vector", object_vector), ("gripper_vector", gripper_vector),
+                    ("open_bias", open_bias), ("closed_bias", closed_bias)):
+        if tuple(v.shape) != (c,):
+            raise InputError(f"{name}: expected ({c},), got {tuple(v.shape)}")
+    grip_v = (gripper_vector.to(device=dev, dtype=dt)
+              + torch.where(cl[:, None], closed_bias.to(device=dev, dtype=dt), open_bias.to(device=dev, dtype=dt)))
+    grip_m[0] = False
+    obj_m &= ~grip_m  # the gripper is painted last, over the object
+    obj_m[0] = False
+    return obj_m, grip_m, object_vector.to(device=dev, dtype=dt), grip_v
+
+
 def build_edited_latent(
     first_latent: torch.Tensor,
     K: object,
@@ -111,30 +140,53 @@ def build_edited_latent(
     K is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
     `spatial_factor`. The gripper colour is `gripper_vector + (closed_bias if closed[t] else open_bias)`.
     """
-    if first_latent.ndim != 3:
-        raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
-    c, h, w = first_latent.shape
-    dev, dt = first_latent.device, first_latent.dtype
-    obj_m, grip_m = trajectory_masks(
-        h, w, K, spatial_factor, gripper_xyz, object_xyz, object_radius, gripper_radius, device=dev
-    )
-    t = obj_m.shape[0]
-    cl = _as_tensor(closed, dtype=torch.bool, device=dev).reshape(-1)
-    if cl.shape[0] != t:
-        raise InputError(f"closed: expected {t} values, got {cl.shape[0]}")
-    for name, v in (("object_vector", object_vector), ("gripper_vector", gripper_vector),
-                    ("open_bias", open_bias), ("closed_bias", closed_bias)):
-        if tuple(v.shape) != (c,):
-            raise InputError(f"{name}: expected ({c},), got {tuple(v.shape)}")
-    grip_v = (gripper_vector.to(device=dev, dtype=dt)
-              + torch.where(cl[:, None], closed_bias.to(device=dev, dtype=dt), open_bias.to(device=dev, dtype=dt)))
-    obj_m[0] = False
-    grip_m[0] = False
-    out = first_latent.unsqueeze(0).repeat(t, 1, 1, 1)
+    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, K, spatial_factor, gripper_xyz, object_xyz, closed,
+                                               object_radius, gripper_radius, object_vector, gripper_vector,
+                                               open_bias, closed_bias)
+    out = first_latent.unsqueeze(0).repeat(obj_m.shape[0], 1, 1, 1)
     cells = out.permute(0, 2, 3, 1)  # a (T, h, w, C) view: paint whole channel vectors per masked cell
-    cells[obj_m] = object_vector.to(device=dev, dtype=dt)
+    cells[obj_m] = obj_v
     ti, yi, xi = grip_m.nonzero(as_tuple=True)
     cells[ti, yi, xi] = grip_v[ti]
+    return out
+
+
+def build_pooled_edited_latent(
+    first_latent: torch.Tensor,
+    K: object,
+    spatial_factor: int,
+    gripper_xyz: object,
+    object_xyz: object,
+    closed: object,
+    object_radius: float,
+    gripper_radius: float,
+    object_vector: torch.Tensor,
+    gripper_vector: torch.Tensor,
+    open_bias: torch.Tensor,
+    closed_bias: torch.Tensor,
+    temporal_factor: int = 4,
+) -> torch.Tensor:
+    """`cogvideox_temporal_pool(build_edited_latent(...))` (1 + k, C, h, w) without building the T frames.
+
+    Every later frame differs from the first-frame latent only in painted cells, so each pooled frame is
+    the first latent plus the mean over its `temporal_factor` frames of (painted - first) in those cells.
+    """
+    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, K, spatial_factor, gripper_xyz, object_xyz, closed,
+                                               object_radius, gripper_radius, object_vector, gripper_vector,
+                                               open_bias, closed_bias)
+    t = obj_m.shape[0]
+    if (t - 1) % temporal_factor:
+        raise InputError(f"CogVideoX needs 1 + {temporal_factor}k frames, got {t}")
+    c, h, w = first_latent.shape
+    out = first_latent.unsqueeze(0).repeat(1 + (t - 1) // temporal_factor, 1, 1, 1)  # the only big buffer
+    flat, base = out.view(-1, c, h * w), first_latent.view(c, h * w)
+    channels = torch.arange(c, device=out.device)[None, :]
+    for mask, values in ((obj_m, None), (grip_m, grip_v)):
+        ti, yi, xi = mask.nonzero(as_tuple=True)
+        cell = yi * w + xi
+        painted = obj_v.expand(len(ti), -1) if values is None else values[ti]
+        delta = (painted - base[:, cell].T) / temporal_factor
+        flat.index_put_((((ti - 1) // temporal_factor + 1)[:, None], channels, cell[:, None]), delta, accumulate=True)
     return out
 
 

@@ -59,7 +59,11 @@ def circle_masks(centres: torch.Tensor, radii: torch.Tensor, height: int, width:
     xs = torch.arange(width, device=centres.device, dtype=centres.dtype).view(1, 1, width)
     cx = centres[:, 0].view(-1, 1, 1)
     cy = centres[:, 1].view(-1, 1, 1)
-    r = radii.view(-1, 1, 1)
-    inside = (xs - cx) ** 2 + (ys - cy) ** 2 <= r**2
-    nearest = (xs == torch.round(cx)) & (ys == torch.round(cy))
-    return (inside | nearest) & (r > 0)
+    r2 = torch.where(radii > 0, radii**2, torch.full_like(radii, -1.0)).view(-1, 1, 1)  # r <= 0: no circle
+    masks = (xs - cx) ** 2 + (ys - cy) ** 2 <= r2
+    # the cell nearest the centre, for circles smaller than a cell
+    near = torch.round(centres).long()
+    on = (radii > 0) & (near[:, 0] >= 0) & (near[:, 0] < width) & (near[:, 1] >= 0) & (near[:, 1] < height)
+    t = torch.nonzero(on).flatten()
+    masks[t, near[t, 1], near[t, 0]] = True
+    return masks

@@ -113,9 +113,10 @@ class VideoBackboneModule(L.LightningModule):
         """The conditioning latent (B, C, h, w) of the first frame (B, 3, H, W), as the backbone's pipeline."""
         raise NotImplementedError
 
-    def align_condition(self, edited: torch.Tensor) -> torch.Tensor:
-        """Map the per-frame edited latent (T, C, h, w) onto the backbone's latent frames."""
-        return edited
+    def edited_condition(self, first_latent: torch.Tensor, *edit_args: Any) -> torch.Tensor:
+        """The edited latent on the backbone's latent frames; `edit_args` as `build_edited_latent` after
+        the first latent (SVD: one latent per frame, so the edited video itself)."""
+        return build_edited_latent(first_latent, *edit_args)
 
     def encode_context(self, image: torch.Tensor, prompts: list[str], fps: torch.Tensor) -> dict[str, torch.Tensor]:
         """Non-latent conditioning (image/text embeddings, micro-conditioning) for a batch."""
@@ -211,9 +212,8 @@ class VideoBackboneModule(L.LightningModule):
         obj_v = pool_object_vector(first_latent, object_mask)
         grip_v, open_b, closed_b = gripper_vectors(first_latent, K, f, torch.as_tensor(gripper_xyz)[0],
                                                    gripper_radius, self.gripper_cfg)
-        edited = build_edited_latent(first_latent, K, f, gripper_xyz, object_xyz, closed, object_radius,
+        return self.edited_condition(first_latent, K, f, gripper_xyz, object_xyz, closed, object_radius,
                                      gripper_radius, obj_v, grip_v, open_b, closed_b)
-        return self.align_condition(edited)
 
     def condition_from_batch(self, first_latents: torch.Tensor, batch: dict) -> torch.Tensor:
         """Stack `condition_from_tracks` over a batch in the DataModule's format."""

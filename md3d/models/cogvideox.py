@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from md3d.errors import InputError
-from md3d.latent_edit import cogvideox_temporal_pool, pad_latent_frames, unpad_latent_frames
+from md3d.latent_edit import build_pooled_edited_latent, pad_latent_frames, unpad_latent_frames
 from md3d.models.base import VideoBackboneModule
 from md3d.models.components import COGVIDEOX_COMPONENTS
 
@@ -96,9 +96,10 @@ class CogVideoXModule(VideoBackboneModule):
         lat = dist.mean + dist.std * _randn(tuple(dist.mean.shape), generator, dist.mean)
         return lat[:, :, 0] * self._latent_scale()
 
-    def align_condition(self, edited: torch.Tensor) -> torch.Tensor:
-        """Keep frame 0, average-pool the rest by 2 twice (49 -> 13), then pad for patch_size_t."""
-        pooled = cogvideox_temporal_pool(edited, dim=0, temporal_factor=self.temporal_factor)
+    def edited_condition(self, first_latent: torch.Tensor, *edit_args: Any) -> torch.Tensor:
+        """The edited video with frame 0 kept and the rest average-pooled by 2 twice (49 -> 13), built
+        without materialising the 49 frames, then padded in front for patch_size_t."""
+        pooled = build_pooled_edited_latent(first_latent, *edit_args, temporal_factor=self.temporal_factor)
         return pad_latent_frames(pooled, self.patch_size_t, dim=0)
 
     def _max_text_len(self) -> int:

@@ -11,6 +11,7 @@ from md3d.geometry import project, scale_intrinsics
 from md3d.latent_edit import (
     GripperLatentConfig,
     build_edited_latent,
+    build_pooled_edited_latent,
     circle_masks,
     cogvideox_temporal_pool,
     condition_masks,
@@ -166,3 +167,20 @@ def test_cogvideox15_padding_mirrors_diffusers():
     assert torch.equal(p, ref)
     assert torch.equal(unpad_latent_frames(p, 13), x)
     assert pad_latent_frames(x, None) is x and pad_latent_frames(p, 2) is p
+
+
+@pytest.mark.parametrize("t", [9, 49])
+def test_pooled_builder_equals_build_then_pool(t):
+    rng = np.random.default_rng(t)
+    c, h, w = 16, H // F, W // F
+    grip, _ = _random_tracks(rng, t)
+    obj, _ = _random_tracks(rng, t)
+    closed = rng.random(t) > 0.5
+    first = torch.randn(c, h, w)
+    vecs = [torch.randn(c) for _ in range(4)]
+    args = (first, K, F, grip, obj, closed, 0.2, 0.1, *vecs)
+    want = cogvideox_temporal_pool(build_edited_latent(*args))
+    got = build_pooled_edited_latent(*args)
+    assert got.shape == (1 + (t - 1) // 4, c, h, w)
+    torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    assert torch.equal(got[0], first)
