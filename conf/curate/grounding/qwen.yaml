@@ -1,7 +1,7 @@
-# Qwen-VL (Qwen2.5-VL: coords=absolute; Qwen2-VL: coords=relative1000) from a local directory.
+# Qwen-VL from a local directory (coords: auto = by model type; Qwen2-VL relative1000, Qwen2.5-VL absolute).
 _target_: md3d.data.labelling.grounding.QwenGrounder
 model_dir: ???
 device: cpu
 max_new_tokens: 128
-coords: absolute
+coords: auto
 max_distance: 0.15

@@ -105,12 +105,16 @@ def choose_box(boxes: list[Box], hint_uv: np.ndarray, max_distance: float) -> Bo
 
 
 class QwenGrounder:
-    """Qwen-VL (Qwen2-VL / Qwen2.5-VL through transformers) from a local directory, prompted for boxes."""
+    """Qwen-VL (Qwen2-VL / Qwen2.5-VL through transformers) from a local directory, prompted for boxes.
+
+    `coords="auto"` reads the model type: Qwen2-VL answers in 0-1000 coordinates, later versions in pixels
+    of their resized input.
+    """
 
     name = "qwen"
 
     def __init__(self, model_dir: str | os.PathLike, device: str = "cpu", max_new_tokens: int = 128,
-                 coords: str = "absolute", max_distance: float = 0.15, dtype: str = "float32") -> None:
+                 coords: str = "auto", max_distance: float = 0.15, dtype: str = "float32") -> None:
         self.model_dir = Path(model_dir)
         self.device = device
         self.max_new_tokens = int(max_new_tokens)
@@ -173,5 +177,8 @@ class QwenGrounder:
         """The grounded box nearest the hint, or None."""
         h, w = image.shape[:2]
         answer, model_size = self.generate(image, object_name)
-        boxes = parse_boxes(answer, (h, w), self.coords, model_size)
+        coords = self.coords
+        if coords == "auto":
+            coords = "relative1000" if self._model.config.model_type == "qwen2_vl" else "absolute"
+        boxes = parse_boxes(answer, (h, w), coords, model_size)
         return choose_box(boxes, hint_uv, self.max_distance * max(h, w))
