@@ -316,9 +316,24 @@ def labelling_table(manifest: dict[str, Any]) -> Any:
     return table
 
 
+def _instantiate(node: Any, what: str) -> Any:
+    """Hydra instantiate, re-raising an md3d error from the constructor as itself (one-line CLI message)."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    from md3d.errors import Md3dError
+
+    try:
+        return instantiate(node)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, Md3dError):
+            raise type(cause)(f"{what}: {cause}") from cause
+        raise
+
+
 def run_curation(cfg: Any) -> dict[str, Any]:
     """Hydra entry: instantiate `cfg.source` (and `cfg.stages`), curate into `cfg.out_dir`, print a summary."""
-    from hydra.utils import instantiate
     from omegaconf import OmegaConf
     from rich.console import Console
 
@@ -326,7 +341,7 @@ def run_curation(cfg: Any) -> dict[str, Any]:
     num_slices = int(cfg.get("num_slices") or 1)
     slice_index = cfg.get("slice")
     if cfg.get("dry_run"):
-        source = instantiate(cfg.source)
+        source = _instantiate(cfg.source, "source")
         return dry_run(source, int(slice_index or 0), num_slices)
     if cfg.get("out_dir") in (None, "", "???"):
         raise InputError("out_dir: give the folder for the shards, e.g. out_dir=data/synthetic")
@@ -334,8 +349,8 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
         _print_tables(console, manifest, cfg.out_dir)
         return manifest
-    source = instantiate(cfg.source)
-    stages = [instantiate(s) for s in (cfg.get("stages") or [])]
+    source = _instantiate(cfg.source, "source")
+    stages = [_instantiate(s, "stages") for s in (cfg.get("stages") or [])]
     shards = cfg.get("shards") or {}
     kwargs = dict(
         val_fraction=float(cfg.get("val_fraction", 0.1)),
