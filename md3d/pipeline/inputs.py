@@ -12,8 +12,6 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.perception.config import CLICK_KEYS
 
-DEMO_PROMPT = "put the object on the target"
-
 
 @dataclass
 class SampleInputs:
@@ -59,19 +57,12 @@ def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, An
 
 
 def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:
-    """The built-in demo: the synthetic world's fixed demo scene with its own clicks and instruction."""
+    """The built-in demo: the synthetic world's fixed demo scene with its clicks and instruction (any given
+    click or prompt replaces the scene's own); its exact depth and K go to scene=synthetic."""
     from md3d.data.synthetic import demo_scene
 
     demo = demo_scene()
-    get = demo.get if isinstance(demo, dict) else lambda k, d=None: getattr(demo, k, d)
-    demo_clicks = dict(get("clicks", None) or {})
-    for name in CLICK_KEYS:  # also accept clicks exposed as attributes (demo.object, ...)
-        if demo_clicks.get(name) is None and get(name, None) is not None:
-            demo_clicks[name] = get(name)
-    for name, value in (clicks or {}).items():
-        if value is not None:
-            demo_clicks[name] = value
-    text = prompt if prompt is not None else (get("instruction", None) or get("prompt", None) or DEMO_PROMPT)
-    inputs = make_inputs(np.asarray(get("rgb"), dtype=np.uint8), text, demo_clicks, seed)
-    inputs.scene_arrays = {"depth": np.asarray(get("depth"), dtype=np.float32), "K": np.asarray(get("K"))}
+    demo_clicks = {**demo.clicks, **{k: v for k, v in (clicks or {}).items() if v is not None}}
+    inputs = make_inputs(demo.rgb, demo.instruction if prompt is None else prompt, demo_clicks, seed)
+    inputs.scene_arrays = {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
     return inputs
