@@ -74,7 +74,7 @@ def fit_planes(
     distance: float,
     num_planes: int = 3,
     iterations: int = 500,
-    max_points: int = 2000,
+    max_points: int = 1000,
     min_inlier_fraction: float = 0.05,
     seed: int = 0,
 ) -> list[Plane]:
@@ -138,8 +138,8 @@ def support_plane(
 ) -> Plane:
     """The support plane of a filtered point map with the `grid:` settings (distances in voxels)."""
     idx = np.flatnonzero(valid)
-    if len(idx) > 4 * 2000:  # gather a strided subset first: RANSAC needs a few thousand points at most
-        idx = idx[:: len(idx) // (4 * 2000)]
+    if len(idx) > 4 * 1000:  # gather a strided subset first: RANSAC needs a thousand or so points
+        idx = idx[:: len(idx) // (4 * 1000)]
     pts = pm.points.reshape(-1, 3)[idx]
     distance = cfg.plane_distance * voxel_size
     planes = fit_planes(pts, distance, cfg.num_planes, cfg.plane_iterations, seed=cfg.seed)
