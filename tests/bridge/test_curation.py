@@ -207,3 +207,11 @@ def test_label_sheets_show_the_tracks(labelled, tmp_path):
     write_shards([e for _, _, e in labelled[:2]], tmp_path / "shards")
     main([str(tmp_path / "shards"), "--count", "1"])
     assert len(list((tmp_path / "shards" / "preview").glob("*.png"))) == 1
+
+
+def test_real_rlds_episodes_flow_through_the_runner(rlds_dir, tmp_path):
+    # Without weights here: 6 clips never close the gripper; the other 19 have no depth for pointmap=depth.
+    source = BridgeSource("rlds", str(rlds_dir), labeller=weight_free_labeller())
+    manifest = curate(source, tmp_path / "out", progress=False)
+    assert manifest["generator"]["rejected"] == {filters.NO_GRASP: 6, filters.NO_GEOMETRY: 19}
+    assert manifest["generator"]["source"]["source"] == "bridge_rlds"
