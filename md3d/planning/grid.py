@@ -14,7 +14,7 @@ from md3d.utils.atomic import atomic_path
 _RESERVED_KEYS = ("occupied", "origin", "voxel_size")
 
 
-@dataclass
+@dataclass(eq=False)  # array fields: identity equality, no elementwise ambiguity
 class OccupancyGrid:
     """Boolean occupancy on an axis-aligned grid of cubic voxels.
 

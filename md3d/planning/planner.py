@@ -126,7 +126,7 @@ def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerCon
     return PlannerConfig(**values)
 
 
-@dataclass
+@dataclass(eq=False)
 class Plan:
     """A planned pick-and-place: per-frame gripper/object tracks plus the paths and speeds behind them.
 
@@ -265,7 +265,7 @@ def collides(points_vox: np.ndarray, blocked: np.ndarray, step: float = 0.1) -> 
     return bool(blocked[idx[:, 0], idx[:, 1], idx[:, 2]].any())
 
 
-@dataclass
+@dataclass(eq=False)
 class _Stage:
     name: str
     start: np.ndarray

@@ -38,7 +38,7 @@ def split_frames(lengths: list[float], moving_frames: int) -> list[int]:
     return counts.tolist()
 
 
-@dataclass
+@dataclass(eq=False)
 class Retimed:
     """Frames after reallocation: positions (T, 3), stage (T,) int8, speeds before/after (T,) per frame."""
 

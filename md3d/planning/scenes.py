@@ -9,7 +9,7 @@ import numpy as np
 from md3d.planning.grid import OccupancyGrid
 
 
-@dataclass
+@dataclass(eq=False)
 class PlanningScene:
     """A grid with the manipulated object's voxels and the planner's three key points (world, z up)."""
 
