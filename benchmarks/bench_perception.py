@@ -93,7 +93,7 @@ def main() -> None:
                      args.poisson_repeats))
         default_total = None
         for label, cfg, n in rows:
-            tm = median_times(lambda cfg=cfg: run_path(pm, cfg)[0], n)
+            tm = median_times(lambda pm=pm, cfg=cfg: run_path(pm, cfg)[0], n)
             default_total = default_total or tm["total"]
             ms = {k: 1000 * v for k, v in tm.items()}
             print(f"| {name} | {label} | {ms['filter']:.1f} | {ms['voxelise+densify+unknown']:.1f} | "

@@ -8,7 +8,7 @@ import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -18,8 +18,10 @@ from md3d.perception.objects import Clicks, object_box, surface_point
 from md3d.perception.occupancy import GridConfig, extrude, occupancy_from_pointmap, voxelise
 from md3d.perception.plane import Plane, support_plane
 from md3d.perception.pointmap import PointMap, build
-from md3d.planning.grid import OccupancyGrid
 from md3d.utils.atomic import atomic_path, write_text_atomic
+
+if TYPE_CHECKING:
+    from md3d.planning import OccupancyGrid
 
 DEFAULT_SEGMENTER = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
 
@@ -72,6 +74,8 @@ def perceive(
     `scene_cfg` and `segmenter_cfg` are `_target_` configs (conf/scene, conf/segmenter) or ready objects;
     `clicks` holds object, target, gripper (or gripper_xyz), optional grasp and box, in pixels.
     """
+    from md3d.planning import OccupancyGrid
+
     image = _as_image(image)
     clicks = Clicks.from_any(clicks, image.shape)
     cfg = GridConfig.from_any(grid_cfg)
