@@ -11,6 +11,9 @@ num_frames: 14
 fps_default: 5
 motion_bucket_id: 127
 noise_aug_strength: 0.02
+text_conditioning: false  # true: the instruction through CLIP's text tower as a 2nd cross-attention token;
+                          #   pretrained then also needs text_encoder/ and tokenizer/ (a CLIP whose
+                          #   projection_dim is 1024, e.g. OpenCLIP ViT-H's text tower)
 vae_chunk: 8
 decode_chunk: 8
 scheduler:            # EDMEulerScheduler: SVD's v-prediction preconditioning, sigma_data 1

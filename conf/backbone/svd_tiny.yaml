@@ -36,6 +36,17 @@ tiny:
     num_attention_heads: 2
     image_size: 32
     patch_size: 8
+  text_encoder:             # used with text_conditioning=true
+    vocab_size: 514
+    hidden_size: 16
+    intermediate_size: 32
+    projection_dim: 16
+    num_hidden_layers: 1
+    num_attention_heads: 2
+    max_position_embeddings: 16
+    bos_token_id: 512        # the tiny tokenizer's <|startoftext|> / <|endoftext|>
+    eos_token_id: 513
+    pad_token_id: 513
   feature_extractor:
     size: {shortest_edge: 32}
     crop_size: {height: 32, width: 32}

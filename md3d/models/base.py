@@ -141,17 +141,22 @@ class VideoBackboneModule(L.LightningModule):
         raise NotImplementedError
 
     # ---- components, trainable parameters ----------------------------------------------------------
+    def component_spec(self) -> dict[str, str]:
+        """Component name -> "module:Class" for this configuration."""
+        return dict(self.component_classes)
+
     def _load_components(self) -> dict[str, Any]:
         tiny, pretrained = self.cfg.get("tiny"), self.cfg.get("pretrained")
+        spec = self.component_spec()
         if pretrained:
-            return load_components(self.component_classes, pretrained)
+            return load_components(spec, pretrained)
         if tiny:
             # The same path as real weights: build, save_pretrained, load from the folder.
             with tempfile.TemporaryDirectory(prefix="md3d-tiny-") as tmp:
-                save_components(build_tiny(self.component_classes, tiny, seed=int(tiny.get("seed", 0))), tmp)
-                return load_components(self.component_classes, tmp)
+                save_components(build_tiny(spec, tiny, seed=int(tiny.get("seed", 0))), tmp)
+                return load_components(spec, tmp)
         raise CheckpointError(
-            f"backbone.pretrained is not set: give a local folder with {', '.join(self.component_classes)} "
+            f"backbone.pretrained is not set: give a local folder with {', '.join(spec)} "
             f"subfolders (the diffusers layout), e.g. backbone.pretrained=/models/{self.backbone_name}"
         )
 
@@ -352,7 +357,7 @@ class VideoBackboneModule(L.LightningModule):
     # ---- export --------------------------------------------------------------------------------------
     def export_components(self) -> dict[str, Any]:
         """The components as they are saved by `export` (LoRA merged into the denoiser)."""
-        comps = {n: getattr(self, n) for n in self.component_classes}
+        comps = {n: getattr(self, n) for n in self.component_spec()}
         from peft.tuners.tuners_utils import BaseTunerLayer
 
         den = self.denoiser

@@ -23,6 +23,11 @@ SVD_COMPONENTS = {
     "image_encoder": "transformers:CLIPVisionModelWithProjection",
     "feature_extractor": "transformers:CLIPImageProcessor",
 }
+# Optional text conditioning of SVD through a CLIP text tower (projection_dim = the UNet's cross_attention_dim).
+SVD_TEXT_COMPONENTS = {
+    "text_encoder": "transformers:CLIPTextModelWithProjection",
+    "tokenizer": "transformers:CLIPTokenizer",
+}
 COGVIDEOX_COMPONENTS = {
     "transformer": "diffusers:CogVideoXTransformer3DModel",
     "vae": "diffusers:AutoencoderKLCogVideoX",
@@ -78,11 +83,28 @@ def tiny_t5_tokenizer() -> Any:
     return T5TokenizerFast(tokenizer_object=tok, eos_token="</s>", unk_token="<unk>", pad_token="<pad>", extra_ids=0)
 
 
+def _byte_chars() -> list[str]:
+    """GPT-2's printable stand-in for each of the 256 byte values (the CLIP BPE alphabet)."""
+    bs = [*range(ord("!"), ord("~") + 1), *range(ord("\u00a1"), ord("\u00ac") + 1), *range(ord("\u00ae"), 256)]
+    extra = [b for b in range(256) if b not in bs]
+    return [chr(c) for c in bs] + [chr(256 + i) for i in range(len(extra))]
+
+
+def tiny_clip_tokenizer() -> Any:
+    """A small CLIP tokenizer (byte-level BPE with no merges: one token per byte) built in code."""
+    from transformers import CLIPTokenizer
+
+    chars = _byte_chars()
+    vocab = {tok: i for i, tok in enumerate([*chars, *(c + "</w>" for c in chars)])}
+    vocab["<|startoftext|>"], vocab["<|endoftext|>"] = len(vocab), len(vocab) + 1
+    return CLIPTokenizer(vocab=vocab, merges=[])
+
+
 def build_tiny(classes: dict[str, str], spec: dict[str, dict], seed: int = 0) -> dict[str, Any]:
     """Random-initialised components of the given classes with the constructor kwargs in `spec`.
 
     diffusers models take their kwargs directly, transformers models a config built from them,
-    processors their kwargs; the tokenizer entry builds `tiny_t5_tokenizer()`.
+    processors their kwargs; a tokenizer entry builds `tiny_t5_tokenizer()` or `tiny_clip_tokenizer()`.
     """
     from transformers import PretrainedConfig, PreTrainedModel
 
@@ -92,7 +114,7 @@ def build_tiny(classes: dict[str, str], spec: dict[str, dict], seed: int = 0) ->
         cls = resolve_class(cls_spec)
         kwargs = dict(spec.get(name) or {})
         if name == "tokenizer":
-            out[name] = tiny_t5_tokenizer()
+            out[name] = tiny_clip_tokenizer() if "CLIP" in cls_spec else tiny_t5_tokenizer()
         elif isinstance(cls, type) and issubclass(cls, PreTrainedModel):
             config_cls: type[PretrainedConfig] = cls.config_class
             out[name] = cls(config_cls(**kwargs))

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 
 from md3d.errors import InputError
 from md3d.models.base import VideoBackboneModule
-from md3d.models.components import SVD_COMPONENTS
+from md3d.models.components import SVD_COMPONENTS, SVD_TEXT_COMPONENTS
 from md3d.models.edm import edm_loss_weight, edm_preconditioning, sample_lognormal_sigmas
 
 
@@ -30,12 +30,27 @@ class SVDModule(VideoBackboneModule):
     denoiser_name = "unet"
     temporal_patterns = ("temporal_transformer_blocks", "temporal_res_block", "time_mixer", "time_pos_embed")
 
+    @property
+    def text_conditioning(self) -> bool:
+        """Whether the instruction is encoded by a CLIP text tower as a second cross-attention token."""
+        return bool(self.cfg.get("text_conditioning"))
+
+    def component_spec(self) -> dict[str, str]:
+        """SVD's components, plus CLIP's text tower and tokenizer with text_conditioning."""
+        return {**SVD_COMPONENTS, **(SVD_TEXT_COMPONENTS if self.text_conditioning else {})}
+
     def setup_components(self, components: dict[str, Any]) -> None:
         """UNet, VAE, CLIP vision tower and its image processor (for the normalisation constants)."""
         self.unet = components["unet"]
         self.vae = components["vae"]
         self.image_encoder = components["image_encoder"]
         self.feature_extractor = components["feature_extractor"]
+        if self.text_conditioning:
+            self.text_encoder = components["text_encoder"]
+            self.tokenizer = components["tokenizer"]
+            if self.text_encoder.config.projection_dim != self.unet.config.cross_attention_dim:
+                raise InputError(f"text_encoder projection_dim={self.text_encoder.config.projection_dim} must equal "
+                                 f"the UNet's cross_attention_dim={self.unet.config.cross_attention_dim}")
         if self.unet.config.in_channels != 2 * self.vae.config.latent_channels:
             raise InputError(f"SVD UNet in_channels={self.unet.config.in_channels} must be twice the VAE's "
                              f"latent_channels={self.vae.config.latent_channels}")
@@ -76,7 +91,8 @@ class SVDModule(VideoBackboneModule):
         return torch.cat([d.mode() for d in self._vae_encode(noisy)])
 
     def encode_context(self, image: torch.Tensor, prompts: list[str], fps: torch.Tensor) -> dict[str, torch.Tensor]:
-        """CLIP image embedding (B, 1, D) of the first frame and added_time_ids (B, 3)."""
+        """CLIP image embedding (B, 1, D) of the first frame (+ the instruction's CLIP text embedding as a
+        second token with text_conditioning) and added_time_ids (B, 3)."""
         size = int(self.image_encoder.config.image_size)
         x = F.interpolate(image.float(), size=(size, size), mode="bicubic", align_corners=True, antialias=True)
         x = (x + 1.0) / 2.0
@@ -84,6 +100,11 @@ class SVDModule(VideoBackboneModule):
         std = torch.tensor(self.feature_extractor.image_std, device=x.device).view(1, 3, 1, 1)
         dtype = next(self.image_encoder.parameters()).dtype
         emb = self.image_encoder(((x - mean) / std).to(dtype)).image_embeds.unsqueeze(1)
+        if self.text_conditioning:
+            ids = self.tokenizer(prompts, padding="max_length", truncation=True, return_tensors="pt",
+                                 max_length=self.text_encoder.config.max_position_embeddings).input_ids
+            text = self.text_encoder(ids.to(image.device)).text_embeds.unsqueeze(1)
+            emb = torch.cat([emb, text.to(emb.dtype)], dim=1)
         motion = float(self.cfg.get("motion_bucket_id", 127))
         ids = torch.stack([fps.float() - 1.0, torch.full_like(fps.float(), motion),
                            torch.full_like(fps.float(), self._noise_aug)], dim=1)

@@ -165,3 +165,22 @@ def test_missing_pretrained_folder_is_a_clear_error(tmp_path):
         load_backbone(compose_backbone("cogvideox", [f"pretrained={tmp_path / 'partial'}"]))
     with pytest.raises(CheckpointError, match="not an md3d export"):
         load_backbone(compose_backbone("svd_tiny"), ckpt_dir=tmp_path)
+
+
+def test_svd_text_conditioning_adds_a_clip_text_token(tmp_path):
+    m = load_backbone(compose_backbone("svd_tiny", ["text_conditioning=true", "train.cond_dropout=0"]))
+    batch = make_batch(2, 5, 16)
+    batch["instruction"] = ["pick up the red block", "open the drawer"]
+    seen, h = _capture_inputs(m.unet)
+    m.compute_loss(batch, torch.Generator().manual_seed(0))
+    h.remove()
+    ehs = seen[0][1]["encoder_hidden_states"]
+    assert ehs.shape == (2, 2, 16) and not torch.allclose(ehs[0, 1], ehs[1, 1])
+    inputs = sample_inputs(batch)
+    a = m.generate(**inputs, seed=1, num_inference_steps=2)
+    assert not np.array_equal(a.frames, m.generate(**{**inputs, "prompt": "wipe"}, seed=1,
+                                                   num_inference_steps=2).frames)
+    out = m.export(tmp_path / "text_export")
+    assert (out / "text_encoder").is_dir() and (out / "tokenizer").is_dir()
+    np.testing.assert_array_equal(load_backbone(None, ckpt_dir=out).generate(**inputs, seed=1,
+                                                                            num_inference_steps=2).frames, a.frames)
