@@ -12,7 +12,9 @@ from md3d.errors import InputError, PlanningError
 from md3d.planning import OccupancyGrid, Plan, PlannerConfig, compute_sdf, make_config, plan_pick_and_place
 from md3d.planning.optimize import trajectory_loss
 from md3d.planning.polyline import path_length, resample_polyline
+from md3d.planning.scenes import cluttered_scene, tabletop_scene
 from md3d.planning.sdf import sample_sdf
+from md3d.planning.velocity import get_profile
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
@@ -77,6 +79,18 @@ def test_optimised_paths_are_shorter_and_smoother(tabletop, tabletop_plan):
         after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1)[2]
         assert after["acc"] < before["acc"]
         assert after["cur"] < before["cur"]
+
+
+def test_planned_speed_follows_the_sine_profile(tabletop_plan):
+    plan = tabletop_plan
+    expected = np.zeros(plan.num_frames)
+    for k in range(3):
+        frames = np.flatnonzero(plan.stage == k)
+        frames = frames[frames > 0]
+        n = len(frames)
+        length = path_length(plan.optimized_paths[k])
+        expected[frames] = get_profile("sine").speed((np.arange(n) + 0.5) / n) * length / n
+    assert np.corrcoef(plan.speeds_after[1:], expected[1:])[0, 1] >= 0.95
 
 
 def test_object_is_carried_rigidly(tabletop, tabletop_plan):
@@ -250,8 +264,6 @@ def test_default_config_is_the_paper():
 
 @pytest.mark.parametrize("kind, seed", [("tabletop", 0), ("tabletop", 5), ("cluttered", 1), ("cluttered", 2)])
 def test_safety_length_and_smoothness_across_scenes(kind, seed, occupied_hits):
-    from md3d.planning.scenes import cluttered_scene, tabletop_scene
-
     s = (tabletop_scene if kind == "tabletop" else cluttered_scene)(40, seed=seed)
     plan = plan_pick_and_place(s.grid, s.start, s.grasp, s.place, object_voxels=s.object_voxels)
     obstacles = s.grid.occupied & ~s.object_voxels
