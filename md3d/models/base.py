@@ -118,6 +118,10 @@ class VideoBackboneModule(L.LightningModule):
         the first latent (SVD: one latent per frame, so the edited video itself)."""
         return build_edited_latent(first_latent, *edit_args)
 
+    def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
+        """The condition without a trajectory, as the backbone's own pipeline (SVD: the repeated first latent)."""
+        return first_latent.expand(num_frames, *first_latent.shape).clone()
+
     def encode_context(self, image: torch.Tensor, prompts: list[str], fps: torch.Tensor) -> dict[str, torch.Tensor]:
         """Non-latent conditioning (image/text embeddings, micro-conditioning) for a batch."""
         raise NotImplementedError
@@ -212,7 +216,15 @@ class VideoBackboneModule(L.LightningModule):
     def condition_from_tracks(self, first_latent: torch.Tensor, K: Any, gripper_xyz: Any, object_xyz: Any,
                               closed: Any, object_mask: Any, object_radius: float,
                               gripper_radius: float) -> torch.Tensor:
-        """The aligned edited latent for one sample, from its first-frame latent (C, h, w) and tracks."""
+        """The aligned edited latent for one sample, from its first-frame latent (C, h, w) and tracks.
+
+        `condition: first_frame` in the backbone config gives the usual image-to-video condition instead
+        (no trajectory; the evaluation's ablation)."""
+        mode = self.cfg.get("condition", "edited")
+        if mode == "first_frame":
+            return self.first_frame_condition(first_latent, len(gripper_xyz))
+        if mode != "edited":
+            raise InputError(f"backbone.condition must be edited or first_frame, got {mode!r}")
         f = self.spatial_factor
         obj_v = pool_object_vector(first_latent, object_mask)
         grip_v, open_b, closed_b = gripper_vectors(first_latent, K, f, torch.as_tensor(gripper_xyz)[0],
@@ -247,7 +259,11 @@ class VideoBackboneModule(L.LightningModule):
         b = frames.shape[0]
         with torch.no_grad():
             latents = batch.get("latents")
-            latents = self.encode_video(frames, generator) if latents is None else self.cached_latents(latents)
+            if latents is None:
+                latents = self.encode_video(frames, generator)
+            else:
+                self._check_cached(latents, frames, batch.get("key"))
+                latents = self.cached_latents(latents.to(frames.device, torch.float32))
             first = self.encode_first_frame(frames[:, 0], generator)
             cond = self.condition_from_batch(first, batch)
             context = self.encode_context(frames[:, 0], list(batch["instruction"]),
@@ -259,9 +275,21 @@ class VideoBackboneModule(L.LightningModule):
         return self.diffusion_loss(latents.to(self.dtype_of_denoiser), cond.to(self.dtype_of_denoiser),
                                    context, generator)
 
+    def latent_frames(self, num_frames: int) -> int:
+        """Latent frames the VAE makes from `num_frames` frames (before any 1.5 padding)."""
+        return num_frames
+
     def cached_latents(self, latents: torch.Tensor) -> torch.Tensor:
         """Cached VAE latents from the shards, in the layout `encode_video` returns."""
         return latents
+
+    def _check_cached(self, latents: torch.Tensor, frames: torch.Tensor, key: Any) -> None:
+        b, t, _, h, w = frames.shape
+        f = self.spatial_factor
+        want = (b, self.latent_frames(t), self.vae.config.latent_channels, h // f, w // f)
+        if tuple(latents.shape) != want:
+            raise DataError(f"cached latents of {key}: expected shape {want} for these clips, got "
+                            f"{tuple(latents.shape)} (re-cache them for this backbone and resolution)")
 
     @property
     def dtype_of_denoiser(self) -> torch.dtype:

@@ -75,6 +75,10 @@ class CogVideoXModule(VideoBackboneModule):
         if (num_frames - 1) % self.temporal_factor:
             raise InputError(f"CogVideoX generates 1 + {self.temporal_factor}k frames (e.g. 49), got {num_frames}")
 
+    def latent_frames(self, num_frames: int) -> int:
+        """1 + (T - 1) / 4 latent frames."""
+        return (num_frames - 1) // self.temporal_factor + 1
+
     def _latent_scale(self) -> float:
         sf = float(self.vae.config.scaling_factor)
         return 1.0 / sf if self.vae.config.invert_scale_latents else sf
@@ -101,6 +105,12 @@ class CogVideoXModule(VideoBackboneModule):
         without materialising the 49 frames, then padded in front for patch_size_t."""
         pooled = build_pooled_edited_latent(first_latent, *edit_args, temporal_factor=self.temporal_factor)
         return pad_latent_frames(pooled, self.patch_size_t, dim=0)
+
+    def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
+        """The pipeline's image latent: the first latent, zeros on the other latent frames, padded for 1.5."""
+        out = first_latent.new_zeros((1 + (num_frames - 1) // self.temporal_factor, *first_latent.shape))
+        out[0] = first_latent
+        return pad_latent_frames(out, self.patch_size_t, dim=0)
 
     def _max_text_len(self) -> int:
         return int(self.cfg.get("max_sequence_length") or self.transformer.config.max_text_seq_length)

@@ -184,3 +184,40 @@ def test_svd_text_conditioning_adds_a_clip_text_token(tmp_path):
     assert (out / "text_encoder").is_dir() and (out / "tokenizer").is_dir()
     np.testing.assert_array_equal(load_backbone(None, ckpt_dir=out).generate(**inputs, seed=1,
                                                                             num_inference_steps=2).frames, a.frames)
+
+
+@pytest.mark.parametrize("name", ["svd_tiny", "cogvideox_tiny"])
+def test_cached_latents_replace_the_video_encode(name):
+    from md3d.errors import DataError
+
+    m = load_backbone(compose_backbone(name, ["train.cond_dropout=0"]))
+    cfg = m.cfg
+    batch = make_batch(1, cfg["num_frames"], cfg["height"])
+    with torch.no_grad():
+        lat = m.encode_video(batch["frames"], torch.Generator().manual_seed(0))
+    if name == "cogvideox_tiny":
+        assert lat.shape[1] == 3
+    calls, h = _capture_inputs(m.vae.encoder)
+    cached = {**batch, "latents": lat}
+    loss = m.compute_loss(cached, torch.Generator().manual_seed(0))
+    h.remove()
+    assert torch.isfinite(loss) and len(calls) == 1  # only the first frame went through the VAE
+    with pytest.raises(DataError, match="cached latents"):
+        m.compute_loss({**batch, "latents": lat[:, :2]}, torch.Generator().manual_seed(0))
+
+
+def test_ema_weights_are_exported(tmp_path):
+    m = load_backbone(compose_backbone("svd_tiny", ["train.mode=full", "train.ema_decay=0.5",
+                                                    "train.cond_dropout=0", "train.lr=1e-2"]))
+    opt = m.configure_optimizers()["optimizer"]
+    batch = make_batch(1, 5, 16)
+    for i in range(2):
+        m.compute_loss(batch, m._generator(i)).backward()
+        opt.step()
+        opt.zero_grad()
+        m.on_train_batch_end(None, batch, i)
+    out = m.export(tmp_path / "ema")
+    exported = type(m.unet).from_pretrained(out / "unet").state_dict()
+    name = next(n for n, p in m.unet.named_parameters() if p.requires_grad)
+    torch.testing.assert_close(exported[name], m.ema.shadow["unet." + name])
+    assert not torch.allclose(exported[name], m.unet.state_dict()[name])
