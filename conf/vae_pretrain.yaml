@@ -1,8 +1,9 @@
-# python -m md3d.models.vae_pretrain backbone=svd_tiny data_dir=SHARDS out_dir=DIR [vae.steps=N]
+# python -m md3d.models.vae_pretrain experiment=demo_svd data_dir=SHARDS out_dir=DIR [vae.steps=N]
 # Trains the backbone's VAE as an autoencoder on episode frames and writes all components (diffusers
 # layout) to out_dir; train the denoiser on it with backbone.pretrained=out_dir.
 defaults:
   - backbone: svd_tiny
+  - optional experiment: null   # e.g. demo_svd / demo_cogvideox: the same architecture as training
   - override hydra/job_logging: stdout
   - _self_
 

@@ -1,0 +1,27 @@
+# python -m md3d.eval.generate ckpt=EXPORT reference=SHARDS out_dir=DIR [trajectory=replan planner=linear]
+# One video per held-out reference episode, in sample.py's job-folder layout (DIR/<key>/video.mp4 +
+# plan.npz + job.json), for `python evaluate.py generated=DIR reference=SHARDS`.
+defaults:
+  - planner: null          # with trajectory=replan: astar_chomp | astar | linear
+  - velocity: null
+  - override hydra/job_logging: stdout
+  - _self_
+
+ckpt: ???                  # a train.py export folder (md3d.json + diffusers layout)
+backbone: null             # optional overrides of the export's config (e.g. {sampling: {...}})
+reference: ???             # reference episode shards
+out_dir: ???
+trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene
+seed: 0
+num_inference_steps: null  # null = the export's backbone.sampling
+guidance_scale: null
+max_episodes: null
+threads: null              # torch threads (1 is fastest on a busy shared CPU)
+progress: true
+
+hydra:
+  run:
+    dir: .
+  output_subdir: null
+  job:
+    chdir: false

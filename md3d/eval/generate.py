@@ -1,0 +1,173 @@
+"""Generate videos for held-out reference episodes, in sample.py's job-folder layout, for evaluate.py.
+
+Each reference episode's first frame, object mask and instruction go to `module.generate` with either the
+episode's own 3D tracks (`trajectory=reference`: how well a model follows a known trajectory, the paper's
+protocol) or tracks re-planned in the same synthetic scene with another planner (`trajectory=replan
+planner=linear`: the planner ablation; the scene is rebuilt from the episode's `scene_seed`).
+
+    python -m md3d.eval.generate ckpt=EXPORT reference=SHARDS out_dir=DIR [trajectory=replan planner=linear]
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Iterable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.data.episode import Episode
+from md3d.errors import DataError, InputError
+
+log = logging.getLogger(__name__)
+
+# Mean absolute difference (grey levels) under which a rebuilt scene's first frame is "the same image"
+# as the reference's (the reference went through an mp4 round trip).
+SAME_SCENE_TOLERANCE = 6.0
+
+
+@dataclass
+class Tracks:
+    """The 3D motion a video is generated from (camera frame of the reference's first image)."""
+
+    gripper: np.ndarray
+    object: np.ndarray
+    closed: np.ndarray
+    source: str
+
+
+@dataclass
+class GenerateSummary:
+    """What a generation run did: episodes written, skipped (already there) and failed (with reasons)."""
+
+    written: list[str] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+    failed: dict[str, str] = field(default_factory=dict)
+
+
+def replanned_tracks(ep: Episode, planner_cfg: Any = None, velocity_cfg: Any = None) -> Tracks:
+    """Tracks of the episode's synthetic scene planned again with `planner_cfg` / `velocity_cfg`."""
+    from md3d.data.synthetic import generate
+
+    seed = ep.meta.get("scene_seed")
+    if seed is None:
+        raise InputError(f"{ep.key}: trajectory=replan needs a synthetic episode (meta scene_seed)")
+    world = {"image_size": tuple(ep.frames.shape[1:3]), "num_frames": ep.num_frames,
+             "gripper_radius": float(ep.meta["gripper_radius"]), "planner": planner_cfg, "velocity": velocity_cfg}
+    sample = generate(int(seed), world, key=ep.key)
+    diff = float(np.abs(sample.episode.frames[0].astype(np.float32) - ep.frames[0].astype(np.float32)).mean())
+    if diff > SAME_SCENE_TOLERANCE:
+        raise DataError(f"{ep.key}: the rebuilt scene differs from the reference (first frames differ by {diff:.1f} "
+                        f"grey levels; the reference planner needed another scene draw)")
+    e = sample.episode
+    return Tracks(e.gripper, e.object, e.closed, f"replan:{(planner_cfg or {}).get('name', 'default')}")
+
+
+def episode_tracks(ep: Episode, trajectory: str, planner_cfg: Any = None, velocity_cfg: Any = None) -> Tracks:
+    """The tracks to generate `ep` from: its own (`reference`) or re-planned (`replan`)."""
+    if trajectory == "reference":
+        return Tracks(ep.gripper, ep.object, ep.closed, "reference")
+    if trajectory == "replan":
+        return replanned_tracks(ep, planner_cfg, velocity_cfg)
+    raise InputError(f"trajectory: expected reference or replan, got {trajectory!r}")
+
+
+def write_job(folder: Path, frames: np.ndarray, ep: Episode, tracks: Tracks, info: dict[str, Any],
+              fps: float) -> Path:
+    """One job folder as sample.py writes it: video.mp4, plan.npz (tracks, K, K_video), job.json."""
+    from md3d.geometry import scale_intrinsics
+    from md3d.io import write_video
+    from md3d.utils.atomic import atomic_dir, atomic_path
+
+    h0, w0 = ep.frames.shape[1:3]
+    h, w = frames.shape[1:3]
+    with atomic_dir(folder) as tmp:
+        write_video(tmp / "video.mp4", frames, fps=fps)
+        with atomic_path(tmp / "plan.npz") as p, open(p, "wb") as fh:
+            np.savez_compressed(fh, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
+                                gripper_closed=tracks.closed, K=ep.K,
+                                K_video=scale_intrinsics(ep.K, w / w0, h / h0).astype(np.float32))
+        (tmp / "job.json").write_text(json.dumps({"key": ep.key, "trajectory": tracks.source, **info}, indent=1))
+    return folder
+
+
+def generate_for_references(module: Any, references: Iterable[Episode], out_dir: str | os.PathLike,
+                            trajectory: str = "reference", planner_cfg: Any = None, velocity_cfg: Any = None,
+                            seed: int = 0, num_inference_steps: int | None = None,
+                            guidance_scale: float | None = None, info: dict[str, Any] | None = None,
+                            progress: bool = True) -> GenerateSummary:
+    """Generate one video per reference episode into `out_dir/<key>/`; finished folders are skipped."""
+    from tqdm.auto import tqdm
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    summary = GenerateSummary()
+    for ep in tqdm(list(references), desc="generate", disable=not progress):
+        folder = out / ep.key
+        if (folder / "video.mp4").is_file():
+            summary.skipped.append(ep.key)
+            continue
+        try:
+            tracks = episode_tracks(ep, trajectory, planner_cfg, velocity_cfg)
+            res = module.generate(
+                image=ep.frames[0], K=ep.K, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
+                closed=tracks.closed, object_mask=ep.mask, object_radius=float(ep.meta["object_radius"]),
+                gripper_radius=float(ep.meta["gripper_radius"]), prompt=ep.instruction, seed=seed,
+                num_inference_steps=num_inference_steps, guidance_scale=guidance_scale)
+        except (InputError, DataError) as exc:
+            summary.failed[ep.key] = str(exc)
+            log.warning("generate: %s skipped: %s", ep.key, exc)
+            continue
+        write_job(folder, res.frames, ep, tracks, {"seed": seed, **(info or {})}, float(ep.meta.get("fps", 5.0)))
+        summary.written.append(ep.key)
+    return summary
+
+
+def run(cfg: Any) -> Path:
+    """The CLI job: load the exported model, generate for every reference episode, write summary.json."""
+    from omegaconf import OmegaConf
+
+    from md3d.eval.pipeline import load_references
+    from md3d.models import load_backbone
+    from md3d.utils.atomic import write_text_atomic
+
+    if cfg.get("threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.threads))
+    module = load_backbone(OmegaConf.to_container(cfg.backbone, resolve=True) if cfg.get("backbone") else None,
+                           ckpt_dir=cfg.ckpt)
+    refs = load_references(cfg.reference, cfg.get("max_episodes"))
+    plain = (lambda c: None if c is None else OmegaConf.to_container(c, resolve=True))  # noqa: E731
+    summary = generate_for_references(
+        module, refs.values(), cfg.out_dir, cfg.trajectory, plain(cfg.get("planner")), plain(cfg.get("velocity")),
+        int(cfg.seed), cfg.get("num_inference_steps"), cfg.get("guidance_scale"),
+        info={"ckpt": str(cfg.ckpt)}, progress=bool(cfg.get("progress", True)))
+    write_text_atomic(Path(cfg.out_dir) / "summary.json", json.dumps(
+        {"written": summary.written, "skipped": summary.skipped, "failed": summary.failed,
+         "trajectory": cfg.trajectory, "ckpt": str(cfg.ckpt)}, indent=1) + "\n")
+    print(f"generated {len(summary.written)}, skipped {len(summary.skipped)}, failed {len(summary.failed)}")
+    print(cfg.out_dir)
+    return Path(cfg.out_dir)
+
+
+def _main() -> None:
+    import hydra
+    from omegaconf import DictConfig
+
+    from md3d.utils.cli import reports_errors
+
+    @hydra.main(version_base="1.3", config_path="../../conf", config_name="eval_generate")
+    @reports_errors
+    def main(cfg: DictConfig) -> None:
+        run(cfg)
+
+    main()
+
+
+if __name__ == "__main__":
+    _main()

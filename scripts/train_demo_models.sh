@@ -1,0 +1,101 @@
+#!/usr/bin/env bash
+# Reproduce the demo models and the ablation table of docs/results.md on a CPU.
+#
+#   scripts/train_demo_models.sh                 # everything, into runs/demo (steps already done are skipped)
+#   MD3D_TRAIN_TIME=00:01:00:00 scripts/train_demo_models.sh     # the issue's "about an hour" per model
+#   BACKBONES=svd STAGES="generate evaluate" scripts/train_demo_models.sh
+#
+# Stages: data (synthetic train + held-out shards), vae (VAE pre-training as an autoencoder), train (the
+# denoiser on the frozen VAE: edited-latent model and the first-frame ablation), generate (held-out
+# episodes with their own tracks, and re-planned with the linear planner), evaluate (evaluate.py table),
+# docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+PY=${PY:-.venv/bin/python}
+RUN=${RUN:-runs/demo}
+BACKBONES=${BACKBONES:-"svd cogvideox"}
+STAGES=${STAGES:-"data vae train generate evaluate docs"}
+TRAIN_EPISODES=${TRAIN_EPISODES:-240}
+TEST_EPISODES=${TEST_EPISODES:-16}
+TEST_SEED=${TEST_SEED:-100000}          # held-out scenes: another seed stream than training (seed 0)
+VAE_STEPS=${VAE_STEPS:-3000}
+VAE_MINUTES=${VAE_MINUTES:-5}
+PARALLEL=${PARALLEL:-2}                 # training jobs run side by side (one thread each)
+export MD3D_TRAIN_TIME=${MD3D_TRAIN_TIME:-00:00:15:00}
+export MD3D_DEMO_DIR=$RUN
+export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # one thread per process: far faster on a shared CPU
+WORLD="source.world.image_size=[64,64] source.world.num_frames=9 source.world.nthreads=1"
+
+has() { [[ " $STAGES " == *" $1 "* ]]; }
+log() { echo "[$(date -u +%H:%M:%S)] $*"; }
+mkdir -p "$RUN/logs"
+
+if has data; then
+  [ -f "$RUN/data/train/manifest.json" ] || { log "data: $TRAIN_EPISODES training episodes";
+    $PY curate.py source=synthetic num_episodes="$TRAIN_EPISODES" seed=0 out_dir="$RUN/data/train" $WORLD progress=false; }
+  [ -f "$RUN/data/test/manifest.json" ] || { log "data: $TEST_EPISODES held-out episodes";
+    $PY curate.py source=synthetic num_episodes="$TEST_EPISODES" seed="$TEST_SEED" val_fraction=0 \
+      out_dir="$RUN/data/test" $WORLD progress=false; }
+fi
+
+if has vae; then
+  for b in $BACKBONES; do
+    [ -f "$RUN/vae_$b/vae_pretrain.json" ] && continue
+    log "vae: $b (<= $VAE_MINUTES min)"
+    $PY -m md3d.models.vae_pretrain experiment="demo_$b" data_dir="$RUN/data/train" out_dir="$RUN/vae_$b" \
+      vae.steps="$VAE_STEPS" vae.max_minutes="$VAE_MINUTES" > "$RUN/logs/vae_$b.log" 2>&1 &
+  done
+  wait
+fi
+
+if has train; then
+  jobs_run=0
+  for b in $BACKBONES; do
+    for cond in edited first_frame; do
+      out="$RUN/${b}_$cond"
+      [ -f "$out/export/md3d.json" ] && continue
+      log "train: $b condition=$cond for $MD3D_TRAIN_TIME"
+      $PY train.py experiment="demo_$b" condition="$cond" backbone.pretrained="$RUN/vae_$b" logger=csv \
+        hydra.run.dir="$out" > "$RUN/logs/train_${b}_$cond.log" 2>&1 &
+      jobs_run=$((jobs_run + 1))
+      if (( jobs_run % PARALLEL == 0 )); then wait; fi
+    done
+  done
+  wait
+fi
+
+if has generate; then
+  for b in $BACKBONES; do
+    for cond in edited first_frame; do
+      log "generate: $b $cond (reference tracks)"
+      $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" \
+        out_dir="$RUN/gen/${b}_$cond" threads=1 progress=false > "$RUN/logs/gen_${b}_$cond.log" 2>&1 &
+    done
+    log "generate: $b edited (linear planner)"
+    $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" trajectory=replan \
+      planner=linear out_dir="$RUN/gen/${b}_edited_linear" threads=1 progress=false \
+      > "$RUN/logs/gen_${b}_edited_linear.log" 2>&1 &
+    wait
+  done
+fi
+
+if has evaluate; then
+  methods=""
+  for b in $BACKBONES; do
+    methods+="${b}_edited: $RUN/gen/${b}_edited, ${b}_first_frame: $RUN/gen/${b}_first_frame, "
+    methods+="${b}_edited_linear: $RUN/gen/${b}_edited_linear, "
+  done
+  log "evaluate"
+  $PY evaluate.py "generated={${methods%, }}" reference="$RUN/data/test" out_dir="$RUN/eval" progress=false
+  # The linear-planner videos follow their own plan: how well they follow it is the conditioning's
+  # fidelity; against the reference they measure how far the linear path is from the A* + CHOMP one.
+  $PY evaluate.py "generated={${methods%, }}" reference="$RUN/data/test" out_dir="$RUN/eval_plan" against=plan \
+    include_reference=false progress=false
+fi
+
+if has docs; then
+  log "docs"
+  $PY -m md3d.eval.results_doc run_dir="$RUN" out_md=docs/results.md out_json=docs/results.json
+fi
+log "done: $RUN"

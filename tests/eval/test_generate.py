@@ -1,0 +1,57 @@
+"""Generating for held-out references: the job-folder layout evaluate.py reads, and planner re-planning."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from disc_world import make_episode
+
+from md3d.errors import InputError
+from md3d.eval import generate, pipeline
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def tiny_svd():
+    from hydra import compose, initialize_config_dir
+
+    from md3d.models import load_backbone
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["backbone=svd_tiny"])
+    return load_backbone(cfg.backbone)
+
+
+def test_generated_folders_are_what_evaluate_reads(tiny_svd, tmp_path):
+    eps = [make_episode(f"disc-{i}", num_frames=5, seed=i) for i in range(2)]
+    summary = generate.generate_for_references(tiny_svd, eps, tmp_path, num_inference_steps=2, progress=False)
+    assert summary.written == ["disc-0", "disc-1"] and not summary.failed
+    again = generate.generate_for_references(tiny_svd, eps, tmp_path, num_inference_steps=2, progress=False)
+    assert again.skipped == ["disc-0", "disc-1"]  # resumable
+    gen = pipeline.load_generated(tmp_path)
+    assert sorted(gen) == ["disc-0", "disc-1"]
+    g = gen["disc-0"]
+    assert g.frames.shape == (5, 16, 16, 3)  # the tiny model's resolution
+    assert np.allclose(g.gripper, eps[0].gripper) and g.K[0, 0] == pytest.approx(eps[0].K[0, 0] * 16 / 48)
+    # the plan's projection at the reference resolution is the reference track
+    plan_uv = pipeline.plan_tracks(g, eps[0].frames.shape[1:3])
+    assert np.allclose(plan_uv["robot"], pipeline.reference_tracks(eps[0])["robot"], atol=1e-3)
+    assert json.loads((tmp_path / "disc-0" / "job.json").read_text())["trajectory"] == "reference"
+
+
+def test_replan_rebuilds_the_synthetic_scene_with_another_planner():
+    from md3d.data.synthetic import make_episode as synthetic_episode
+
+    ep = synthetic_episode(3, {"image_size": [48, 48], "num_frames": 8})
+    tracks = generate.episode_tracks(ep, "replan", {"name": "linear"})
+    assert tracks.source == "replan:linear" and tracks.gripper.shape == ep.gripper.shape
+    assert np.allclose(tracks.gripper[0], ep.gripper[0], atol=1e-5)  # same start, other path
+    assert not np.allclose(tracks.gripper, ep.gripper, atol=1e-3)
+    with pytest.raises(InputError, match="scene_seed"):
+        generate.episode_tracks(make_episode(), "replan", {"name": "linear"})
+    with pytest.raises(InputError, match="trajectory"):
+        generate.episode_tracks(ep, "sideways")
