@@ -3,8 +3,9 @@
     .venv/bin/python benchmarks/bench_data.py [--episodes 6] [--resolution 128] [--frames 14] [--repeats 3]
 
 Tables (medians over repeats):
-  1. one synthetic episode (scene + exact occupancy + plan + render, one core) vs the renderer baseline that
-     rebuilds and re-casts the whole scene every frame;
+  1. one synthetic episode (scene + exact occupancy + plan + render, one thread; CPU seconds, so a shared
+     machine does not distort it) vs the renderer baseline that rebuilds and re-casts the whole scene
+     every frame;
   2. EpisodeDataModule samples/s (2 workers) vs the same pipeline in the main process (0 workers), next to
      the samples/s one tiny training step consumes (the models part's svd_tiny module at the same clips,
      and a bare tiny UNetSpatioTemporalConditionModel forward+backward on a 14x4x16x16 latent); ratio
@@ -25,12 +26,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 
-def _median_time(fn, repeats: int) -> float:  # noqa: ANN001
+def _median_time(fn, repeats: int, clock=time.perf_counter) -> float:  # noqa: ANN001
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        times.append(time.perf_counter() - t0)
+        times.append(clock() - t0)
     return statistics.median(times)
 
 
@@ -43,9 +44,9 @@ def bench_generation(args: argparse.Namespace):  # noqa: ANN201
     generate(10_000, cfg)  # warm numba's planner caches and imports
     samples, gen_times = [], []
     for i in range(args.episodes):
-        t0 = time.perf_counter()
+        t0 = time.process_time()  # single-threaded: CPU time is one core's time, whatever else runs
         samples.append(generate(i, cfg))
-        gen_times.append(time.perf_counter() - t0)
+        gen_times.append(time.process_time() - t0)
 
     def render_cached(smp):  # noqa: ANN001, ANN202
         r = SceneRenderer(smp.scene, nthreads=1)
@@ -56,8 +57,9 @@ def bench_generation(args: argparse.Namespace):  # noqa: ANN201
         for g, c, o in zip(smp.episode.gripper, smp.episode.closed, smp.episode.object, strict=True):
             SceneRenderer(smp.scene, nthreads=1).render(g, bool(c), o)
 
-    cached = statistics.median(_median_time(lambda s=s: render_cached(s), args.repeats) for s in samples)
-    naive = statistics.median(_median_time(lambda s=s: render_naive(s), args.repeats) for s in samples)
+    cpu = time.process_time
+    cached = statistics.median(_median_time(lambda s=s: render_cached(s), args.repeats, cpu) for s in samples)
+    naive = statistics.median(_median_time(lambda s=s: render_naive(s), args.repeats, cpu) for s in samples)
     return samples, statistics.median(gen_times), cached, naive
 
 
@@ -148,7 +150,7 @@ def main() -> None:
 
     console = Console()
     samples, gen, cached, naive = bench_generation(args)
-    t = Table(title=f"synthetic episode {args.frames}x{args.resolution}x{args.resolution}, 1 core (median)")
+    t = Table(title=f"synthetic episode {args.frames}x{args.resolution}x{args.resolution}, one core (median CPU s)")
     for c in ("stage", "s / episode", "episodes / s", "vs baseline"):
         t.add_column(c, justify="right" if c != "stage" else "left")
     t.add_row("generate (scene+occupancy+plan+render)", f"{gen:.3f}", f"{1 / gen:.2f}", "")

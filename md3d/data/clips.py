@@ -27,11 +27,15 @@ class EpisodeStream(torch.utils.data.IterableDataset):
         super().__init__()
         kwargs.setdefault("rank", current_rank())  # read here: workers may not see the launcher's rank
         self.kwargs = kwargs
+        self.epoch = 0
 
     def __iter__(self) -> Any:
+        """A fresh pipeline per pass; each pass (epoch, with persistent workers) reshuffles with a new seed."""
         from md3d.data.shards import episode_pipeline
 
-        return iter(episode_pipeline(**self.kwargs))
+        kwargs = dict(self.kwargs, seed=int(self.kwargs.get("seed", 0)) + 1_000_003 * self.epoch)
+        self.epoch += 1
+        return iter(episode_pipeline(**kwargs))
 
 
 def frame_indices(num_available: int, num_frames: int, stride: int = 1, start: int = 0) -> tuple[np.ndarray, int]:

@@ -76,6 +76,11 @@ class SceneRenderer:
             self.static.add_triangles(_tensor(cam.world_to_cam(v_), "float32"), _tensor(t_, "uint32"))
             self.static_ids.append(part_instance_id(i))
         self.static_hit = self._cast(self.static, np.array(self.static_ids))
+        # Per-pixel terms of the static surfaces that never change: their own shadows and the table texture.
+        t_s, inst_s, n_s = self.static_hit
+        self.static_pts, self.static_normals = self._surface(t_s, n_s)
+        self.static_lit = ~self._occluded(self.static, self.static_pts, self.static_normals)
+        self.static_texture = self._table_texture(self.static_pts, inst_s)
 
         obj_v, self.obj_t = scene.object.shape.mesh()
         self.obj_v = cam.world_to_cam(obj_v)
@@ -109,25 +114,21 @@ class SceneRenderer:
             dyn.add_triangles(_tensor(gv + np.asarray(gripper_xyz, float), "float32"), _tensor(gt, "uint32"))
             dyn_ids.append(GRIPPER_ID)
         t_d, inst_d, n_d = self._cast(dyn, np.array(dyn_ids))
-        t_s, inst_s, n_s = self.static_hit
+        t_s, inst_s, _ = self.static_hit
         front = t_d < t_s
         t = np.where(front, t_d, t_s)
         inst = np.where(front, inst_d, inst_s)
-        normals = np.where(front[:, None], n_d, n_s)
         hit = np.isfinite(t)
+        pts, normals, lit = self.static_pts.copy(), self.static_normals.copy(), self.static_lit.copy()
+        if front.any():  # pixels where a moving part is seen: their surface and static shadows are new
+            pts[front], normals[front] = self._surface(t_d[front], n_d[front], front)
+            lit[front] = ~self._occluded(self.static, pts[front], normals[front])
+        lit[hit] &= ~self._occluded(dyn, pts[hit], normals[hit])  # shadows the moving parts cast
 
-        # Lambertian shading with hard shadows from one directional light; normals face the camera.
-        normals *= -np.sign(np.sum(normals * self.dirs, axis=1, keepdims=True) + 1e-12)
-        pts = self.dirs * np.where(hit, t, 0.0)[:, None]
-        lam = np.clip(normals @ self.light, 0.0, 1.0)
-        shadow_rays = _tensor(np.concatenate([pts + normals * 1e-3, np.broadcast_to(self.light, pts.shape)], 1),
-                              "float32")
-        lit = ~(self.static.test_occlusions(shadow_rays, nthreads=self.nthreads).numpy().astype(bool)
-                | dyn.test_occlusions(shadow_rays, nthreads=self.nthreads).numpy().astype(bool))
-        shade = AMBIENT + DIFFUSE * lam * lit
+        # Lambertian shading with hard shadows from one directional light.
+        shade = AMBIENT + DIFFUSE * np.clip(normals @ self.light, 0.0, 1.0) * lit
         albedo = self.albedo[np.clip(inst - 1, 0, None)]
-        if scene.table_texture > 0:
-            albedo = albedo * self._table_texture(pts, inst)[:, None]
+        albedo[~front] *= self.static_texture[~front, None]
         rgb = np.where(hit[:, None], albedo * shade[:, None], BACKGROUND_RGB)
         h, w = cam.height, cam.width
         return Frame(
@@ -136,9 +137,25 @@ class SceneRenderer:
             instance=np.where(hit, inst, NO_HIT_ID).astype(np.uint8).reshape(h, w),
         )
 
+    def _surface(self, t: np.ndarray, normals: np.ndarray, sel: np.ndarray | None = None
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """Hit points (no hit: the origin) and unit normals turned towards the camera, for rays `sel`."""
+        dirs = self.dirs if sel is None else self.dirs[sel]
+        n = normals * -np.sign(np.sum(normals * dirs, axis=1, keepdims=True) + 1e-12)
+        return dirs * np.where(np.isfinite(t), t, 0.0)[:, None], n
+
+    def _occluded(self, rc_scene, pts: np.ndarray, normals: np.ndarray) -> np.ndarray:  # noqa: ANN001
+        """Whether the light is blocked by `rc_scene` for surface points with the given normals."""
+        if len(pts) == 0:
+            return np.zeros(0, bool)
+        rays = np.concatenate([pts + normals * 1e-3, np.broadcast_to(self.light, pts.shape)], 1)
+        return rc_scene.test_occlusions(_tensor(rays, "float32"), nthreads=self.nthreads).numpy().astype(bool)
+
     def _table_texture(self, pts_cam: np.ndarray, inst: np.ndarray) -> np.ndarray:
         """A wood-grain-like albedo factor on the table, from world coordinates (static, view independent)."""
         factor = np.ones(len(inst))
+        if self.scene.table_texture <= 0:
+            return factor
         table_ids = [part_instance_id(i) for i in np.flatnonzero(self.is_table)]
         on = np.isin(inst, table_ids)
         if np.any(on):
