@@ -45,7 +45,7 @@ def run_path(pm: PointMap, cfg: GridConfig) -> tuple[dict[str, float], np.ndarra
     t.append(time.perf_counter())
     occ = occupancy_from_pointmap(pm, valid, cfg)
     t.append(time.perf_counter())
-    support_plane(pm, valid, cfg, occ.voxel_size)
+    support_plane(pm, valid, cfg, occ.voxel_size)  # the support and every dominant plane
     t.append(time.perf_counter())
     d = np.diff(t)
     return {"filter": d[0], "voxelise+densify+unknown": d[1], "plane fit": d[2], "total": float(d.sum())}, occ.occupied

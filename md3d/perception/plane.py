@@ -135,12 +135,13 @@ def choose_support_plane(
 
 def support_plane(
     pm: PointMap, valid: np.ndarray, cfg: GridConfig, voxel_size: float, above: np.ndarray | None = None
-) -> Plane:
-    """The support plane of a filtered point map with the `grid:` settings (distances in voxels)."""
+) -> tuple[Plane, list[Plane]]:
+    """The support plane of a filtered point map with the `grid:` settings (distances in voxels), and every
+    dominant plane found (walls and panels among them)."""
     idx = np.flatnonzero(valid)
     if len(idx) > 4 * 1000:  # gather a strided subset first: RANSAC needs a thousand or so points
         idx = idx[:: len(idx) // (4 * 1000)]
     pts = pm.points.reshape(-1, 3)[idx]
     distance = cfg.plane_distance * voxel_size
     planes = fit_planes(pts, distance, cfg.num_planes, cfg.plane_iterations, seed=cfg.seed)
-    return choose_support_plane(planes, np.asarray(cfg.up_hint), cfg.max_tilt_deg, above, distance)
+    return choose_support_plane(planes, np.asarray(cfg.up_hint), cfg.max_tilt_deg, above, distance), planes

@@ -94,13 +94,14 @@ def perceive(
 
     object_pt = surface_point(pm.points, valid, clicks.object, "object")
     t0 = time.perf_counter()
-    plane = support_plane(pm, valid, cfg, vs, above=object_pt)
+    plane, planes = support_plane(pm, valid, cfg, vs, above=object_pt)
     t["plane"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
     mask = np.asarray(
-        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs, box=clicks.box),
+        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs, box=clicks.box,
+                  planes=planes),
         dtype=bool,
     )
     if mask.shape != valid.shape:
@@ -126,7 +127,8 @@ def perceive(
     if cfg.clear_gripper and clicks.gripper is not None:
         # The robot seen in the image moves with the trajectory: it is not an obstacle to its own path.
         try:
-            gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs)
+            gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs,
+                              planes=planes)
         except PerceptionError:
             gmask = None  # e.g. a gripper touching the table; keep the grid as observed
         if gmask is not None:

@@ -114,6 +114,17 @@ def test_tum_click_on_the_die_masks_the_die_not_the_desk(tum):
     assert 0.1 < s.object_radius < 0.25 and s.metric
 
 
+def test_tum_bottle_against_the_back_panel_is_not_merged_with_it(tum):
+    # The green bottle on the desk stands against the back panel (hand-checked: u 333..357, v 115..192).
+    # Without treating the panel's plane as background the mask would be the whole panel and cabinet.
+    clicks = {"object": (345, 150), "target": (470, 235), "gripper": (300, 120)}
+    m = perceive(tum["image"], depth_cfg(tum["depth"], tum["K"], tum["scale"]), clicks).object_mask
+    inside = np.zeros_like(m)
+    inside[110:196, 330:361] = True
+    assert m.sum() > 300 and (m & ~inside).sum() < 0.03 * m.sum()
+    assert m[140:176, 339:352].mean() > 0.6
+
+
 def test_click_on_the_table_segments_nothing(box_scene):
     clicks = {"object": box_scene.target_px, "target": box_scene.target_px, "gripper_xyz": [0, 0, 1]}
     with pytest.raises(PerceptionError, match="nothing above the support plane"):

@@ -27,8 +27,9 @@ class Segmenter(Protocol):
         plane: Plane,
         voxel_size: float,
         box: tuple[float, float, float, float] | None = None,
+        planes: list[Plane] | None = None,
     ) -> np.ndarray:
-        """Mask of the clicked object."""
+        """Mask of the clicked object; `planes` are the scene's dominant planes (support, walls) if known."""
         ...
 
 

@@ -13,6 +13,8 @@ class GeometricSegmenter:
     """`segmenter=geometric`: 26-connected cells of points above the table, projected back to a mask.
 
     Sizes are in cells of `cell_size` grid voxels, so the segmenter behaves the same at any scene scale.
+    Points on other dominant planes at least `background_share` as large as the support (a wall or panel
+    the object leans against) are background too, so objects touching them stay separate.
     """
 
     def __init__(
@@ -21,11 +23,13 @@ class GeometricSegmenter:
         min_height: float = 1.5,
         click_radius: int = 4,
         close_holes: bool = True,
+        background_share: float = 0.5,
     ) -> None:
         self.cell_size = float(cell_size)
         self.min_height = float(min_height)
         self.click_radius = int(click_radius)
         self.close_holes = close_holes
+        self.background_share = float(background_share)
 
     def __call__(
         self,
@@ -37,6 +41,7 @@ class GeometricSegmenter:
         plane: Plane,
         voxel_size: float,
         box: tuple[float, float, float, float] | None = None,
+        planes: list[Plane] | None = None,
     ) -> np.ndarray:
         """Mask (H, W) of the component under `click`; PerceptionError if the click is on the plane."""
         from scipy.sparse import coo_matrix
@@ -46,6 +51,9 @@ class GeometricSegmenter:
         cell = self.cell_size * voxel_size
         height = plane.distance(pointmap.points)
         region = height > self.min_height * cell
+        for other in planes or ():
+            if other is not plane and other.inliers >= self.background_share * plane.inliers:
+                region &= np.abs(other.distance(pointmap.points)) > self.min_height * cell
         if box is not None:
             region &= _box_mask(box, region.shape)
         above = valid & region
