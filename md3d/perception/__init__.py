@@ -11,7 +11,7 @@ Typical use (the same keys as `conf/perception.yaml`, which `sample.py` composes
         grid_cfg={"shape": [64, 64, 64], "extrude": 4},     # None = defaults (GridConfig)
         segmenter_cfg=None,                                 # None = GeometricSegmenter
     )
-    scene.grid               # md3d.planning OccupancyGrid (extras: object_voxels, unknown)
+    scene.grid               # md3d.planning OccupancyGrid (extras: object_voxels, unknown, gripper_voxels)
     scene.object_centre, scene.object_radius, scene.grasp_point, scene.place_point, scene.gripper_start
     save_scene(scene, out_dir, image)  # occupancy.npz, scene.ply, mask.png, scene.json, overlay.png, occupancy.png
 

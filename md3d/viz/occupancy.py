@@ -91,7 +91,7 @@ def render_occupancy(
         ax2.scatter(p[:, 0], p[:, 1], s=5, c="tab:red", marker="s", linewidths=0)
     for (name, xyz), color in zip((markers or {}).items(), ("tab:blue", "tab:green", "tab:orange", "k"), strict=False):
         p = np.asarray(xyz, dtype=np.float64) @ frame.T
-        ax2.scatter([p[0]], [p[1]], s=90, c=color, marker="*", label=name, edgecolors="white")
+        ax2.scatter([p[0]], [p[1]], s=220, c=color, marker="*", label=name, edgecolors="black", zorder=5)
     ax2.set_aspect("equal")
     ax2.set_xlabel("right")
     ax2.set_ylabel("forward")
