@@ -2,7 +2,7 @@
 
 Measured here (median of --repeats runs): every stage of the pipeline with the tiny demo backbone; the
 planner on the same 64^3 grid for 14 and 49 frames; the latent editing at the real backbones' latent sizes
-(SVD 14x4x40x64, CogVideoX 49x16x60x90 + temporal pooling, one thread); the CPU's dense fp32 matmul rate
+(SVD 14x4x40x64; CogVideoX 49x16x60x90 pooled to 13 frames, one thread); the CPU's dense fp32 matmul rate
 (all threads); and the tiny backbone's time and FLOPs per denoising step.
 Extrapolated (no pretrained weights or GPU here): the real backbones' generation time = steps x CFG x the
 FLOPs of one full-size denoiser forward (counted exactly with torch's FlopCounterMode on fake tensors, no
@@ -80,7 +80,7 @@ def step_flops(module, cfg, inputs, scene, motion) -> float:
     for steps in (1, 2):
         cfg.num_inference_steps = steps
         with FlopCounterMode(display=False) as fc:
-            generate_video(module, cfg, inputs, scene, motion, 0.02)
+            generate_video(module, cfg, inputs, scene, motion, 0.03)
         counts.append(fc.get_total_flops())
     cfg.num_inference_steps = None
     return float(counts[1] - counts[0])
@@ -147,7 +147,7 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
     from md3d.geometry import scale_intrinsics
     from md3d.latent_edit import (
         build_edited_latent,
-        cogvideox_temporal_pool,
+        build_pooled_edited_latent,
         gripper_vectors,
         pool_object_vector,
     )
@@ -165,11 +165,11 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
     for _ in range(repeats + 1):
         t0 = time.perf_counter()
         obj_v = pool_object_vector(first, mask)
-        grip_v, open_b, closed_b = gripper_vectors(first, K, factor, plan.gripper_xyz[0], 0.02)
-        edited = build_edited_latent(first, K, factor, plan.gripper_xyz, plan.object_xyz, plan.gripper_closed,
-                                     scene.object_radius, 0.02, obj_v, grip_v, open_b, closed_b)
-        if frames == 49:
-            edited = cogvideox_temporal_pool(edited, dim=0)
+        grip_v, open_b, closed_b = gripper_vectors(first, K, factor, plan.gripper_xyz[0], 0.03)
+        # the condition each backbone builds: SVD the per-frame edited latent, CogVideoX its 4x pooled form
+        build = build_pooled_edited_latent if frames == 49 else build_edited_latent
+        build(first, K, factor, plan.gripper_xyz, plan.object_xyz, plan.gripper_closed, scene.object_radius,
+              0.03, obj_v, grip_v, open_b, closed_b)
         times.append(time.perf_counter() - t0)
     torch.set_num_threads(threads)
     return median(times[1:])
