@@ -183,7 +183,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     with atomic_dir(out_dir) as tmp:
         with timer.stage("perception"):
             scene = perceive_scene(cfg, inputs)
-        with timer.stage("outputs"):
+        with timer.stage("outputs"), timer.stage("outputs/scene files"):
             save_scene(scene, tmp, inputs.image)
         with timer.stage("planning"):
             motion = plan_motion(cfg, scene, num_frames(cfg))
@@ -197,7 +197,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
         for name, sec in split_generation_time(wall, getattr(result, "timings", None), edit.get("edit", 0.0)).items():
             timer.add(name, sec)
         with timer.stage("outputs"):
-            write_outputs(tmp, cfg, inputs, scene, motion, result, radius, timer.seconds, settings_yaml)
+            write_outputs(tmp, cfg, inputs, scene, motion, result, radius, timer, settings_yaml)
     return JobResult(out_dir, dict(timer.seconds), motion, motion.num_frames)
 
 

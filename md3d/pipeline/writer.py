@@ -22,7 +22,7 @@ from md3d.pipeline.outputs import (
     write_json,
     write_plan_npz,
 )
-from md3d.pipeline.timing import ordered
+from md3d.pipeline.timing import StageTimer, ordered
 from md3d.utils.atomic import write_text_atomic
 from md3d.viz.report import scene_payload, write_report
 
@@ -86,59 +86,80 @@ def estimators(cfg: Any, motion: Motion) -> dict[str, str]:
     }
 
 
-def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, result: Any,
-                  gripper_radius: float, timings: dict[str, float], settings_yaml: str) -> None:
-    """Videos, plan.npz/json, plots, config.yaml and report.html into `folder`; done.json last."""
-    from md3d.pipeline.run import DONE_MARKER
+def _fps(cfg: Any) -> float:
+    return float(cfg.get("fps") or ((cfg.get("backbone") or {}).get("sampling") or {}).get("fps") or 8)
 
-    folder = Path(folder)
-    frames = np.asarray(result.frames, dtype=np.uint8)
-    fps = float(cfg.get("fps") or ((cfg.get("backbone") or {}).get("sampling") or {}).get("fps") or 8)
-    K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
-    first = _first_frame_image(inputs.image, frames)
-    overlay = overlay_video(frames, motion, K_video)
-    condition = condition_video(first, np.asarray(result.condition_masks))
-    write_video(folder / "video.mp4", frames, fps=fps)
-    write_video(folder / "overlay.mp4", overlay, fps=fps)
-    write_video(folder / "condition.mp4", condition, fps=fps)
-    if inputs.image_path is None:  # the demo scene: keep its image so the run can be repeated by hand
-        write_image(folder / "image.png", inputs.image)
+
+def write_plan_files(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, K_video: np.ndarray,
+                     frames_shape: tuple[int, ...], gripper_radius: float, timings: dict[str, float]) -> None:
+    """plan.npz, plan.json and meta.json (the episode schema's meta of this generated clip)."""
+    fps = _fps(cfg)
     radii = {"object_radius": float(scene.object_radius), "gripper_radius": float(gripper_radius)}
     write_plan_npz(folder / "plan.npz", motion, plan_arrays(motion, scene.K, K_video))
     summary = plan_summary(motion, scene.K, K_video, timings, radii)
     summary.update(prompt=inputs.prompt, seed=inputs.seed, image=inputs.image_path or "demo",
                    clicks=inputs.click_dict(), fps=fps)
     write_json(folder / "plan.json", summary)
-    h, w = frames.shape[1:3]
+    h, w = frames_shape[1:3]
     write_json(folder / "meta.json", episode_meta(
         inputs.prompt, fps, motion.grasp_frame, motion.release_frame, scene.object_radius, gripper_radius,
         (w, h), estimators(cfg, motion), seed=inputs.seed, image=inputs.image_path or "demo",
         metric=bool(getattr(scene, "metric", True)),
     ))
-    write_plots(folder, scene, motion)
-    write_text_atomic(folder / "config.yaml", settings_yaml)
-    info = {
+
+
+def report_facts(inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...], fps: float,
+                 gripper_radius: float) -> dict[str, Any]:
+    """The facts listed beside the 3D view of report.html."""
+    t, h, w = frames_shape[:3]
+    return {
         "prompt": inputs.prompt,
         "image": inputs.image_path or "built-in demo scene",
         "motion": "planned (A* + optimisation + retiming)" if motion.source == "planner"
         else f"given trajectory ({motion.meta.get('file')})",
-        "frames": f"{len(frames)} at {frames.shape[2]}x{frames.shape[1]}, {fps:g} fps",
+        "frames": f"{t} at {w}x{h}, {fps:g} fps",
         "grasp / release frame": f"{motion.grasp_frame} / {motion.release_frame}",
         "object radius": f"{scene.object_radius:.4f}",
         "gripper radius": f"{gripper_radius:.4f}",
         "seed": inputs.seed,
         "adjustments": "; ".join(getattr(motion.plan, "adjustments", []) or []) or "none",
     }
-    write_report(
-        folder / "report.html",
-        title=f"md3d sample: {inputs.prompt}",
-        videos={"video": frames, "overlay (planned tracks)": overlay, "condition (what the model was told)": condition},
-        scene=report_scene(scene, motion),
-        timings=ordered(timings),
-        settings=settings_yaml,
-        info=info,
-        images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
-                if (folder / name).is_file()},
-    )
+
+
+def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, result: Any,
+                  gripper_radius: float, timer: StageTimer, settings_yaml: str) -> None:
+    """Videos, plan files, plots, config.yaml and report.html into `folder` (each timed as an 'outputs/...'
+    row of `timer`); done.json last."""
+    from md3d.pipeline.run import DONE_MARKER
+
+    folder = Path(folder)
+    frames = np.asarray(result.frames, dtype=np.uint8)
+    fps = _fps(cfg)
+    K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
+    with timer.stage("outputs/videos"):
+        overlay = overlay_video(frames, motion, K_video)
+        condition = condition_video(_first_frame_image(inputs.image, frames), np.asarray(result.condition_masks))
+        for name, video in (("video", frames), ("overlay", overlay), ("condition", condition)):
+            write_video(folder / f"{name}.mp4", video, fps=fps)
+    with timer.stage("outputs/plan files"):
+        if inputs.image_path is None:  # the demo scene: keep its image so the run can be repeated by hand
+            write_image(folder / "image.png", inputs.image)
+        write_plan_files(folder, cfg, inputs, scene, motion, K_video, frames.shape, gripper_radius, timer.seconds)
+        write_text_atomic(folder / "config.yaml", settings_yaml)
+    with timer.stage("outputs/plots"):
+        write_plots(folder, scene, motion)
+    with timer.stage("outputs/report"):
+        write_report(
+            folder / "report.html",
+            title=f"md3d sample: {inputs.prompt}",
+            videos={"video": frames, "overlay (planned tracks)": overlay,
+                    "condition (what the model was told)": condition},
+            scene=report_scene(scene, motion),
+            timings=ordered(timer.seconds),
+            settings=settings_yaml,
+            info=report_facts(inputs, scene, motion, frames.shape, fps, gripper_radius),
+            images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
+                    if (folder / name).is_file()},
+        )
     write_json(folder / DONE_MARKER, {"finished": _dt.datetime.now(_dt.timezone.utc).isoformat(),
                                       "seed": inputs.seed, "motion": motion.source, "files": list(OUTPUT_FILES)})
