@@ -10,6 +10,7 @@ width: 720
 num_frames: 49
 max_sequence_length: 226
 vae_tiling: true
+frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE in half precision
 scheduler:            # CogVideoXDPMScheduler / CogVideoXDDIMScheduler (5B-I2V settings)
   beta_schedule: scaled_linear
   beta_start: 0.00085

@@ -15,6 +15,7 @@ text_conditioning: false  # true: the instruction through CLIP's text tower as a
                           #   pretrained then also needs text_encoder/ and tokenizer/ (a CLIP whose
                           #   projection_dim is 1024, e.g. OpenCLIP ViT-H's text tower)
 vae_chunk: 8
+frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE in half precision
 decode_chunk: 8
 scheduler:            # EDMEulerScheduler: SVD's v-prediction preconditioning, sigma_data 1
   sigma_min: 0.002

@@ -11,6 +11,7 @@ defaults:
   - override /logger: wandb
 
 backbone:
+  frozen_dtype: bfloat16
   height: 480
   width: 720
   num_frames: 49

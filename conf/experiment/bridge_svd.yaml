@@ -11,6 +11,7 @@ defaults:
   - override /logger: wandb
 
 backbone:
+  frozen_dtype: bfloat16
   height: 320
   width: 512
   num_frames: 14

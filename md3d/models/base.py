@@ -202,8 +202,13 @@ class VideoBackboneModule(L.LightningModule):
             raise InputError(f"backbone.train.mode={mode}: no parameter of the {self.denoiser_name} is trainable")
         if self.train_cfg.get("gradient_checkpointing"):
             den.enable_gradient_checkpointing()
+        frozen_dtype = self.cfg.get("frozen_dtype")  # e.g. bfloat16: halve the memory of VAE / T5 / CLIP
+        if frozen_dtype and not hasattr(torch, str(frozen_dtype)):
+            raise InputError(f"backbone.frozen_dtype must be a torch dtype name (bfloat16, float16), got {frozen_dtype}")
         for m in self.frozen_modules():
             m.eval()
+            if frozen_dtype:
+                m.to(getattr(torch, str(frozen_dtype)))
 
     def train(self, mode: bool = True) -> VideoBackboneModule:
         """Switch the denoiser's mode; frozen encoders stay in eval mode (no dropout in T5/CLIP)."""
