@@ -5,7 +5,8 @@
 1. Training step (tiny SVD and tiny CogVideoX, CPU, one thread): the module's step (VAE encode, CLIP/T5,
    edited latent, loss, backward, AdamW) and the same step driven by a Lightning Trainer, against a bare
    hand-written diffusers step doing the same encoder + denoiser work with the original repeated /
-   zero-padded image-latent condition. Target: module / bare <= 1.15.
+   zero-padded image-latent condition (so the ratio includes building the edited latent). The
+   Lightning column is the steady-state time between batch starts. Target: module / bare <= 1.15.
 2. Edited-latent construction for 49 frames at 60x90x16 (CogVideoX-5B's latent grid) with pooling and the
    49 -> 13 temporal pooling, against a per-frame loop over the same steps. Target: <= 10 ms.
 Numbers are medians over `--repeats` runs.
@@ -23,6 +24,7 @@ import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
+import lightning as L  # noqa: E402
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
@@ -42,6 +44,20 @@ def _median_time(fn, repeats: int, warmup: int = 2) -> float:
         fn()
         times.append(time.perf_counter() - t0)
     return statistics.median(times)
+
+
+class _StepTimer(L.Callback):
+    """Lightning callback: seconds between consecutive batch starts (data, step, hooks, logging)."""
+
+    def __init__(self) -> None:
+        self.intervals: list[float] = []
+        self._last: float | None = None
+
+    def on_train_batch_start(self, *args) -> None:  # noqa: ANN002 - Lightning's hook arguments
+        now = time.perf_counter()
+        if self._last is not None:
+            self.intervals.append(now - self._last)
+        self._last = now
 
 
 def _bare_svd_step(m, batch, opt):
@@ -98,7 +114,6 @@ def _bare_cog_step(m, batch, opt):
 
 def bench_steps(repeats: int, steps: int) -> list[tuple[str, float, float, float]]:
     """(backbone, bare s/step, module s/step, Lightning s/step) medians."""
-    import lightning as L
     from conftest import compose_backbone, make_batch
 
     from md3d.models import load_backbone
@@ -121,12 +136,12 @@ def bench_steps(repeats: int, steps: int) -> list[tuple[str, float, float, float
         loader = torch.utils.data.DataLoader([batch] * (steps + 2), batch_size=None)
 
         def lightning_fit(m=m, loader=loader):
+            timer = _StepTimer()
             trainer = L.Trainer(accelerator="cpu", max_steps=steps, logger=False, enable_checkpointing=False,
                                 enable_progress_bar=False, enable_model_summary=False, num_sanity_val_steps=0,
-                                limit_val_batches=0)
-            t0 = time.perf_counter()
+                                limit_val_batches=0, callbacks=[timer])
             trainer.fit(m, train_dataloaders=loader)
-            return (time.perf_counter() - t0) / steps
+            return statistics.median(timer.intervals[1:])  # steady state: start-to-start of each step
 
         t_light = statistics.median(lightning_fit() for _ in range(max(1, repeats // 3)))
         rows.append((name, t_bare, t_mod, t_light))
