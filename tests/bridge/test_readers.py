@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import GRASP, N_FRAMES, RELEASE
+from .conftest import GRASP, N_FRAMES, RELEASE
 
 from md3d.data.bridge import collection_date, load_feature_spec, read_numpy, read_raw, read_rlds
 from md3d.data.labelling.events import grasp_release

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 import pytest
-from disc_world import make_episode, shift_after_first
+from .disc_world import make_episode, shift_after_first
 
 from md3d.io import write_video
 

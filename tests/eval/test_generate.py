@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from disc_world import make_episode
+from .disc_world import make_episode
 
 from md3d.errors import InputError
 from md3d.eval import generate, pipeline

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from disc_world import make_episode, shift_after_first
+from .disc_world import make_episode, shift_after_first
 
 from md3d.errors import InputError
 from md3d.eval import pipeline

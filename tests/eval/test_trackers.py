@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from disc_world import GRIPPER_RGB, OBJECT_RGB, make_episode, shift_after_first
+from .disc_world import GRIPPER_RGB, OBJECT_RGB, make_episode, shift_after_first
 
 from md3d.errors import CheckpointError, InputError
 from md3d.eval.pipeline import reference_tracks

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from disc_world import make_episode
+from .disc_world import make_episode
 from omegaconf import OmegaConf
 
 from md3d.eval.pipeline import resize_video

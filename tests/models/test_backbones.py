@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from conftest import compose_backbone, make_batch, sample_inputs
+from .conftest import compose_backbone, make_batch, sample_inputs
 
 from md3d.errors import CheckpointError, InputError
 from md3d.models import load_backbone

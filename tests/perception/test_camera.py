@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import DATA, TUM
+from .conftest import DATA, TUM
 
 from md3d.errors import InputError
 from md3d.perception.camera import load_depth, load_intrinsics

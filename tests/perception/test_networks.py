@@ -4,7 +4,7 @@ and SAM (tiny random-initialised models saved and reloaded through the real load
 import numpy as np
 import pytest
 import torch
-from conftest import render_box_on_table
+from .conftest import render_box_on_table
 
 from md3d.errors import CheckpointError, PerceptionError
 from md3d.geometry import scale_intrinsics

@@ -4,7 +4,7 @@ import json
 
 import numpy as np
 import pytest
-from conftest import depth_cfg
+from .conftest import depth_cfg
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception import perceive, save_scene
@@ -182,7 +182,7 @@ def test_synthetic_demo_scene_matches_its_ground_truth():
 
 
 def test_icl_living_room_chair_from_millimetre_depth_and_open3d_json():
-    from conftest import DATA
+    from .conftest import DATA
 
     root = DATA / "rgbd"
     if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
