@@ -141,12 +141,18 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--loader-samples", type=int, default=96)
     p.add_argument("--step-resolution", type=int, default=64, help="clip size for the svd_tiny step")
+    p.add_argument("--threads", type=int, default=1, help="torch threads of the main process")
     args = p.parse_args()
 
+    import torch
     from rich.console import Console
     from rich.table import Table
 
     from md3d.data.shards import write_shards
+
+    # One torch thread per process (as in the loader workers): on a small shared machine torch's default
+    # thread count oversubscribes the cores and slows the training step several-fold.
+    torch.set_num_threads(args.threads)
 
     console = Console()
     samples, gen, cached, naive = bench_generation(args)

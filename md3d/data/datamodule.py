@@ -116,9 +116,11 @@ class EpisodeDataModule(LightningDataModule):
         return self._loader(ds, self.batch_size)
 
     def val_dataloader(self) -> Any:
-        """Validation clips in order, the same on every rank; None without val shards."""
-        if self.val_shards is None:
-            return None
+        """Validation clips in order, the same on every rank; no loader without val shards."""
+        from md3d.data.shards import resolve_shards
+
+        if self.val_shards is None or not resolve_shards(self.val_shards, self.val_split):
+            return []
         self.setup()
         ds = EpisodeStream(shards=self.val_shards, split=self.val_split, transform=self.val_transform,
                            seed=self.seed, counter=self.skip_counter, split_nodes=False)

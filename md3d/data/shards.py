@@ -375,6 +375,8 @@ def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = N
     import webdataset as wds
 
     urls = resolve_shards(shards, split)
+    if not urls:
+        raise DataError(f"shards: {shards} has no {split or 'any'} shards")
     counter = counter or SkipCounter()
     if resampled and not epoch_size:
         raise InputError("epoch_size: resampled shards are infinite; give the samples per worker per epoch")

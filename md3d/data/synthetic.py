@@ -256,6 +256,15 @@ def episode_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1, np.uint32)[0])
 
 
+def render(scene: Scene, gripper_xyz: np.ndarray | None = None, closed: bool = False,
+           object_xyz: np.ndarray | None = None, nthreads: int = 0) -> Frame:
+    """Render one view of a scene (rgb uint8, depth float32 metres, instance ids) with camera-frame parts.
+
+    For many frames of one scene, keep a `SceneRenderer` (it casts the static geometry once).
+    """
+    return SceneRenderer(scene, nthreads=nthreads).render(gripper_xyz, closed, object_xyz)
+
+
 # ----------------------------------------------------------------------------------------- demo scene
 @dataclass
 class DemoScene:

@@ -103,3 +103,14 @@ def test_corrupt_sample_is_skipped_and_counted(tmp_path, small_episodes):
     keys = sorted(k for b in dm.train_dataloader() for k in b["key"])
     assert keys == sorted([small_episodes[0].key, small_episodes[2].key])
     assert dm.skipped == 1
+
+
+def test_missing_val_split_gives_no_val_loader(tmp_path, small_episodes):
+    write_shards(small_episodes[:1], tmp_path)
+    dm = EpisodeDataModule(tmp_path, tmp_path, image_size=32, num_frames=2, num_workers=0)
+    assert dm.val_dataloader() == []
+    from md3d.data.shards import episode_pipeline
+    from md3d.errors import DataError
+
+    with pytest.raises(DataError, match="no val shards"):
+        episode_pipeline(tmp_path, "val")
