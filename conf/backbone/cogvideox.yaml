@@ -5,6 +5,8 @@ name: cogvideox
 pretrained: ???
 tiny: null
 seed: 0
+# condition: edited        # (default) | first_frame: ablation with the pipeline's own image condition;
+#                          #   set it with +backbone.condition=first_frame
 height: 480
 width: 720
 num_frames: 49

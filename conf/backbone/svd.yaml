@@ -5,6 +5,8 @@ name: svd
 pretrained: ???
 tiny: null
 seed: 0
+# condition: edited        # (default) | first_frame: ablation with the pipeline's own image condition;
+#                          #   set it with +backbone.condition=first_frame
 height: 320
 width: 512
 num_frames: 14

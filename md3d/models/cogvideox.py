@@ -112,6 +112,14 @@ class CogVideoXModule(VideoBackboneModule):
         out[0] = first_latent
         return pad_latent_frames(out, self.patch_size_t, dim=0)
 
+    def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
+        """The pipeline's image latent: frame 0, zeros after (padded in front for patch_size_t)."""
+        self.check_num_frames(num_frames)
+        cond = torch.zeros(self.latent_frames(num_frames), *first_latent.shape, dtype=first_latent.dtype,
+                           device=first_latent.device)
+        cond[0] = first_latent
+        return pad_latent_frames(cond, self.patch_size_t, dim=0)
+
     def _max_text_len(self) -> int:
         return int(self.cfg.get("max_sequence_length") or self.transformer.config.max_text_seq_length)
 
