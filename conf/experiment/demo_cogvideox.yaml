@@ -55,7 +55,7 @@ backbone:
     num_inference_steps: 8
   train:
     mode: full
-    lr: 5.0e-4
+    lr: 1.0e-3
     warmup_steps: 50
     cond_dropout: 0.1
     gradient_checkpointing: false
@@ -70,7 +70,7 @@ data:
 trainer:
   max_steps: 20000
   max_time: ${oc.env:MD3D_TRAIN_TIME,"00:00:15:00"}   # the CPU budget per model (DD:HH:MM:SS)
-  val_check_interval: 500
+  val_check_interval: 1000
   check_val_every_n_epoch: null
   limit_val_batches: 1
   log_every_n_steps: 20

@@ -1,0 +1,164 @@
+"""docs/results.{md,json} from a `scripts/train_demo_models.sh` run: the table, sample frames, the commands.
+
+    python -m md3d.eval.results_doc run_dir=runs/demo out_md=docs/results.md out_json=docs/results.json
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.utils.atomic import write_text_atomic
+
+BACKBONES = ("svd", "cogvideox")
+# config name suffix -> (condition the model was trained with, trajectory it was sampled with)
+VARIANTS = {
+    "edited": ("edited", "reference"),
+    "first_frame": ("first_frame", "reference"),
+    "edited_linear": ("edited", "replan:linear"),
+}
+
+
+def _read_json(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def training_summary(run_dir: Path) -> dict[str, Any]:
+    """Steps, wall minutes and first/last logged loss of a train.py run folder (Lightning CSV logger)."""
+    metrics = run_dir / "csv" / "metrics.csv"
+    out: dict[str, Any] = {}
+    if metrics.is_file():
+        with open(metrics) as fh:
+            rows = [r for r in csv.DictReader(fh) if r.get("train/loss")]
+        if rows:
+            out["train_steps"] = int(rows[-1]["step"]) + 1
+            k = max(1, len(rows) // 10)
+            out["train_loss_first"] = float(np.mean([float(r["train/loss"]) for r in rows[:k]]))
+            out["train_loss_last"] = float(np.mean([float(r["train/loss"]) for r in rows[-k:]]))
+    export = _read_json(run_dir / "export" / "md3d.json")
+    if export:
+        out["global_step"] = export.get("global_step")
+    return out
+
+
+def commands(run: str, backbone: str, variant: str) -> str:
+    """The commands of the recipe that produce one configuration's row."""
+    cond, traj = VARIANTS[variant]
+    model = f"{run}/{backbone}_{cond}"
+    gen = (f"python -m md3d.eval.generate ckpt={model}/export reference={run}/data/test "
+           f"out_dir={run}/gen/{backbone}_{variant}")
+    if traj.startswith("replan"):
+        gen += " trajectory=replan planner=linear"
+    return " && ".join([
+        f"python -m md3d.models.vae_pretrain experiment=demo_{backbone} data_dir={run}/data/train "
+        f"out_dir={run}/vae_{backbone}",
+        f"python train.py experiment=demo_{backbone} condition={cond} backbone.pretrained={run}/vae_{backbone} "
+        f"logger=csv hydra.run.dir={model}",
+        gen,
+        f"python evaluate.py generated={{{backbone}_{variant}: {run}/gen/{backbone}_{variant}}} "
+        f"reference={run}/data/test out_dir={run}/eval",
+    ])
+
+
+def collect(run_dir: str | Path) -> list[dict[str, Any]]:
+    """One object per configuration: evaluate.py's metrics (vs reference and vs plan) plus training facts."""
+    run = Path(run_dir)
+    main = _read_json(run / "eval" / "results.json") or {"results": []}
+    vs_plan = _read_json(run / "eval_plan" / "results.json") or {"results": []}
+    by_method = {r["method"]: r for r in main["results"]}
+    plan_by_method = {r["method"]: r for r in vs_plan["results"]}
+    out = []
+    floor = by_method.get("reference (tracker floor)")
+    if floor:
+        out.append({"config": "reference videos (tracker floor)", "backbone": None, "condition": None,
+                    "trajectory": "reference", **{k: floor.get(k) for k in
+                                                  ("traj_error_robot", "traj_error_object", "psnr", "ssim")},
+                    "episodes": floor.get("episodes"),
+                    "command": f"python evaluate.py generated=... reference={run}/data/test (include_reference=true)"})
+    for b in BACKBONES:
+        for variant, (cond, traj) in VARIANTS.items():
+            name = f"{b}_{variant}"
+            if name not in by_method:
+                continue
+            r, p = by_method[name], plan_by_method.get(name, {})
+            out.append({
+                "config": name, "backbone": b, "condition": cond, "trajectory": traj,
+                "traj_error_robot": r.get("traj_error_robot"), "traj_error_object": r.get("traj_error_object"),
+                "psnr": r.get("psnr"), "ssim": r.get("ssim"), "fvd": r.get("fvd"),
+                "traj_error_robot_vs_plan": p.get("traj_error_robot"),
+                "traj_error_object_vs_plan": p.get("traj_error_object"),
+                "episodes": r.get("episodes"), **training_summary(run / f"{b}_{cond}"),
+                "command": commands(str(run), b, variant),
+            })
+    return out
+
+
+def sample_frames_png(run_dir: str | Path, path: str | Path, configs: list[str], num_episodes: int = 2) -> Path | None:
+    """A PNG grid: for a few held-out episodes, the reference and each configuration's frames, the
+    reference gripper track drawn in white (the trail) over every row."""
+    from md3d.eval.pipeline import load_generated, load_references, reference_tracks, resize_video
+    from md3d.io import write_image
+    from md3d.viz.overlay import draw_tracks
+
+    run = Path(run_dir)
+    refs = load_references(run / "data" / "test", max_episodes=num_episodes)
+    gens = {c: load_generated(run / "gen" / c) for c in configs if (run / "gen" / c).is_dir()}
+    if not gens:
+        return None
+    blocks = []
+    for key, ep in refs.items():
+        uv = reference_tracks(ep)["robot"]
+        rows = [ep.frames] + [resize_video(g[key].frames, ep.frames.shape[1:3])[: ep.num_frames]
+                              for g in gens.values() if key in g]
+        for r in rows:
+            drawn = draw_tracks(r, [uv[: len(r)]], [(255, 255, 255)], radius=1)
+            blocks.append(np.concatenate(list(drawn[::2]), axis=1))  # every other frame
+        blocks.append(np.full((4, blocks[-1].shape[1], 3), 255, np.uint8))
+    return write_image(path, np.concatenate(blocks, axis=0))
+
+
+def _fmt(v: Any, digits: int = 2) -> str:
+    return "—" if v is None else (f"{v:.{digits}f}" if isinstance(v, float) else str(v))
+
+
+def markdown(rows: list[dict[str, Any]], notes: str = "") -> str:
+    """The results page: the table, then how it was made."""
+    head = ("| Configuration | Trajectory | TrajError robot (px) ↓ | TrajError object (px) ↓ | PSNR ↑ | SSIM ↑ | "
+            "robot vs plan (px) | train steps |\n|---|---|---|---|---|---|---|---|\n")
+    body = "".join(
+        f"| {r['config']} | {r['trajectory']} | {_fmt(r['traj_error_robot'])} | {_fmt(r['traj_error_object'])} | "
+        f"{_fmt(r['psnr'])} | {_fmt(r['ssim'], 3)} | {_fmt(r.get('traj_error_robot_vs_plan'))} | "
+        f"{_fmt(r.get('train_steps') or r.get('global_step'))} |\n" for r in rows)
+    return head + body + ("\n" + notes if notes else "")
+
+
+def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_file: str | Path | None = None) -> None:
+    """Write the results page and JSON (and copy the per-frame plot, render the sample frames)."""
+    rows = collect(run_dir)
+    docs = Path(out_md).parent
+    docs.mkdir(parents=True, exist_ok=True)
+    per_frame = Path(run_dir) / "eval" / "per_frame.png"
+    if per_frame.is_file():
+        shutil.copyfile(per_frame, docs / "results_per_frame.png")
+    configs = [r["config"] for r in rows if r["backbone"]]
+    sample_frames_png(run_dir, docs / "results_frames.png", configs)
+    notes = Path(notes_file).read_text() if notes_file and Path(notes_file).is_file() else ""
+    write_text_atomic(out_md, "# Results: demo models and ablations\n\n" + markdown(rows, notes))
+    write_text_atomic(out_json, json.dumps(rows, indent=2) + "\n")
+
+
+def _main() -> None:
+    import sys
+
+    args = dict(a.split("=", 1) for a in sys.argv[1:])
+    write(args.get("run_dir", "runs/demo"), args.get("out_md", "docs/results.md"),
+          args.get("out_json", "docs/results.json"), args.get("notes"))
+
+
+if __name__ == "__main__":
+    _main()
