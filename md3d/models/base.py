@@ -113,10 +113,6 @@ class VideoBackboneModule(L.LightningModule):
         """The conditioning latent (B, C, h, w) of the first frame (B, 3, H, W), as the backbone's pipeline."""
         raise NotImplementedError
 
-    def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
-        """The unedited image condition of the backbone's pipeline (SVD: the first latent repeated)."""
-        return first_latent.unsqueeze(0).repeat(num_frames, 1, 1, 1)
-
     def edited_condition(self, first_latent: torch.Tensor, *edit_args: Any) -> torch.Tensor:
         """The edited latent on the backbone's latent frames; `edit_args` as `build_edited_latent` after
         the first latent (SVD: one latent per frame, so the edited video itself)."""
@@ -234,11 +230,6 @@ class VideoBackboneModule(L.LightningModule):
             return self.first_frame_condition(first_latent, len(gripper_xyz))
         if mode != "edited":
             raise InputError(f"backbone.condition must be edited or first_frame, got {mode!r}")
-        mode = self.cfg.get("condition", "edited")
-        if mode == "first_frame":  # ablation: the backbone's own image condition, no trajectory
-            return self.first_frame_condition(first_latent, int(np.asarray(gripper_xyz).shape[0]))
-        if mode != "edited":
-            raise InputError(f"backbone.condition must be edited (the paper) or first_frame, got {mode!r}")
         f = self.spatial_factor
         obj_v = pool_object_vector(first_latent, object_mask)
         grip_v, open_b, closed_b = gripper_vectors(first_latent, K, f, torch.as_tensor(gripper_xyz)[0],

@@ -107,12 +107,6 @@ class CogVideoXModule(VideoBackboneModule):
         return pad_latent_frames(pooled, self.patch_size_t, dim=0)
 
     def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
-        """The pipeline's image latent: the first latent, zeros on the other latent frames, padded for 1.5."""
-        out = first_latent.new_zeros((1 + (num_frames - 1) // self.temporal_factor, *first_latent.shape))
-        out[0] = first_latent
-        return pad_latent_frames(out, self.patch_size_t, dim=0)
-
-    def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
         """The pipeline's image latent: frame 0, zeros after (padded in front for patch_size_t)."""
         self.check_num_frames(num_frames)
         cond = torch.zeros(self.latent_frames(num_frames), *first_latent.shape, dtype=first_latent.dtype,
