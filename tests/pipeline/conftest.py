@@ -8,7 +8,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from sample_helpers import REPO, compose_cfg
+
+from .sample_helpers import REPO, compose_cfg
 
 
 @pytest.fixture(scope="session")

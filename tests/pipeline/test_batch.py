@@ -6,10 +6,11 @@ import json
 
 import numpy as np
 import pytest
-from sample_helpers import compose_cfg
 
 from md3d.errors import InputError
 from md3d.pipeline.batch import read_jobs, run_batch
+
+from .sample_helpers import compose_cfg
 
 
 def _job(scene, **extra):

@@ -7,7 +7,8 @@ import sys
 
 import numpy as np
 import pytest
-from sample_helpers import REPO, compose_cfg, user_overrides
+
+from .sample_helpers import REPO, compose_cfg, user_overrides
 
 
 def _fails(overrides, capsys, out, match):

@@ -6,12 +6,13 @@ import json
 import re
 
 import numpy as np
-from sample_helpers import compose_cfg, user_overrides
 
 from md3d.geometry import project
 from md3d.io import read_video
 from md3d.pipeline.writer import OUTPUT_FILES
 from md3d.viz.overlay import GRIPPER_COLOR
+
+from .sample_helpers import compose_cfg, user_overrides
 
 
 def _run(overrides, generators):
