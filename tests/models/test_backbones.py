@@ -221,3 +221,24 @@ def test_ema_weights_are_exported(tmp_path):
     name = next(n for n, p in m.unet.named_parameters() if p.requires_grad)
     torch.testing.assert_close(exported[name], m.ema.shadow["unet." + name])
     assert not torch.allclose(exported[name], m.unet.state_dict()[name])
+
+
+@pytest.mark.parametrize("overrides", [["sampling.sampler=ddim"],
+                                       ["tiny.transformer.patch_size_t=2", "tiny.transformer.ofs_embed_dim=8"]])
+def test_cogvideox_ddim_and_15_sampling(overrides):
+    m = load_backbone(compose_backbone("cogvideox_tiny", overrides))
+    inputs = sample_inputs(make_batch(1, 9, 32))
+    a = m.generate(**inputs, seed=2, num_inference_steps=2)
+    assert a.frames.shape == (9, 32, 32, 3)
+    np.testing.assert_array_equal(a.frames, m.generate(**inputs, seed=2, num_inference_steps=2).frames)
+
+
+def test_gradient_checkpointing_trains_the_same_gradients():
+    grads = []
+    for ckpt in (False, True):
+        m = load_backbone(compose_backbone("svd_tiny", ["train.mode=full", f"train.gradient_checkpointing={ckpt}"]))
+        m.train()
+        assert m.unet.is_gradient_checkpointing == ckpt
+        m.compute_loss(make_batch(1, 5, 16), m._generator(0)).backward()
+        grads.append(torch.cat([p.grad.flatten() for p in m.unet.parameters() if p.grad is not None]))
+    torch.testing.assert_close(grads[0], grads[1], rtol=1e-4, atol=1e-6)
