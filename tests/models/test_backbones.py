@@ -5,10 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from .conftest import compose_backbone, make_batch, sample_inputs
 
 from md3d.errors import CheckpointError, InputError
 from md3d.models import load_backbone
+
+from .conftest import compose_backbone, make_batch, sample_inputs
 
 
 def _capture_inputs(module: torch.nn.Module) -> tuple[list, object]:
