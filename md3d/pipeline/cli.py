@@ -33,7 +33,7 @@ def sample_main(cfg: Any) -> Path:
     """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.generator import LazyGenerator
+    from md3d.pipeline.generator import LazyGenerator, checkpoint
     from md3d.pipeline.timing import StageTimer, print_timings
 
     settings = OmegaConf.to_yaml(cfg, resolve=True)
@@ -56,6 +56,10 @@ def sample_main(cfg: Any) -> Path:
     from md3d.pipeline.run import run_job
 
     inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
+    if inputs.image_path is None and checkpoint(cfg) is None:
+        print(f"note: no trained demo model at {cfg.get('demo_ckpt')} (scripts/train_demo_models.sh makes one): "
+              "the demo backbone is random-initialised, so the video is noise; the plan, overlay and "
+              "condition show what it was asked to follow", file=sys.stderr)
     check_trajectory_file(cfg)
     generators = LazyGenerator(cfg)
     generators.check()

@@ -8,17 +8,40 @@ from typing import Any
 from md3d.errors import CheckpointError
 from md3d.pipeline.device import resolve_device, resolve_dtype
 
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def demo_checkpoint(cfg: Any) -> Path | None:
+    """The trained demo model (`demo_ckpt`, relative to the repository) when this run is the built-in demo
+    (no image, no batch, no ckpt) and that export exists; else None."""
+    demo = cfg.get("demo_ckpt")
+    if cfg.get("ckpt") or cfg.get("image") is not None or cfg.get("batch") or not demo:
+        return None
+    path = Path(str(demo)) if Path(str(demo)).is_absolute() else REPO_ROOT / str(demo)
+    return path if (path / "md3d.json").is_file() else None
+
+
+def checkpoint(cfg: Any) -> str | None:
+    """The weights folder of this run: `ckpt`, else the demo model for the built-in demo, else None."""
+    if cfg.get("ckpt"):
+        return str(cfg.ckpt)
+    demo = demo_checkpoint(cfg)
+    return None if demo is None else str(demo)
+
 
 def load_generator(cfg: Any) -> Any:
     """Load `cfg.backbone` (weights from `cfg.ckpt` when given), move it to `cfg.device` / `cfg.dtype`, and
-    optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only)."""
+    optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only).
+
+    The built-in demo uses the trained demo model when there is one, with that export's own settings."""
     from md3d.models import load_backbone
 
     LazyGenerator(cfg).check()
-    ckpt = cfg.get("ckpt")
+    ckpt = checkpoint(cfg)
     device = resolve_device(cfg.get("device", "auto"))
     dtype = resolve_dtype(cfg.get("dtype", "auto"), device)
-    module = load_backbone(cfg.backbone, None if ckpt is None else str(ckpt))
+    backbone = {"name": cfg.backbone.name} if demo_checkpoint(cfg) is not None else cfg.backbone
+    module = load_backbone(backbone, ckpt)
     module.eval()
     if cfg.get("cpu_offload") and device.startswith("cuda"):
         module.to(dtype=dtype)

@@ -17,7 +17,7 @@ import numpy as np
 
 from md3d.errors import InputError
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
-from md3d.pipeline.generator import LazyGenerator
+from md3d.pipeline.generator import LazyGenerator, checkpoint
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.timing import StageTimer
 from md3d.utils.atomic import atomic_dir
@@ -95,10 +95,11 @@ def num_frames(cfg: Any) -> int | None:
     if cfg.get("trajectory"):
         return None
     value = (cfg.get("backbone") or {}).get("num_frames")
-    if cfg.get("ckpt"):  # an export knows its own frame count
+    ckpt = checkpoint(cfg)
+    if ckpt:  # an export knows its own frame count
         from md3d.models.loading import read_export_meta
 
-        value = read_export_meta(str(cfg.ckpt)).get("config", {}).get("num_frames", value)
+        value = read_export_meta(ckpt).get("config", {}).get("num_frames", value)
     if value is None:
         raise InputError("num_frames: not set and the backbone config has no num_frames")
     return int(value)

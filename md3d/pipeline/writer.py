@@ -11,6 +11,7 @@ import numpy as np
 from md3d.io import write_image, write_video
 from md3d.pipeline.control import Motion
 from md3d.pipeline.episode_io import episode_meta
+from md3d.pipeline.generator import checkpoint
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.outputs import (
     STAGE_NAMES,
@@ -71,6 +72,13 @@ def _name(group: Any) -> str:
     return str(group.get("name") or group.get("_target_") or "custom")
 
 
+def weights(cfg: Any) -> str:
+    """Where the backbone's weights came from: an export, a pretrained folder, or a random tiny build."""
+    ckpt = checkpoint(cfg)
+    pretrained = (cfg.get("backbone") or {}).get("pretrained")
+    return ckpt or (str(pretrained) if pretrained else "random-initialised")
+
+
 def estimators(cfg: Any, motion: Motion) -> dict[str, str]:
     """Which parts produced the episode's labels and video (for meta.json)."""
     import md3d
@@ -81,7 +89,7 @@ def estimators(cfg: Any, motion: Motion) -> dict[str, str]:
         "motion": "planner:" + _name(cfg.get("planner")) if motion.source == "planner" else "trajectory_file",
         "velocity": _name(cfg.get("velocity")) if motion.source == "planner" else "given",
         "backbone": _name(cfg.get("backbone")),
-        "ckpt": str(cfg.get("ckpt") or "none"),
+        "weights": weights(cfg),
         "md3d": md3d.__version__,
     }
 
@@ -108,8 +116,8 @@ def write_plan_files(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, m
     ))
 
 
-def report_facts(inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...], fps: float,
-                 gripper_radius: float) -> dict[str, Any]:
+def report_facts(cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...],
+                 fps: float, gripper_radius: float) -> dict[str, Any]:
     """The facts listed beside the 3D view of report.html."""
     t, h, w = frames_shape[:3]
     return {
@@ -122,6 +130,7 @@ def report_facts(inputs: SampleInputs, scene: Any, motion: Motion, frames_shape:
         "object radius": f"{scene.object_radius:.4f}",
         "gripper radius": f"{gripper_radius:.4f}",
         "seed": inputs.seed,
+        "weights": weights(cfg),
         "adjustments": "; ".join(getattr(motion.plan, "adjustments", []) or []) or "none",
     }
 
@@ -157,7 +166,7 @@ def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, moti
             scene=report_scene(scene, motion),
             timings=ordered(timer.seconds),
             settings=settings_yaml,
-            info=report_facts(inputs, scene, motion, frames.shape, fps, gripper_radius),
+            info=report_facts(cfg, inputs, scene, motion, frames.shape, fps, gripper_radius),
             images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
                     if (folder / name).is_file()},
         )

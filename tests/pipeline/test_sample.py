@@ -136,3 +136,17 @@ def test_pixel_trajectory_with_the_cogvideox_backbone(user_scene, tmp_path):
     expected = np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=1)
     np.testing.assert_allclose(result.motion.gripper_xyz, expected, atol=1e-5)
     assert result.motion.closed.any() and len(read_video(out / "video.mp4")) == 9
+
+
+def test_demo_uses_the_trained_demo_model_when_present(demo_run, generators, tmp_path):
+    """demo_ckpt: the built-in demo loads that export; an export of the same weights gives the same video."""
+    from md3d.pipeline.generator import LazyGenerator
+
+    export = tmp_path / "demo_export"
+    generators.get().export(export)
+    out = tmp_path / "demo_ckpt_run"
+    cfg_overrides = [f"demo_ckpt={export}", f"out_dir={out}"]
+    result = _run(cfg_overrides, LazyGenerator(compose_cfg(*cfg_overrides)))
+    assert json.loads((out / "meta.json").read_text())["estimators"]["weights"] == str(export)
+    assert result.num_frames == 14
+    assert np.array_equal(read_video(out / "video.mp4"), read_video(demo_run / "video.mp4"))
