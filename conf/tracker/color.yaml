@@ -9,3 +9,4 @@ anchor: true           # keep the frame-0 offset between query point and blob ce
 merge_radius: 2        # blobs closer than this (pixels) are one part (an occluder splits a carried object)
 points: {robot: bottom} # per part: centroid, or bottom (centroid of the blob's lowest rows: the fingertips)
 band: 3                 # rows of the "bottom" band
+max_area_ratio: 4.0     # a blob larger than this times the part's frame-0 blob is another same-coloured region

@@ -59,13 +59,15 @@ class ColorTracker:
     distance. With `anchor` the frame-0 offset between the query point and the blob centroid is kept, so
     the track follows the queried point (e.g. the finger midpoint) rather than the blob's centroid; like
     any point tracker it then trusts frame 0 (the conditioning image of a generated video). A frame with
-    no blob keeps the previous position and is marked not visible.
+    no blob keeps the previous position and is marked not visible; so does one where every blob is farther
+    than `max_jump` pixels or more than `max_area_ratio` times the part's frame-0 area (a same-coloured
+    region, e.g. a white object's blob merging with a grey table).
     """
 
     def __init__(self, space: str = "chroma", tolerance: float | None = None,
                  brightness: tuple[float, float] = (0.3, 1.2), min_pixels: int = 2,
                  max_jump: float | None = None, anchor: bool = True, merge_radius: int = 2,
-                 points: dict[str, str] | None = None, band: int = 3) -> None:
+                 points: dict[str, str] | None = None, band: int = 3, max_area_ratio: float = 4.0) -> None:
         if space not in ("chroma", "rgb"):
             raise InputError(f"color tracker: space must be chroma or rgb, got {space!r}")
         tolerance = (0.1 if space == "chroma" else 40.0) if tolerance is None else float(tolerance)
@@ -83,6 +85,7 @@ class ColorTracker:
         if bad:
             raise InputError(f"color tracker: points must be centroid or bottom, got {bad}")
         self.band = int(band)
+        self.max_area_ratio = float(max_area_ratio)
 
     def _colour_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
         f = frame.astype(np.float32)
@@ -95,8 +98,9 @@ class ColorTracker:
         lo, hi = self.brightness
         return close & (total >= lo * ref_total) & (total <= hi * ref_total)
 
-    def _blob_points(self, mask: np.ndarray, mode: str) -> np.ndarray:
-        """One (u, v) per blob: its centroid, or (mode "bottom") the centroid of its lowest `band` rows."""
+    def _blob_points(self, mask: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarray]:
+        """Per blob: a point (u, v), its centroid or (mode "bottom") the centroid of its lowest `band` rows,
+        and its pixel count."""
         from scipy import ndimage
 
         # Fragments of one part split by an occluder (fingers over a carried object) are joined by labelling
@@ -105,12 +109,12 @@ class ColorTracker:
         labels, n = ndimage.label(grown, structure=np.ones((3, 3), bool))
         labels = np.where(mask, labels, 0)
         if n == 0:
-            return np.zeros((0, 2))
+            return np.zeros((0, 2)), np.zeros(0)
         idx = np.arange(1, n + 1)
         sizes = ndimage.sum_labels(mask, labels, idx)
         keep = idx[sizes >= self.min_pixels]
         if keep.size == 0:
-            return np.zeros((0, 2))
+            return np.zeros((0, 2)), np.zeros(0)
         if mode == "bottom":
             cy_cx = []
             for lab in keep:
@@ -119,7 +123,7 @@ class ColorTracker:
                 cy_cx.append((ys[low].mean(), xs[low].mean()))
         else:
             cy_cx = ndimage.center_of_mass(mask, labels, keep)
-        return np.asarray(cy_cx, dtype=np.float64).reshape(-1, 2)[:, ::-1]  # (u, v)
+        return np.asarray(cy_cx, dtype=np.float64).reshape(-1, 2)[:, ::-1], sizes[keep - 1]  # (u, v), pixels
 
     def track(self, frames: np.ndarray, queries: Sequence[TrackQuery]) -> dict[str, Track]:
         """Track each coloured query through `frames`."""
@@ -136,17 +140,22 @@ class ColorTracker:
             visible = np.zeros(len(frames), dtype=bool)
             prev = np.asarray(q.uv, dtype=np.float64)
             offset: np.ndarray | None = None
+            area0: float | None = None
             for t, frame in enumerate(frames):
-                cents = self._blob_points(self._colour_mask(frame, rgb), self.points.get(q.name, "centroid"))
+                cents, sizes = self._blob_points(self._colour_mask(frame, rgb), self.points.get(q.name, "centroid"))
                 expected = prev if offset is None else prev - offset
+                if offset is not None and len(cents):
+                    # A blob much larger than the part was in frame 0 is a same-coloured region, not the part.
+                    ok = (sizes <= self.max_area_ratio * area0) & (
+                        np.linalg.norm(cents - expected, axis=1) <= (self.max_jump or np.inf))
+                    cents, sizes = cents[ok], sizes[ok]
                 if len(cents):
-                    d = np.linalg.norm(cents - expected, axis=1)
-                    best = int(np.argmin(d))
-                    if self.max_jump is None or d[best] <= self.max_jump or offset is None:
-                        if offset is None:
-                            offset = np.asarray(q.uv, dtype=np.float64) - cents[best] if self.anchor else np.zeros(2)
-                        prev = cents[best] + offset
-                        visible[t] = True
+                    best = int(np.argmin(np.linalg.norm(cents - expected, axis=1)))
+                    if offset is None:
+                        offset = np.asarray(q.uv, dtype=np.float64) - cents[best] if self.anchor else np.zeros(2)
+                        area0 = float(sizes[best])
+                    prev = cents[best] + offset
+                    visible[t] = True
                 uv[t] = prev
             out[q.name] = Track(uv=uv, visible=visible)
         return out

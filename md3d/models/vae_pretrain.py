@@ -122,6 +122,13 @@ def evaluate_reconstruction(vae: Any, frames: np.ndarray, clip_frames: int) -> d
     return {"psnr": float(np.mean(vals)), "latent_std": float(np.mean(stds))}
 
 
+def lr_factor(progress: float, warmup: float = 0.05) -> float:
+    """Learning-rate multiplier at training progress in [0, 1]: linear warm-up, then cosine decay to 5 %."""
+    if progress < warmup:
+        return max(progress / warmup, 0.01)
+    return 0.05 + 0.95 * 0.5 * (1.0 + float(np.cos(np.pi * (progress - warmup) / (1.0 - warmup))))
+
+
 def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[str, Any]:
     """Train `vae` in place on uint8 frames (E, T, H, W, 3); returns the loss history and held-out PSNR."""
     import torch
@@ -138,7 +145,7 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
     vae.train()
     vae.requires_grad_(True)
     opt = torch.optim.AdamW(vae.parameters(), lr=cfg.lr, weight_decay=0.0)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=cfg.lr, total_steps=max(cfg.steps, 2), pct_start=0.05)
+
     history: list[dict[str, float]] = []
     before = evaluate_reconstruction(vae.eval(), held, cfg.clip_frames)
     vae.train()
@@ -147,12 +154,16 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
     bar = tqdm(range(cfg.steps), desc="vae pretrain", unit="step")
     step = 0
     for step in bar:
+        # Progress by steps or by the time budget, whichever is further: warm-up, then cosine to 5 %.
+        elapsed = (time.monotonic() - t0) / (60 * cfg.max_minutes) if cfg.max_minutes else 0.0
+        progress = min(1.0, max(step / max(cfg.steps, 1), elapsed))
+        for group in opt.param_groups:
+            group["lr"] = cfg.lr * lr_factor(progress)
         loss, parts = vae_loss(vae, _to_tensor(next(batches)), cfg, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(vae.parameters(), 1.0)
         opt.step()
-        sched.step()
         if step % cfg.log_every == 0 or step == cfg.steps - 1:
             history.append({"step": step, "loss": loss.item(), **parts})
             bar.set_postfix(loss=f"{loss.item():.4f}")

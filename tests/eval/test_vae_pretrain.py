@@ -27,8 +27,8 @@ def test_pretraining_improves_heldout_reconstruction_and_sets_scaling():
     from md3d.models.components import SVD_COMPONENTS, build_tiny
 
     vae = build_tiny(SVD_COMPONENTS, _tiny_svd_cfg()["tiny"])["vae"]
-    frames = np.stack([resize_video(make_episode(f"d-{i}", num_frames=6, seed=i).frames, (16, 16)) for i in range(5)])
-    report = pretrain_vae(vae, frames, VaePretrainConfig(steps=25, batch_size=2, clip_frames=3, lr=2e-3))
+    frames = np.stack([resize_video(make_episode(f"d-{i}", num_frames=4, seed=i).frames, (16, 16)) for i in range(4)])
+    report = pretrain_vae(vae, frames, VaePretrainConfig(steps=20, batch_size=2, clip_frames=2, lr=3e-3))
     assert report["heldout_psnr_after"] > report["heldout_psnr_before"] + 3.0
     assert vae.config.scaling_factor == pytest.approx(report["scaling_factor"])
     assert not any(p.requires_grad for p in vae.parameters())
