@@ -8,16 +8,14 @@ from typing import Any
 from md3d.errors import CheckpointError
 from md3d.pipeline.device import resolve_device, resolve_dtype
 
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
 
 def demo_checkpoint(cfg: Any) -> Path | None:
-    """The trained demo model (`demo_ckpt`, relative to the repository) when this run is the built-in demo
-    (no image, no batch, no ckpt) and that export exists; else None."""
+    """The trained demo model (`demo_ckpt`, relative to the current folder like every path) when this run
+    is the built-in demo (no image, no batch, no ckpt) and that export exists; else None."""
     demo = cfg.get("demo_ckpt")
     if cfg.get("ckpt") or cfg.get("image") is not None or cfg.get("batch") or not demo:
         return None
-    path = Path(str(demo)) if Path(str(demo)).is_absolute() else REPO_ROOT / str(demo)
+    path = Path(str(demo))
     return path if (path / "md3d.json").is_file() else None
 
 
