@@ -12,7 +12,8 @@ def main(cfg) -> None:  # noqa: ANN001 - Hydra passes a DictConfig
     from md3d.models.training import run_training
 
     out = run_training(cfg)
-    print(f"run folder: {out['run_dir']}\nexport: {out['export']}\nlast checkpoint: {out['last_ckpt']}")
+    if out["is_global_zero"]:
+        print(f"run folder: {out['run_dir']}\nexport: {out['export']}\nlast checkpoint: {out['last_ckpt']}")
 
 
 if __name__ == "__main__":

@@ -61,9 +61,11 @@ def circle_masks(centres: torch.Tensor, radii: torch.Tensor, height: int, width:
     cy = centres[:, 1].view(-1, 1, 1)
     r2 = torch.where(radii > 0, radii**2, torch.full_like(radii, -1.0)).view(-1, 1, 1)  # r <= 0: no circle
     masks = (xs - cx) ** 2 + (ys - cy) ** 2 <= r2
-    # the cell nearest the centre, for circles smaller than a cell
-    near = torch.round(centres).long()
-    on = (radii > 0) & (near[:, 0] >= 0) & (near[:, 0] < width) & (near[:, 1] >= 0) & (near[:, 1] < height)
-    t = torch.nonzero(on).flatten()
-    masks[t, near[t, 1], near[t, 0]] = True
+    # the cell nearest the centre, for circles too small to reach it (a radius >= sqrt(2)/2 always does)
+    small = (radii > 0) & (radii < 0.7072)
+    if bool(small.any()):
+        near = torch.round(centres).long()
+        on = small & (near[:, 0] >= 0) & (near[:, 0] < width) & (near[:, 1] >= 0) & (near[:, 1] < height)
+        t = torch.nonzero(on).flatten()
+        masks[t, near[t, 1], near[t, 0]] = True
     return masks

@@ -56,8 +56,8 @@ def check_data_matches_backbone(cfg: Any) -> None:
                          f"{cfg.backbone.num_frames}")
 
 
-def run_training(cfg: Any) -> dict[str, Path | None]:
-    """Fit the backbone on the DataModule of `cfg.data`, then export it; returns the output paths."""
+def run_training(cfg: Any) -> dict[str, Any]:
+    """Fit the backbone on the DataModule of `cfg.data`, then export it (rank 0); returns the output paths."""
     import lightning as L
     from hydra.utils import instantiate
 
@@ -84,7 +84,7 @@ def run_training(cfg: Any) -> dict[str, Path | None]:
         finish_loggers(logger)
     ckpt_cb = getattr(trainer, "checkpoint_callback", None)
     last = Path(ckpt_cb.last_model_path) if ckpt_cb is not None and ckpt_cb.last_model_path else None
-    return {"run_dir": run_dir, "export": export_dir, "last_ckpt": last}
+    return {"run_dir": run_dir, "export": export_dir, "last_ckpt": last, "is_global_zero": trainer.is_global_zero}
 
 
 def block_wrap_policy() -> set[type]:
