@@ -53,8 +53,8 @@ def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object,
     """Run the demo `repeats` times in-process (backbone loaded once); per-run stage timings."""
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.cli import inputs_from_config
     from md3d.pipeline.generator import LazyGenerator
+    from md3d.pipeline.inputs import inputs_from_config
     from md3d.pipeline.run import perceive_scene, plan_motion, run_job
 
     cfg = compose()

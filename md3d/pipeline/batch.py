@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from md3d.errors import InputError, Md3dError
+from md3d.pipeline.inputs import inputs_from_config
 from md3d.pipeline.run import is_done, run_job
 from md3d.utils.atomic import atomic_dir, write_text_atomic
 
@@ -106,12 +107,6 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
     return job_cfg
 
 
-def _inputs(job_cfg: Any) -> Any:
-    from md3d.pipeline.cli import inputs_from_config
-
-    return inputs_from_config(job_cfg)
-
-
 def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummary:
     """Run every unfinished job of `cfg.batch` into `cfg.out_dir/jobs/<id>`, then write the shards."""
     from omegaconf import OmegaConf
@@ -135,7 +130,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
         bar.set_postfix_str(name)
         try:
             job_cfg = job_config(cfg, job, jobs_file.parent, index)
-            run_job(job_cfg, _inputs(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
+            run_job(job_cfg, inputs_from_config(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept
             reason = _one_line(exc)

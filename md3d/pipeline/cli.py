@@ -6,19 +6,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from md3d.pipeline.inputs import SampleInputs, demo_inputs, load_inputs
+from md3d.pipeline.inputs import inputs_from_config
 from md3d.utils.cli import reports_errors
-
-
-def inputs_from_config(cfg: Any) -> SampleInputs:
-    """The job described by the config: `image=...` with its prompt and clicks, or the demo scene."""
-    from md3d.perception.config import clicks_from_config
-
-    clicks = clicks_from_config(cfg)
-    seed = cfg.get("seed", 0)
-    if cfg.get("image") is None:
-        return demo_inputs(cfg.get("prompt"), seed, clicks)
-    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed)
 
 
 def check_trajectory_file(cfg: Any) -> None:

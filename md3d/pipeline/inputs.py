@@ -66,3 +66,14 @@ def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None
     inputs = make_inputs(demo.rgb, demo.instruction if prompt is None else prompt, demo_clicks, seed)
     inputs.scene_arrays = {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
     return inputs
+
+
+def inputs_from_config(cfg: Any) -> SampleInputs:
+    """The job described by the config: `image=...` with its prompt and clicks, or the demo scene."""
+    from md3d.perception.config import clicks_from_config
+
+    clicks = clicks_from_config(cfg)
+    seed = cfg.get("seed", 0)
+    if cfg.get("image") is None:
+        return demo_inputs(cfg.get("prompt"), seed, clicks)
+    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed)

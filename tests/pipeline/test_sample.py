@@ -18,7 +18,7 @@ from .sample_helpers import compose_cfg, user_overrides
 def _run(overrides, generators):
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.cli import inputs_from_config
+    from md3d.pipeline.inputs import inputs_from_config
     from md3d.pipeline.run import run_job
 
     cfg = compose_cfg(*overrides)
