@@ -14,7 +14,7 @@ from md3d.errors import DataError
 SOURCE = "md3d_sample"
 _OBJECT_RE = re.compile(
     r"^(?:please\s+)?(?:put|place|move|pick up|pick|push|drag|set|bring|take|transfer|stack)\s+(?:the\s+|a\s+|an\s+)?"
-    r"(.+?)\s+(?:in|on|into|onto|to|inside|at|next to|near|under|from|towards?)\b",
+    r"(.+?)\s+(?:in|on|into|onto|to|inside|at|next to|near|under|from|towards?|and|then)\b",
     re.IGNORECASE,
 )
 
