@@ -60,6 +60,10 @@ backbone:
     cond_dropout: 0.1
     gradient_checkpointing: false
     ema_decay: null
+vae:                          # VAE pre-training (python -m md3d.models.vae_pretrain experiment=demo_cogvideox)
+  batch_size: 1
+  clip_frames: 5              # 1 + 4k frames: the causal VAE's temporal layout
+  lr: 2.0e-3
 data:
   train_shards: ${oc.env:MD3D_DEMO_DIR,runs/demo}/data/train
   image_size: [64, 64]

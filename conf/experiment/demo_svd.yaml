@@ -35,7 +35,7 @@ backbone:
       in_channels: 3
       out_channels: 3
       down_block_types: [DownEncoderBlock2D, DownEncoderBlock2D, DownEncoderBlock2D]
-      block_out_channels: [32, 64, 64]
+      block_out_channels: [32, 32, 64]
       layers_per_block: 1
       latent_channels: 4
       sample_size: 64
@@ -54,6 +54,10 @@ backbone:
     cond_dropout: 0.1
     gradient_checkpointing: false
     ema_decay: null
+vae:                          # VAE pre-training (python -m md3d.models.vae_pretrain experiment=demo_svd)
+  batch_size: 2
+  clip_frames: 3
+  lr: 2.0e-3
 data:
   train_shards: ${oc.env:MD3D_DEMO_DIR,runs/demo}/data/train
   image_size: [64, 64]
