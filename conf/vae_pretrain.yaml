@@ -3,9 +3,9 @@
 # layout) to out_dir; train the denoiser on it with backbone.pretrained=out_dir.
 defaults:
   - backbone: svd_tiny
-  - optional experiment: null   # e.g. demo_svd / demo_cogvideox: the same architecture as training
-  - override hydra/job_logging: stdout
   - _self_
+  - optional experiment: null   # e.g. demo_svd / demo_cogvideox: the training architecture and its `vae:` settings
+  - override hydra/job_logging: stdout
 
 data_dir: ???
 out_dir: ???
