@@ -8,9 +8,10 @@ import sys
 from pathlib import Path
 
 import pytest
-from .disc_world import make_episode, shift_after_first
 
 from md3d.io import write_video
+
+from .disc_world import make_episode, shift_after_first
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from .disc_world import make_episode
 
 from md3d.errors import InputError
 from md3d.eval import generate, pipeline
+
+from .disc_world import make_episode
 
 ROOT = Path(__file__).resolve().parents[2]
 

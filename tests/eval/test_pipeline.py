@@ -6,13 +6,14 @@ import json
 
 import numpy as np
 import pytest
-from .disc_world import make_episode, shift_after_first
 
 from md3d.errors import InputError
 from md3d.eval import pipeline
 from md3d.eval.report import write_report
 from md3d.eval.trackers import ColorTracker
 from md3d.io import write_video
+
+from .disc_world import make_episode, shift_after_first
 
 
 def test_identical_video_scores_perfectly():

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from .disc_world import GRIPPER_RGB, OBJECT_RGB, make_episode, shift_after_first
 
 from md3d.errors import CheckpointError, InputError
 from md3d.eval.pipeline import reference_tracks
 from md3d.eval.trackers import ColorTracker, CoTrackerTracker, Tracker, TrackQuery
 from md3d.io.video import decode_video, encode_video
+
+from .disc_world import GRIPPER_RGB, OBJECT_RGB, make_episode, shift_after_first
 
 
 def _queries(tracks):

@@ -6,11 +6,12 @@ import json
 
 import numpy as np
 import pytest
-from .disc_world import make_episode
 from omegaconf import OmegaConf
 
 from md3d.eval.pipeline import resize_video
 from md3d.models.vae_pretrain import VaePretrainConfig, pretrain_vae, run
+
+from .disc_world import make_episode
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 

@@ -1,0 +1,38 @@
+"""docs/results from a demo run folder: rows per configuration with the metrics and their commands."""
+
+from __future__ import annotations
+
+import json
+
+from md3d.eval import results_doc
+
+
+def _eval_json(path, rows):
+    path.mkdir(parents=True)
+    (path / "results.json").write_text(json.dumps({"results": rows}))
+
+
+def test_rows_carry_metrics_training_facts_and_commands(tmp_path):
+    run = tmp_path / "run"
+    _eval_json(run / "eval", [
+        {"method": "reference (tracker floor)", "episodes": 4, "psnr": 100.0, "ssim": 1.0,
+         "traj_error_robot": 1.5, "traj_error_object": 1.0},
+        {"method": "svd_edited", "episodes": 4, "psnr": 20.0, "ssim": 0.7, "fvd": None,
+         "traj_error_robot": 4.0, "traj_error_object": 3.0},
+        {"method": "svd_edited_linear", "episodes": 4, "psnr": 19.0, "ssim": 0.6, "fvd": None,
+         "traj_error_robot": 7.0, "traj_error_object": 6.0},
+    ])
+    _eval_json(run / "eval_plan", [{"method": "svd_edited_linear", "traj_error_robot": 3.5,
+                                    "traj_error_object": 2.5}])
+    (run / "svd_edited" / "csv").mkdir(parents=True)
+    (run / "svd_edited" / "csv" / "metrics.csv").write_text(
+        "epoch,step,train/loss\n" + "".join(f"0,{s},{1.0 / (s + 1)}\n" for s in range(0, 100, 10)))
+    rows = results_doc.collect(run)
+    assert [r["config"] for r in rows] == ["reference videos (tracker floor)", "svd_edited", "svd_edited_linear"]
+    lin = rows[2]
+    assert lin["trajectory"] == "replan:linear" and lin["condition"] == "edited"
+    assert lin["traj_error_robot"] == 7.0 and lin["traj_error_robot_vs_plan"] == 3.5
+    assert lin["train_steps"] == 91 and lin["train_loss_last"] < lin["train_loss_first"]
+    assert "planner=linear" in lin["command"] and "condition=edited" in lin["command"]
+    md = results_doc.markdown(rows)
+    assert "| svd_edited | reference | 4.00 | 3.00 | 20.00 | 0.700 |" in md
