@@ -35,7 +35,8 @@ device: auto             # auto (cuda if present, else cpu) | cpu | cuda | cuda:
 dtype: auto              # auto (bf16 on CUDA, float32 on CPU) | float32 | bf16 | fp16
 cpu_offload: false       # keep weights on the CPU and move each part to the GPU only while it runs
 
-out_dir: outputs/sample/${now:%Y-%m-%d_%H-%M-%S}
+out_dir: null             # null: outputs/sample/<date>_<time> (a run), outputs/batch/<jobs file name> (a batch,
+                         #   so rerunning the same command resumes it)
 
 hydra:
   help:

@@ -19,6 +19,7 @@ from typing import Any
 
 from md3d.errors import InputError, Md3dError
 from md3d.pipeline.inputs import inputs_from_config
+from md3d.pipeline.outputs import default_out_dir
 from md3d.pipeline.run import is_done, run_job
 from md3d.utils.atomic import atomic_dir, write_text_atomic
 
@@ -116,7 +117,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
 
     jobs_file = Path(str(cfg.batch))
     jobs = read_jobs(jobs_file)
-    out = Path(str(cfg.out_dir))
+    out = Path(default_out_dir(cfg))
     summary = BatchSummary(out_dir=out)
     timer = StageTimer()
     failures: list[dict[str, Any]] = []

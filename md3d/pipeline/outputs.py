@@ -17,6 +17,18 @@ from md3d.viz.overlay import GRIPPER_COLOR, OBJECT_COLOR, draw_tracks, overlay_m
 STAGE_NAMES = ("approach", "manipulate", "return")
 
 
+def default_out_dir(cfg: Any) -> str:
+    """`out_dir`, else outputs/sample/<date>_<time> for a run and outputs/batch/<jobs file name> for a batch
+    (the same folder every time, so rerunning a batch resumes it)."""
+    import datetime
+
+    if cfg.get("out_dir"):
+        return str(cfg.out_dir)
+    if cfg.get("batch"):
+        return str(Path("outputs") / "batch" / Path(str(cfg.batch)).stem)
+    return str(Path("outputs") / "sample" / f"{datetime.datetime.now():%Y-%m-%d_%H-%M-%S}")
+
+
 def video_intrinsics(K: np.ndarray, image_shape: tuple[int, ...], frames_shape: tuple[int, ...]) -> np.ndarray:
     """K for the generated frames' resolution, from K at the input image's resolution."""
     (h, w), (fh, fw) = image_shape[:2], frames_shape[1:3]
