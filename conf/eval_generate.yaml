@@ -12,6 +12,7 @@ backbone: null             # optional overrides of the export's config (e.g. {sa
 reference: ???             # reference episode shards
 out_dir: ???
 trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene
+mode: model                # model: generate; condition: write the VAE-decoded edited latent (a diagnostic)
 seed: 0
 num_inference_steps: null  # null = the export's backbone.sampling
 guidance_scale: null

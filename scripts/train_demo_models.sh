@@ -72,6 +72,9 @@ if has generate; then
       $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" \
         out_dir="$RUN/gen/${b}_$cond" threads=1 progress=false > "$RUN/logs/gen_${b}_$cond.log" 2>&1 &
     done
+    log "generate: $b decoded condition (diagnostic: what copying the condition would show)"
+    $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" mode=condition \
+      out_dir="$RUN/gen/${b}_condition" threads=1 progress=false > "$RUN/logs/gen_${b}_condition.log" 2>&1 &
     log "generate: $b edited (linear planner)"
     $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" trajectory=replan \
       planner=linear out_dir="$RUN/gen/${b}_edited_linear" threads=1 progress=false \
@@ -84,7 +87,7 @@ if has evaluate; then
   methods=""
   for b in $BACKBONES; do
     methods+="${b}_edited: $RUN/gen/${b}_edited, ${b}_first_frame: $RUN/gen/${b}_first_frame, "
-    methods+="${b}_edited_linear: $RUN/gen/${b}_edited_linear, "
+    methods+="${b}_edited_linear: $RUN/gen/${b}_edited_linear, ${b}_condition: $RUN/gen/${b}_condition, "
   done
   log "evaluate"
   $PY evaluate.py "generated={${methods%, }}" reference="$RUN/data/test" out_dir="$RUN/eval" progress=false

@@ -76,6 +76,27 @@ def episode_tracks(ep: Episode, trajectory: str, planner_cfg: Any = None, veloci
     raise InputError(f"trajectory: expected reference or replan, got {trajectory!r}")
 
 
+def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) -> np.ndarray:
+    """The edited latent the model is conditioned on, decoded by its VAE: uint8 (T, H, W, 3).
+
+    A diagnostic, not a method: what a denoiser that copied its condition would show, so the tracker's
+    error on it bounds what the conditioning can convey (painted circles, not a rendered gripper)."""
+    import torch
+
+    from md3d.models.base import to_uint8
+
+    gen = torch.Generator().manual_seed(int(seed))
+    with torch.no_grad():
+        x, Km, mask = module._prepare_image(ep.frames[0], ep.K, ep.mask)
+        first = module.encode_first_frame(x[None], gen)
+        cond = module.condition_from_tracks(first[0], Km, tracks.gripper, tracks.object, tracks.closed, mask,
+                                            float(ep.meta["object_radius"]), float(ep.meta["gripper_radius"]))
+        if module.backbone_name == "svd":  # SVD's image latent is the unscaled VAE mode
+            cond = cond * float(module.vae.config.scaling_factor)
+        video = module.decode_latents(cond[None].to(first.dtype), len(tracks.gripper))[0]
+    return to_uint8(video)
+
+
 def write_job(folder: Path, frames: np.ndarray, ep: Episode, tracks: Tracks, info: dict[str, Any],
               fps: float) -> Path:
     """One job folder as sample.py writes it: video.mp4, plan.npz (tracks, K, K_video), job.json."""
@@ -99,8 +120,10 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
                             trajectory: str = "reference", planner_cfg: Any = None, velocity_cfg: Any = None,
                             seed: int = 0, num_inference_steps: int | None = None,
                             guidance_scale: float | None = None, info: dict[str, Any] | None = None,
-                            progress: bool = True) -> GenerateSummary:
-    """Generate one video per reference episode into `out_dir/<key>/`; finished folders are skipped."""
+                            progress: bool = True, decode_only: bool = False) -> GenerateSummary:
+    """Generate one video per reference episode into `out_dir/<key>/`; finished folders are skipped.
+
+    `decode_only` writes the VAE-decoded condition instead (see `decode_condition`)."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
@@ -113,6 +136,11 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
             continue
         try:
             tracks = episode_tracks(ep, trajectory, planner_cfg, velocity_cfg)
+            if decode_only:
+                write_job(folder, decode_condition(module, ep, tracks, seed), ep, tracks,
+                          {"seed": seed, "mode": "decoded condition", **(info or {})}, float(ep.meta.get("fps", 5.0)))
+                summary.written.append(ep.key)
+                continue
             res = module.generate(
                 image=ep.frames[0], K=ep.K, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
                 closed=tracks.closed, object_mask=ep.mask, object_radius=float(ep.meta["object_radius"]),
@@ -146,7 +174,8 @@ def run(cfg: Any) -> Path:
     summary = generate_for_references(
         module, refs.values(), cfg.out_dir, cfg.trajectory, plain(cfg.get("planner")), plain(cfg.get("velocity")),
         int(cfg.seed), cfg.get("num_inference_steps"), cfg.get("guidance_scale"),
-        info={"ckpt": str(cfg.ckpt)}, progress=bool(cfg.get("progress", True)))
+        info={"ckpt": str(cfg.ckpt)}, progress=bool(cfg.get("progress", True)),
+        decode_only=cfg.get("mode", "model") == "condition")
     write_text_atomic(Path(cfg.out_dir) / "summary.json", json.dumps(
         {"written": summary.written, "skipped": summary.skipped, "failed": summary.failed,
          "trajectory": cfg.trajectory, "ckpt": str(cfg.ckpt)}, indent=1) + "\n")

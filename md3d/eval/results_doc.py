@@ -21,6 +21,7 @@ VARIANTS = {
     "edited": ("edited", "reference"),
     "first_frame": ("first_frame", "reference"),
     "edited_linear": ("edited", "replan:linear"),
+    "condition": ("edited", "reference"),  # diagnostic: the decoded edited latent, no denoising
 }
 
 
@@ -54,6 +55,8 @@ def commands(run: str, backbone: str, variant: str) -> str:
            f"out_dir={run}/gen/{backbone}_{variant}")
     if traj.startswith("replan"):
         gen += " trajectory=replan planner=linear"
+    if variant == "condition":
+        gen += " mode=condition"
     return " && ".join([
         f"python -m md3d.models.vae_pretrain experiment=demo_{backbone} data_dir={run}/data/train "
         f"out_dir={run}/vae_{backbone}",

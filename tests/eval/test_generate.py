@@ -44,6 +44,14 @@ def test_generated_folders_are_what_evaluate_reads(tiny_svd, tmp_path):
     assert json.loads((tmp_path / "disc-0" / "job.json").read_text())["trajectory"] == "reference"
 
 
+def test_decoded_condition_is_written_in_the_same_layout(tiny_svd, tmp_path):
+    ep = make_episode("disc-0", num_frames=5)
+    summary = generate.generate_for_references(tiny_svd, [ep], tmp_path, decode_only=True, progress=False)
+    assert summary.written == ["disc-0"]
+    assert pipeline.load_generated(tmp_path)["disc-0"].frames.shape == (5, 16, 16, 3)
+    assert json.loads((tmp_path / "disc-0" / "job.json").read_text())["mode"] == "decoded condition"
+
+
 def test_replan_rebuilds_the_synthetic_scene_with_another_planner():
     from md3d.data.synthetic import make_episode as synthetic_episode
 
