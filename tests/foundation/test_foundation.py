@@ -151,3 +151,18 @@ def test_cli_errors_are_one_line(tmp_path):
     res = subprocess.run([sys.executable, str(script)], capture_output=True, text=True)
     assert res.returncode == 2
     assert res.stderr.strip() == "error: image: no such file x.png"
+
+
+def test_atomic_outputs_get_umask_permissions(tmp_path):
+    import os
+
+    old = os.umask(0o022)
+    try:
+        with atomic_path(tmp_path / "f.txt") as tmp:
+            tmp.write_text("x")
+        with atomic_dir(tmp_path / "d"):
+            pass
+    finally:
+        os.umask(old)
+    assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
