@@ -5,7 +5,7 @@ All settings: conf/curate.yaml (sources in conf/source/). The work is done in md
 
 import hydra
 
-from md3d.utils.cli import reports_errors
+from md3d.utils.cli import reports_errors, run_hydra
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="curate")
@@ -18,4 +18,4 @@ def main(cfg) -> None:  # noqa: ANN001 - Hydra passes a DictConfig
 
 
 if __name__ == "__main__":
-    main()
+    run_hydra(main)

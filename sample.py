@@ -10,6 +10,8 @@ All settings: conf/sample.yaml. The work is done in md3d.pipeline.
 
 import hydra
 
+from md3d.utils.cli import run_hydra
+
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="sample")
 def main(cfg) -> None:
@@ -20,4 +22,4 @@ def main(cfg) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_hydra(main)

@@ -2,7 +2,7 @@
 
 import hydra
 
-from md3d.utils.cli import reports_errors
+from md3d.utils.cli import reports_errors, run_hydra
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")
@@ -17,4 +17,4 @@ def main(cfg) -> None:  # noqa: ANN001 - Hydra passes a DictConfig
 
 
 if __name__ == "__main__":
-    main()
+    run_hydra(main)

@@ -188,14 +188,14 @@ def _main() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from md3d.utils.cli import reports_errors
+    from md3d.utils.cli import reports_errors, run_hydra
 
     @hydra.main(version_base="1.3", config_path="../../conf", config_name="eval_generate")
     @reports_errors
     def main(cfg: DictConfig) -> None:
         run(cfg)
 
-    main()
+    run_hydra(main)
 
 
 if __name__ == "__main__":

@@ -231,7 +231,7 @@ def _main() -> None:
     import hydra
     from omegaconf import DictConfig
 
-    from md3d.utils.cli import reports_errors
+    from md3d.utils.cli import reports_errors, run_hydra
 
     @hydra.main(version_base="1.3", config_path="../../conf", config_name="vae_pretrain")
     @reports_errors
@@ -241,7 +241,7 @@ def _main() -> None:
         opts = VaePretrainConfig(**OmegaConf.to_container(cfg.vae, resolve=True))
         run(cfg.backbone, cfg.data_dir, cfg.out_dir, opts, cfg.get("max_episodes"))
 
-    main()
+    run_hydra(main)
 
 
 if __name__ == "__main__":

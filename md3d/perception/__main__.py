@@ -5,7 +5,7 @@ from __future__ import annotations
 import hydra
 from omegaconf import DictConfig
 
-from md3d.utils.cli import reports_errors
+from md3d.utils.cli import reports_errors, run_hydra
 
 
 @reports_errors
@@ -34,4 +34,4 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_hydra(main)

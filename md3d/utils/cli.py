@@ -40,3 +40,45 @@ def reports_errors(fn: F) -> F:
         return None
 
     return wrapper  # type: ignore[return-value]
+
+
+def one_line_config_error(message: str) -> str:
+    """Fold Hydra/OmegaConf's multi-line config error into one line (options listed inline, no search path)."""
+    parts: list[str] = []
+    options: list[str] = []
+    for raw in message.splitlines():
+        line = raw.strip()
+        if not line or line.startswith(("Config search path", "provider=", "full_key:", "object_type=")):
+            continue
+        if line.startswith("Set the environment variable HYDRA_FULL_ERROR"):
+            continue
+        if raw.startswith("\t"):  # Hydra lists the available options of a group one per tab-indented line
+            options.append(line)
+            continue
+        parts.append(line.rstrip(":") if line.startswith("Available options") else line)
+    text = " ".join(parts)
+    if options:
+        text += ": " + ", ".join(options)
+    return text
+
+
+def run_hydra(main: Callable[[], Any]) -> Any:
+    """Run a `@hydra.main` function so a config typo (unknown key, missing group option, bad override)
+    prints one `error: config: ...` line and exits 2 instead of Hydra's multi-line report."""
+    import os
+
+    from hydra.errors import HydraException
+    from omegaconf.errors import OmegaConfBaseException
+
+    user_wants_full = "HYDRA_FULL_ERROR" in os.environ
+    os.environ.setdefault("HYDRA_FULL_ERROR", "1")  # let composition errors reach us rather than Hydra's printer
+    try:
+        return main()
+    except (HydraException, OmegaConfBaseException) as exc:
+        if user_wants_full:
+            raise
+        message = str(exc)
+        if isinstance(exc.__cause__, OmegaConfBaseException):
+            message += "\n" + str(exc.__cause__)
+        fail(f"config: {one_line_config_error(message)}")
+    return None

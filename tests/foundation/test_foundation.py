@@ -166,3 +166,28 @@ def test_atomic_outputs_get_umask_permissions(tmp_path):
         os.umask(old)
     assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
+
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize(
+    "argv, expected",
+    [
+        (["sample.py", "nosuchkey=1"], "error: config: Could not override 'nosuchkey'."),
+        (["curate.py", "source=nosuch"], "error: config: In 'curate': Could not find 'source/nosuch'"),
+    ],
+)
+def test_config_typos_are_one_line_and_exit_2(argv, expected):
+    res = subprocess.run([sys.executable, *argv], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 2
+    lines = [line for line in res.stderr.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith(expected), res.stderr
+    assert "synthetic" in lines[0] or "nosuchkey" in lines[0]
+
+
+def test_one_line_config_error_lists_options_inline():
+    from md3d.utils.cli import one_line_config_error
+
+    msg = "In 'train': Could not find 'trainer/x'\n\nAvailable options in 'trainer':\n\tcpu\n\tgpu\nConfig search path:\n\tprovider=main"
+    assert one_line_config_error(msg) == "In 'train': Could not find 'trainer/x' Available options in 'trainer': cpu, gpu"
