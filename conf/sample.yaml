@@ -22,7 +22,7 @@ trajectory: null         # FILE: full-trajectory control; (N, 3) camera points o
 batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards
 
 ckpt: null               # trained weights: a folder exported by train.py (md3d.json + diffusers layout)
-demo_ckpt: runs/demo/svd_edited/export  # the demo model that scripts/train_demo_models.sh exports (relative
+demo_ckpt: assets/demo_svd  # the committed demo model (scripts/train_demo_models.sh exports runs/demo/svd_edited/export; relative
                          #   to the current folder); the built-in demo uses it when it exists, else the random tiny SVD
 num_frames: null         # null = the backbone's num_frames (or the trajectory file's length)
 num_inference_steps: null  # null = backbone.sampling.num_inference_steps
