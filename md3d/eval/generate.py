@@ -102,16 +102,15 @@ def write_job(folder: Path, frames: np.ndarray, ep: Episode, tracks: Tracks, inf
     """One job folder as sample.py writes it: video.mp4, plan.npz (tracks, K, K_video), job.json."""
     from md3d.geometry import scale_intrinsics
     from md3d.io import write_video
-    from md3d.utils.atomic import atomic_dir, atomic_path
+    from md3d.utils.atomic import atomic_dir, write_npz_atomic
 
     h0, w0 = ep.frames.shape[1:3]
     h, w = frames.shape[1:3]
     with atomic_dir(folder) as tmp:
         write_video(tmp / "video.mp4", frames, fps=fps)
-        with atomic_path(tmp / "plan.npz") as p, open(p, "wb") as fh:
-            np.savez_compressed(fh, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
-                                gripper_closed=tracks.closed, K=ep.K,
-                                K_video=scale_intrinsics(ep.K, w / w0, h / h0).astype(np.float32))
+        write_npz_atomic(tmp / "plan.npz", gripper_xyz=tracks.gripper, object_xyz=tracks.object,
+                         gripper_closed=tracks.closed, K=ep.K,
+                         K_video=scale_intrinsics(ep.K, w / w0, h / h0).astype(np.float32))
         (tmp / "job.json").write_text(json.dumps({"key": ep.key, "trajectory": tracks.source, **info}, indent=1))
     return folder
 

@@ -11,7 +11,7 @@ import numpy as np
 
 from md3d.geometry import project, scale_intrinsics
 from md3d.pipeline.control import Motion
-from md3d.utils.atomic import atomic_path, write_text_atomic
+from md3d.utils.atomic import write_npz_atomic, write_text_atomic
 from md3d.viz.overlay import GRIPPER_COLOR, OBJECT_COLOR, draw_tracks, overlay_masks
 
 STAGE_NAMES = ("approach", "manipulate", "return")
@@ -74,8 +74,7 @@ def write_plan_npz(path: Path, motion: Motion, extra: Mapping[str, np.ndarray]) 
                   "gripper_closed": motion.closed, "stage": motion.stage, "speeds_before": v, "speeds_after": v,
                   "adjustments": np.asarray("[]"), "timings": np.asarray("{}")}
     arrays.update(extra)
-    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
-        np.savez_compressed(fh, **arrays)
+    write_npz_atomic(path, **arrays)
 
 
 def plan_summary(motion: Motion, K: np.ndarray, K_video: np.ndarray, timings: Mapping[str, float],

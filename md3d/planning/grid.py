@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from md3d.errors import InputError
-from md3d.utils.atomic import atomic_path
+from md3d.utils.atomic import write_npz_atomic
 
 _RESERVED_KEYS = ("occupied", "origin", "voxel_size")
 
@@ -149,10 +149,7 @@ class OccupancyGrid:
         """Write the grid (and its extras) to a compressed `.npz`, atomically."""
         arrays = {"occupied": self.occupied, "origin": self.origin, "voxel_size": np.float64(self.voxel_size)}
         arrays.update(self.extras)
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-        return Path(path)
+        return write_npz_atomic(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> OccupancyGrid:

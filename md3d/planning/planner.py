@@ -21,7 +21,7 @@ from md3d.planning.polyline import path_length, resample_polyline
 from md3d.planning.retime import MIN_FRAMES_PER_STAGE, retime
 from md3d.planning.sdf import compute_sdf
 from md3d.planning.velocity import PROFILES, get_profile
-from md3d.utils.atomic import atomic_path
+from md3d.utils.atomic import write_npz_atomic
 
 METHODS = ("astar_chomp", "astar", "linear")
 STAGES = ("approach", "manipulate", "return")
@@ -166,10 +166,7 @@ class Plan:
         for k in range(len(self.initial_paths)):
             arrays[f"initial_path_{k}"] = self.initial_paths[k]
             arrays[f"optimized_path_{k}"] = self.optimized_paths[k]
-        with atomic_path(path) as tmp:
-            with open(tmp, "wb") as fh:
-                np.savez_compressed(fh, **arrays)
-        return Path(path)
+        return write_npz_atomic(path, **arrays)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> Plan:
