@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from .conftest import GRASP, N_FRAMES, RELEASE
 
 from md3d.data.bridge import collection_date, load_feature_spec, read_numpy, read_raw, read_rlds
 from md3d.data.labelling.events import grasp_release
 from md3d.errors import DataError
+
+from .conftest import GRASP, N_FRAMES, RELEASE
 
 
 def test_real_rlds_debug_file_reads_to_25_episodes(rlds_dir):

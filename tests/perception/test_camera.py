@@ -4,10 +4,11 @@ import json
 
 import numpy as np
 import pytest
-from .conftest import DATA, TUM
 
 from md3d.errors import InputError
 from md3d.perception.camera import load_depth, load_intrinsics
+
+from .conftest import DATA, TUM
 
 K4 = [525.0, 525.0, 319.5, 239.5]
 

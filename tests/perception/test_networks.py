@@ -4,7 +4,6 @@ and SAM (tiny random-initialised models saved and reloaded through the real load
 import numpy as np
 import pytest
 import torch
-from .conftest import render_box_on_table
 
 from md3d.errors import CheckpointError, PerceptionError
 from md3d.geometry import scale_intrinsics
@@ -15,6 +14,8 @@ from md3d.perception.sources.vggt import (
     outputs_to_pointmap,
     preprocess,
 )
+
+from .conftest import render_box_on_table
 
 
 class FakeVGGT(torch.nn.Module):

@@ -4,12 +4,13 @@ import json
 
 import numpy as np
 import pytest
-from .conftest import depth_cfg
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception import perceive, save_scene
 from md3d.perception.plane import Plane, choose_support_plane, fit_planes
 from md3d.planning.grid import OccupancyGrid
+
+from .conftest import depth_cfg
 
 
 @pytest.fixture(scope="module")
