@@ -21,6 +21,7 @@ vae:
   log_every: 50
   max_minutes: null
   holdout: 0.1
+  train_part: all       # all | decoder (keeps the encoder and latent space: trained denoisers stay valid)
 
 hydra:
   run:

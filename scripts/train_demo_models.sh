@@ -5,8 +5,12 @@
 #   MD3D_TRAIN_TIME=00:01:00:00 scripts/train_demo_models.sh     # the "about an hour" per model
 #   BACKBONES=svd STAGES="generate evaluate" scripts/train_demo_models.sh
 #
+#   RESUME=1 MD3D_TRAIN_TIME=00:02:00:00 STAGES="train decoder" scripts/train_demo_models.sh   # train on
+#
 # Stages: data (synthetic train + held-out shards), vae (VAE pre-training as an autoencoder), train (the
-# denoiser on the frozen VAE: edited-latent model and the first-frame ablation), generate (held-out
+# denoiser on the frozen VAE: edited-latent model and the first-frame ablation; RESUME=1 continues each
+# from its last checkpoint up to MD3D_TRAIN_TIME in all), decoder (fine-tune only the VAE decoder, which
+# keeps the latent space the denoisers were trained in, and install it in both exports), generate (held-out
 # episodes with their own tracks, and re-planned with the linear planner), evaluate (evaluate.py table),
 # docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
 set -euo pipefail
@@ -15,12 +19,15 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 RUN=${RUN:-runs/demo}
 BACKBONES=${BACKBONES:-"svd cogvideox"}
-STAGES=${STAGES:-"data vae train generate evaluate docs"}
+STAGES=${STAGES:-"data vae train decoder generate evaluate docs"}
 TRAIN_EPISODES=${TRAIN_EPISODES:-240}
 TEST_EPISODES=${TEST_EPISODES:-16}
 TEST_SEED=${TEST_SEED:-100000}          # held-out scenes: another seed stream than training (seed 0)
 VAE_STEPS=${VAE_STEPS:-3000}
 VAE_MINUTES=${VAE_MINUTES:-5}
+DECODER_MINUTES=${DECODER_MINUTES:-18}
+RESUME=${RESUME:-0}
+EMA_DECAY=${EMA_DECAY:-0.999}           # the exported (and sampled) weights are this EMA of the denoiser's
 PARALLEL=${PARALLEL:-4}                 # training jobs run side by side (one thread each)
 export MD3D_TRAIN_TIME=${MD3D_TRAIN_TIME:-00:00:15:00}
 export MD3D_DEMO_DIR=$RUN
@@ -54,15 +61,38 @@ if has train; then
   for b in $BACKBONES; do
     for cond in edited first_frame; do
       out="$RUN/${b}_$cond"
-      [ -f "$out/export/md3d.json" ] && continue
-      log "train: $b condition=$cond for $MD3D_TRAIN_TIME"
+      resume=""
+      if [ "$RESUME" = 1 ] && [ -f "$out/checkpoints/last.ckpt" ]; then
+        resume="ckpt_path=$out/checkpoints/last.ckpt"
+      elif [ -f "$out/export/md3d.json" ]; then
+        continue
+      fi
+      log "train: $b condition=$cond for $MD3D_TRAIN_TIME ${resume:+(resumed)}"
       $PY train.py experiment="demo_$b" condition="$cond" backbone.pretrained="$RUN/vae_$b" logger=csv \
-        hydra.run.dir="$out" > "$RUN/logs/train_${b}_$cond.log" 2>&1 &
+        backbone.train.ema_decay="$EMA_DECAY" hydra.run.dir="$out" $resume \
+        >> "$RUN/logs/train_${b}_$cond.log" 2>&1 &
       jobs_run=$((jobs_run + 1))
       if (( jobs_run % PARALLEL == 0 )); then wait; fi
     done
   done
   wait
+fi
+
+if has decoder; then
+  for b in $BACKBONES; do
+    log "decoder: $b (<= $DECODER_MINUTES min, encoder and latent scale kept)"
+    $PY -m md3d.models.vae_pretrain experiment="demo_$b" data_dir="$RUN/data/train" out_dir="$RUN/vae_${b}_decoder" \
+      backbone.pretrained="$RUN/vae_$b" vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
+      > "$RUN/logs/vae_${b}_decoder.log" 2>&1 &
+  done
+  wait
+  for b in $BACKBONES; do
+    for cond in edited first_frame; do
+      exp="$RUN/${b}_$cond/export"
+      [ -d "$exp" ] || continue
+      rm -rf "$exp/vae.tmp" && cp -r "$RUN/vae_${b}_decoder/vae" "$exp/vae.tmp" && rm -rf "$exp/vae" && mv "$exp/vae.tmp" "$exp/vae"
+    done
+  done
 fi
 
 if has generate; then

@@ -39,6 +39,8 @@ class VaePretrainConfig:
     log_every: int = 50
     max_minutes: float | None = None  # stop early (and still save) after this much wall time
     holdout: float = 0.1          # fraction of episodes kept out for the reconstruction PSNR
+    train_part: str = "all"       # all | decoder: fine-tune only the decoder, keeping the encoder, its latent
+                                  # space and scaling factor, so denoisers trained on those latents stay valid
 
 
 def load_frames(shards: str | Path, height: int, width: int, max_episodes: int | None = None) -> np.ndarray:
@@ -122,6 +124,14 @@ def evaluate_reconstruction(vae: Any, frames: np.ndarray, clip_frames: int) -> d
     return {"psnr": float(np.mean(vals)), "latent_std": float(np.mean(stds))}
 
 
+def decoder_parameters(vae: Any) -> list[Any]:
+    """The parameters that map latents to pixels: `post_quant_conv` (where the class has one) and `decoder`."""
+    parts = [getattr(vae, name) for name in ("post_quant_conv", "decoder") if getattr(vae, name, None) is not None]
+    if not parts:
+        raise InputError(f"vae pretrain: {type(vae).__name__} has no decoder module to fine-tune")
+    return [p for m in parts for p in m.parameters()]
+
+
 def lr_factor(progress: float, warmup: float = 0.05) -> float:
     """Learning-rate multiplier at training progress in [0, 1]: linear warm-up, then cosine decay to 5 %."""
     if progress < warmup:
@@ -136,6 +146,8 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
 
     if frames.ndim != 5 or len(frames) < 2:
         raise InputError(f"vae pretrain: need (E >= 2, T, H, W, 3) frames, got {frames.shape}")
+    if cfg.train_part not in ("all", "decoder"):
+        raise InputError(f"vae pretrain: vae.train_part must be all or decoder, got {cfg.train_part!r}")
     rng = np.random.default_rng(cfg.seed)
     order = rng.permutation(len(frames))
     n_hold = max(1, int(round(cfg.holdout * len(frames))))
@@ -143,8 +155,11 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     vae.train()
-    vae.requires_grad_(True)
-    opt = torch.optim.AdamW(vae.parameters(), lr=cfg.lr, weight_decay=0.0)
+    trained = decoder_parameters(vae) if cfg.train_part == "decoder" else list(vae.parameters())
+    vae.requires_grad_(False)
+    for p in trained:
+        p.requires_grad_(True)
+    opt = torch.optim.AdamW(trained, lr=cfg.lr, weight_decay=0.0)
 
     history: list[dict[str, float]] = []
     before = evaluate_reconstruction(vae.eval(), held, cfg.clip_frames)
@@ -162,7 +177,7 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
         loss, parts = vae_loss(vae, _to_tensor(next(batches)), cfg, gen)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_(vae.parameters(), 1.0)
+        torch.nn.utils.clip_grad_norm_(trained, 1.0)
         opt.step()
         if step % cfg.log_every == 0 or step == cfg.steps - 1:
             history.append({"step": step, "loss": loss.item(), **parts})
@@ -173,8 +188,10 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
     vae.eval()
     after = evaluate_reconstruction(vae, held, cfg.clip_frames)
     # Latents enter the diffusion model as z * scaling_factor: make their std 1, as SD's factor was chosen.
-    scaling = 1.0 / max(after["latent_std"], 1e-6)
-    vae.register_to_config(scaling_factor=float(scaling))
+    # A decoder-only fine-tune keeps the latent space, so the factor the denoisers were trained with stays.
+    if cfg.train_part == "all":
+        vae.register_to_config(scaling_factor=float(1.0 / max(after["latent_std"], 1e-6)))
+    scaling = float(vae.config.scaling_factor)
     vae.requires_grad_(False)
     return {"steps": step + 1, "seconds": time.monotonic() - t0, "history": history,
             "heldout_psnr_before": before["psnr"], "heldout_psnr_after": after["psnr"],

@@ -46,3 +46,42 @@ def test_run_writes_a_loadable_components_folder(tmp_path):
     report = json.loads((out / "vae_pretrain.json").read_text())
     assert comps["vae"].config.scaling_factor == pytest.approx(report["scaling_factor"])
     assert (out / "vae_reconstruction.png").stat().st_size > 0
+
+
+@pytest.mark.parametrize("components", ["SVD_COMPONENTS", "COGVIDEOX_COMPONENTS"])
+def test_decoder_fine_tune_keeps_the_encoder_and_its_latent_scale(components):
+    """train_part=decoder changes only the decoder: latents (and so trained denoisers) stay valid."""
+    import torch
+
+    from md3d.models import components as comp_mod
+
+    classes = getattr(comp_mod, components)
+    if components == "SVD_COMPONENTS":
+        tiny, size, clip = _tiny_svd_cfg()["tiny"], (16, 16), 2
+    else:
+        from hydra import compose, initialize_config_dir
+
+        with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose("vae_pretrain", overrides=["backbone=cogvideox_tiny", "data_dir=x", "out_dir=y"])
+        tiny, size, clip = OmegaConf.to_container(cfg.backbone, resolve=True)["tiny"], (16, 16), 5
+    vae = comp_mod.build_tiny(classes, tiny)["vae"]
+    vae.register_to_config(scaling_factor=0.37)
+    frames = np.stack([resize_video(make_episode(f"d-{i}", num_frames=5, seed=i).frames, size) for i in range(4)])
+    enc_before = {k: v.clone() for k, v in vae.state_dict().items() if not k.startswith(("decoder", "post_quant"))}
+    dec_before = {k: v.clone() for k, v in vae.state_dict().items() if k.startswith("decoder")}
+    report = pretrain_vae(vae, frames, VaePretrainConfig(steps=4, batch_size=1, clip_frames=clip, lr=3e-3,
+                                                         train_part="decoder"))
+    state = vae.state_dict()
+    assert all(torch.equal(state[k], v) for k, v in enc_before.items())
+    assert any(not torch.equal(state[k], v) for k, v in dec_before.items())
+    assert vae.config.scaling_factor == pytest.approx(0.37) == pytest.approx(report["scaling_factor"])
+
+
+def test_unknown_train_part_is_one_clear_error():
+    from md3d.errors import InputError
+    from md3d.models.components import SVD_COMPONENTS, build_tiny
+
+    vae = build_tiny(SVD_COMPONENTS, _tiny_svd_cfg()["tiny"])["vae"]
+    frames = np.zeros((2, 2, 16, 16, 3), np.uint8)
+    with pytest.raises(InputError, match="train_part"):
+        pretrain_vae(vae, frames, VaePretrainConfig(steps=1, batch_size=1, clip_frames=2, train_part="encoder"))
