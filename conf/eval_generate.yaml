@@ -11,7 +11,8 @@ ckpt: ???                  # a train.py export folder (md3d.json + diffusers lay
 backbone: null             # optional overrides of the export's config (e.g. {sampling: {...}})
 reference: ???             # reference episode shards
 out_dir: ???
-trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene
+trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene;
+                           # other_object: planned to pick another object of the scene (same first frame)
 mode: model                # model: generate; condition: write the VAE-decoded edited latent (a diagnostic)
 seed: 0
 num_inference_steps: null  # null = the export's backbone.sampling

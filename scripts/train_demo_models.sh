@@ -11,7 +11,8 @@
 # denoiser on the frozen VAE: edited-latent model and the first-frame ablation; RESUME=1 continues each
 # from its last checkpoint up to MD3D_TRAIN_TIME in all), decoder (fine-tune only the VAE decoder, which
 # keeps the latent space the denoisers were trained in, and install it in both exports), generate (held-out
-# episodes with their own tracks, and re-planned with the linear planner), evaluate (evaluate.py table),
+# episodes with their own tracks, re-planned with the linear planner, and re-planned to pick another object
+# of the same first frame: a motion the image does not suggest), evaluate (evaluate.py table),
 # docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -35,6 +36,9 @@ export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # one thread per process: far fas
 WORLD="source.world.image_size=[64,64] source.world.num_frames=9 source.world.nthreads=1"
 
 has() { [[ " $STAGES " == *" $1 "* ]]; }
+# generate skips finished episodes: drop a generated folder older than any file of the model that made it.
+stale() { [ ! -f "$2/summary.json" ] || [ -n "$(find "$1" -newer "$2/summary.json" -print -quit)" ]; }
+fresh() { if stale "$1" "$2"; then rm -rf "$2"; fi; }
 log() { echo "[$(date -u +%H:%M:%S)] $*"; }
 mkdir -p "$RUN/logs"
 
@@ -98,13 +102,23 @@ fi
 if has generate; then
   for b in $BACKBONES; do
     for cond in edited first_frame; do
+      fresh "$RUN/${b}_$cond/export" "$RUN/gen/${b}_$cond"
       log "generate: $b $cond (reference tracks)"
       $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" \
         out_dir="$RUN/gen/${b}_$cond" threads=1 progress=false > "$RUN/logs/gen_${b}_$cond.log" 2>&1 &
     done
+    fresh "$RUN/${b}_edited/export" "$RUN/gen/${b}_condition"
+    fresh "$RUN/${b}_edited/export" "$RUN/gen/${b}_edited_linear"
     log "generate: $b decoded condition (diagnostic: what copying the condition would show)"
     $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" mode=condition \
       out_dir="$RUN/gen/${b}_condition" threads=1 progress=false > "$RUN/logs/gen_${b}_condition.log" 2>&1 &
+    for cond in edited first_frame; do
+      fresh "$RUN/${b}_$cond/export" "$RUN/gen/${b}_${cond}_other_object"
+      log "generate: $b $cond (counterfactual: planned to pick another object)"
+      $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" trajectory=other_object \
+        out_dir="$RUN/gen/${b}_${cond}_other_object" threads=1 progress=false \
+        > "$RUN/logs/gen_${b}_${cond}_other_object.log" 2>&1 &
+    done
     log "generate: $b edited (linear planner)"
     $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" trajectory=replan \
       planner=linear out_dir="$RUN/gen/${b}_edited_linear" threads=1 progress=false \
@@ -118,6 +132,8 @@ if has evaluate; then
   for b in $BACKBONES; do
     methods+="${b}_edited: $RUN/gen/${b}_edited, ${b}_first_frame: $RUN/gen/${b}_first_frame, "
     methods+="${b}_edited_linear: $RUN/gen/${b}_edited_linear, ${b}_condition: $RUN/gen/${b}_condition, "
+    methods+="${b}_edited_other_object: $RUN/gen/${b}_edited_other_object, "
+    methods+="${b}_first_frame_other_object: $RUN/gen/${b}_first_frame_other_object, "
   done
   log "evaluate"
   $PY evaluate.py "generated={${methods%, }}" reference="$RUN/data/test" out_dir="$RUN/eval" progress=false

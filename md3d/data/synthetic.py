@@ -5,7 +5,7 @@ from __future__ import annotations
 import logging
 import os
 from collections.abc import Iterator
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,6 +53,9 @@ class SyntheticConfig:
     planner: dict | None = None
     velocity: dict | None = None
     scene: dict = field(default_factory=dict)
+    # "other_object": the same scene and first frame, but a distractor is the object to pick (a trajectory
+    # the first frame does not suggest: the evaluation's test that a model follows its condition).
+    counterfactual: str = "none"
 
     @classmethod
     def from_any(cls, cfg: SyntheticConfig | dict | None) -> SyntheticConfig:
@@ -67,6 +70,8 @@ class SyntheticConfig:
         out.image_size = image_size_pair(out.image_size)
         if out.num_frames < 2:
             raise InputError(f"num_frames: expected >= 2, got {out.num_frames}")
+        if out.counterfactual not in ("none", "other_object"):
+            raise InputError(f"counterfactual: expected none or other_object, got {out.counterfactual!r}")
         return out
 
     def scene_config(self) -> SceneConfig:
@@ -192,6 +197,27 @@ def _plan(scene: Scene, cfg: SyntheticConfig):  # noqa: ANN202
     return plan, grid
 
 
+def with_other_object(scene: Scene, rng: np.random.Generator) -> Scene:
+    """The scene with a distractor (drawn by `rng`) as the object to pick; it is placed on the same target.
+
+    Parts, camera and light are unchanged, so the first frame is the same image."""
+    distractors = [i for i, p in enumerate(scene.parts)
+                   if p.kind == "object" and i not in (scene.object_index, scene.target_index)]
+    if not distractors:
+        raise PlanningError(f"counterfactual other_object: scene {scene.seed} has no other object")
+    k = int(distractors[rng.integers(len(distractors))])
+
+    def half_height(i: int) -> float:
+        lo, hi = scene.parts[i].shape.bounds()
+        return float(hi[2] - lo[2]) / 2
+
+    x, y, z = scene.place_xyz
+    place = (x, y, z - half_height(scene.object_index) + half_height(k))
+    shape = scene.parts[k].shape
+    gripper = replace(scene.gripper, closed_gap=shape.extent_along(np.array([1.0, 0.0, 0.0])))
+    return replace(scene, object_index=k, place_xyz=place, gripper=gripper)
+
+
 def generate(seed: int, cfg: SyntheticConfig | dict | None = None, key: str | None = None) -> SyntheticSample:
     """Sample a scene, plan the pick-and-place on its exact occupancy, render it: same seed, same episode."""
     cfg = SyntheticConfig.from_any(cfg)
@@ -201,6 +227,8 @@ def generate(seed: int, cfg: SyntheticConfig | dict | None = None, key: str | No
     for _attempt in range(cfg.max_attempts):
         scene = sample_scene(rng, scene_cfg, seed=seed)
         try:
+            if cfg.counterfactual == "other_object":
+                scene = with_other_object(scene, np.random.default_rng([seed, 1]))
             plan, grid = _plan(scene, cfg)
             break
         except PlanningError as exc:

@@ -38,6 +38,17 @@ class Tracks:
     object: np.ndarray
     closed: np.ndarray
     source: str
+    # The picked object's first-frame mask, radius and the instruction, where they are not the reference's
+    # (trajectory=other_object picks another object of the same first frame).
+    mask: np.ndarray | None = None
+    object_radius: float | None = None
+    instruction: str | None = None
+
+    def object_of(self, ep: Episode) -> tuple[np.ndarray, float, str]:
+        """(object mask, object radius, instruction) to generate `ep` with these tracks."""
+        return (ep.mask if self.mask is None else self.mask,
+                float(ep.meta["object_radius"]) if self.object_radius is None else float(self.object_radius),
+                ep.instruction if self.instruction is None else self.instruction)
 
 
 @dataclass
@@ -49,31 +60,41 @@ class GenerateSummary:
     failed: dict[str, str] = field(default_factory=dict)
 
 
-def replanned_tracks(ep: Episode, planner_cfg: Any = None, velocity_cfg: Any = None) -> Tracks:
-    """Tracks of the episode's synthetic scene planned again with `planner_cfg` / `velocity_cfg`."""
+def replanned_tracks(ep: Episode, planner_cfg: Any = None, velocity_cfg: Any = None,
+                     counterfactual: str = "none") -> Tracks:
+    """Tracks of the episode's synthetic scene planned again with `planner_cfg` / `velocity_cfg`;
+    `counterfactual="other_object"` plans picking a distractor instead (same scene, same first frame)."""
     from md3d.data.synthetic import generate
 
     seed = ep.meta.get("scene_seed")
     if seed is None:
         raise InputError(f"{ep.key}: trajectory=replan needs a synthetic episode (meta scene_seed)")
     world = {"image_size": tuple(ep.frames.shape[1:3]), "num_frames": ep.num_frames,
-             "gripper_radius": float(ep.meta["gripper_radius"]), "planner": planner_cfg, "velocity": velocity_cfg}
+             "gripper_radius": float(ep.meta["gripper_radius"]), "planner": planner_cfg, "velocity": velocity_cfg,
+             "counterfactual": counterfactual}
     sample = generate(int(seed), world, key=ep.key)
     diff = float(np.abs(sample.episode.frames[0].astype(np.float32) - ep.frames[0].astype(np.float32)).mean())
     if diff > SAME_SCENE_TOLERANCE:
         raise DataError(f"{ep.key}: the rebuilt scene differs from the reference (first frames differ by {diff:.1f} "
                         f"grey levels; the reference planner needed another scene draw)")
     e = sample.episode
-    return Tracks(e.gripper, e.object, e.closed, f"replan:{(planner_cfg or {}).get('name', 'default')}")
+    source = f"{'replan' if counterfactual == 'none' else counterfactual}:{(planner_cfg or {}).get('name', 'default')}"
+    if counterfactual == "none":
+        return Tracks(e.gripper, e.object, e.closed, source)
+    return Tracks(e.gripper, e.object, e.closed, source, mask=e.mask, object_radius=float(e.meta["object_radius"]),
+                  instruction=e.instruction)
 
 
 def episode_tracks(ep: Episode, trajectory: str, planner_cfg: Any = None, velocity_cfg: Any = None) -> Tracks:
-    """The tracks to generate `ep` from: its own (`reference`) or re-planned (`replan`)."""
+    """The tracks to generate `ep` from: its own (`reference`), re-planned (`replan`), or re-planned to pick
+    another object of the scene (`other_object`: a motion the first frame does not suggest)."""
     if trajectory == "reference":
         return Tracks(ep.gripper, ep.object, ep.closed, "reference")
     if trajectory == "replan":
         return replanned_tracks(ep, planner_cfg, velocity_cfg)
-    raise InputError(f"trajectory: expected reference or replan, got {trajectory!r}")
+    if trajectory == "other_object":
+        return replanned_tracks(ep, planner_cfg, velocity_cfg, counterfactual="other_object")
+    raise InputError(f"trajectory: expected reference, replan or other_object, got {trajectory!r}")
 
 
 def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) -> np.ndarray:
@@ -87,10 +108,11 @@ def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) ->
 
     gen = torch.Generator().manual_seed(int(seed))
     with torch.no_grad():
-        x, Km, mask = module._prepare_image(ep.frames[0], ep.K, ep.mask)
+        obj_mask, obj_radius, _ = tracks.object_of(ep)
+        x, Km, mask = module._prepare_image(ep.frames[0], ep.K, obj_mask)
         first = module.encode_first_frame(x[None], gen)
         cond = module.condition_from_tracks(first[0], Km, tracks.gripper, tracks.object, tracks.closed, mask,
-                                            float(ep.meta["object_radius"]), float(ep.meta["gripper_radius"]))
+                                            obj_radius, float(ep.meta["gripper_radius"]))
         if module.backbone_name == "svd":  # SVD's image latent is the unscaled VAE mode
             cond = cond * float(module.vae.config.scaling_factor)
         video = module.decode_latents(cond[None].to(first.dtype), len(tracks.gripper))[0]
@@ -140,10 +162,11 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
                           {"seed": seed, "mode": "decoded condition", **(info or {})}, float(ep.meta.get("fps", 5.0)))
                 summary.written.append(ep.key)
                 continue
+            obj_mask, obj_radius, instruction = tracks.object_of(ep)
             res = module.generate(
                 image=ep.frames[0], K=ep.K, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
-                closed=tracks.closed, object_mask=ep.mask, object_radius=float(ep.meta["object_radius"]),
-                gripper_radius=float(ep.meta["gripper_radius"]), prompt=ep.instruction, seed=seed,
+                closed=tracks.closed, object_mask=obj_mask, object_radius=obj_radius,
+                gripper_radius=float(ep.meta["gripper_radius"]), prompt=instruction, seed=seed,
                 num_inference_steps=num_inference_steps, guidance_scale=guidance_scale)
         except (InputError, DataError) as exc:
             summary.failed[ep.key] = str(exc)

@@ -22,6 +22,9 @@ VARIANTS = {
     "first_frame": ("first_frame", "reference"),
     "edited_linear": ("edited", "replan:linear"),
     "condition": ("edited", "reference"),  # diagnostic: the decoded edited latent, no denoising
+    # Counterfactual: planned to pick another object of the same first frame (compare against the plan).
+    "edited_other_object": ("edited", "other_object"),
+    "first_frame_other_object": ("first_frame", "other_object"),
 }
 
 
@@ -55,6 +58,8 @@ def commands(run: str, backbone: str, variant: str) -> str:
            f"out_dir={run}/gen/{backbone}_{variant}")
     if traj.startswith("replan"):
         gen += " trajectory=replan planner=linear"
+    elif traj == "other_object":
+        gen += " trajectory=other_object"
     if variant == "condition":
         gen += " mode=condition"
     return " && ".join([

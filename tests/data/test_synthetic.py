@@ -117,3 +117,26 @@ def test_demo_scene_clicks_and_occupancy():
     assert demo.object_voxels[i, j, k] and not demo.occupancy.occupied[tuple(demo.occupancy.voxel_index(
         demo.gripper_start))]
     assert "red cube" in demo.instruction
+
+
+def test_counterfactual_other_object_keeps_the_first_frame_and_picks_a_distractor():
+    """counterfactual=other_object: same scene and first frame, another object picked and carried."""
+    from md3d.errors import InputError
+
+    for seed in range(6):
+        base = generate(seed, CFG)
+        if base.episode.meta["num_objects"] < 2:
+            continue
+        other = generate(seed, {**CFG, "counterfactual": "other_object"})
+        a, b = base.episode, other.episode
+        assert np.array_equal(a.frames[0], b.frames[0])
+        assert other.scene.object_index != base.scene.object_index
+        assert other.scene.object.kind == "object" and not np.array_equal(a.mask, b.mask)
+        assert b.mask.any() and not (a.mask & b.mask).any()
+        assert not np.allclose(a.object[0], b.object[0])  # the other object's centre
+        assert a.meta["instruction"] != b.meta["instruction"]
+        break
+    else:
+        pytest.skip("no scene with a distractor among the first seeds")
+    with pytest.raises(InputError, match="counterfactual"):
+        generate(0, {**CFG, "counterfactual": "mirror"})

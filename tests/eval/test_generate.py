@@ -64,3 +64,21 @@ def test_replan_rebuilds_the_synthetic_scene_with_another_planner():
         generate.episode_tracks(make_episode(), "replan", {"name": "linear"})
     with pytest.raises(InputError, match="trajectory"):
         generate.episode_tracks(ep, "sideways")
+
+
+def test_other_object_tracks_carry_the_other_objects_mask_and_instruction():
+    from md3d.data.synthetic import make_episode as synthetic_episode
+
+    for seed in range(6):
+        ep = synthetic_episode(seed, {"image_size": [48, 48], "num_frames": 8})
+        if ep.meta["num_objects"] >= 2:
+            break
+    tracks = generate.episode_tracks(ep, "other_object")
+    assert tracks.source == "other_object:default"
+    mask, radius, instruction = tracks.object_of(ep)
+    assert mask.shape == ep.mask.shape and not np.array_equal(mask, ep.mask)
+    assert instruction != ep.instruction and radius > 0
+    assert np.allclose(tracks.gripper[0], ep.gripper[0], atol=1e-5)  # same start
+    # the reference's own tracks keep the reference's object
+    own = generate.episode_tracks(ep, "reference").object_of(ep)
+    assert own[0] is ep.mask and own[2] == ep.instruction
