@@ -13,3 +13,4 @@ world:
   planner: ${planner}
   velocity: ${velocity}
   scene: {}                # md3d.data.scene_gen.SceneConfig overrides (object counts, camera ranges, ...)
+  counterfactual: none     # other_object: a distractor is the object picked (the first frame does not say which)

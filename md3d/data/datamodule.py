@@ -56,9 +56,12 @@ class EpisodeDataModule(LightningDataModule):
             ensure_synthetic_shards(self.train_shards, **self.generate)
 
     def setup(self, stage: str | None = None) -> None:
-        """Create the shared skip counter (corrupt samples skipped in any worker)."""
-        from md3d.data.shards import SkipCounter
+        """Check that the shard specs match files (a DataError now, not a wrapped one inside Lightning's
+        loader iteration) and create the shared skip counter (corrupt samples skipped in any worker)."""
+        from md3d.data.shards import SkipCounter, resolve_shards
 
+        if stage in (None, "fit"):
+            resolve_shards(self.train_shards, self.train_split)
         if self.skip_counter is None:
             self.skip_counter = SkipCounter()
 

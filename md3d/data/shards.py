@@ -275,7 +275,7 @@ def resolve_shards(spec: str | os.PathLike | Sequence[str | os.PathLike], split:
     """
     import braceexpand
 
-    if isinstance(spec, (list, tuple)):
+    if not isinstance(spec, (str, os.PathLike)) and hasattr(spec, "__iter__"):  # list, tuple, Hydra ListConfig
         return [p for s in spec for p in resolve_shards(s, split)]
     spec = str(spec)
     p = Path(spec)

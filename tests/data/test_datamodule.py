@@ -114,3 +114,13 @@ def test_missing_val_split_gives_no_val_loader(tmp_path, small_episodes):
 
     with pytest.raises(DataError, match="no val shards"):
         episode_pipeline(tmp_path, "val")
+
+
+def test_missing_shards_fail_at_setup_with_one_clear_error(tmp_path):
+    """Before Lightning iterates the loader (where the error would be wrapped in another one)."""
+    from md3d.errors import DataError
+
+    dm = EpisodeDataModule([str(tmp_path / "a"), str(tmp_path / "b")], image_size=32, num_frames=2, batch_size=1,
+                           num_workers=0, epoch_size=4)
+    with pytest.raises(DataError, match="nothing matches"):
+        dm.setup("fit")

@@ -172,3 +172,15 @@ def test_tar_members_have_no_timestamps(tmp_path, small_episodes):
         names = tar.getnames()
         assert all(m.mtime == 0 for m in tar.getmembers())
     assert all(n.startswith(small_episodes[0].key + ".") for n in names)
+
+
+def test_a_list_of_shard_folders_from_hydra_resolves_to_all_of_them(tmp_path, small_episodes):
+    """`data.train_shards=[a,b]` arrives as an OmegaConf ListConfig, not a list."""
+    from omegaconf import OmegaConf
+
+    write_shards(small_episodes[:2], tmp_path / "a")
+    write_shards(small_episodes[2:5], tmp_path / "b")
+    spec = OmegaConf.create({"s": [str(tmp_path / "a"), str(tmp_path / "b")]}).s
+    assert resolve_shards(spec, "train") == resolve_shards(tmp_path / "a", "train") + resolve_shards(tmp_path / "b",
+                                                                                                      "train")
+    assert len(list(read_episodes(spec, "train"))) == 5
