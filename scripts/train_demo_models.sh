@@ -24,6 +24,10 @@ STAGES=${STAGES:-"data vae train decoder generate evaluate docs"}
 TRAIN_EPISODES=${TRAIN_EPISODES:-240}
 TEST_EPISODES=${TEST_EPISODES:-16}
 TEST_SEED=${TEST_SEED:-100000}          # held-out scenes: another seed stream than training (seed 0)
+# Extra training scenes (seed stream 1) where a distractor is the object picked, so the first frame does not
+# say which object moves; MIXED=1 trains on them with the ordinary ones (MIXED=0: ordinary scenes only).
+OTHER_EPISODES=${OTHER_EPISODES:-240}
+MIXED=${MIXED:-1}
 VAE_STEPS=${VAE_STEPS:-3000}
 VAE_MINUTES=${VAE_MINUTES:-5}
 DECODER_MINUTES=${DECODER_MINUTES:-18}
@@ -45,6 +49,11 @@ mkdir -p "$RUN/logs"
 if has data; then
   [ -f "$RUN/data/train/manifest.json" ] || { log "data: $TRAIN_EPISODES training episodes";
     $PY curate.py source=synthetic num_episodes="$TRAIN_EPISODES" seed=0 out_dir="$RUN/data/train" $WORLD progress=false; }
+  if (( OTHER_EPISODES > 0 )) && [ ! -f "$RUN/data/train_other/manifest.json" ]; then
+    log "data: $OTHER_EPISODES training episodes that pick another object"
+    $PY curate.py source=synthetic num_episodes="$OTHER_EPISODES" seed=1 val_fraction=0 out_dir="$RUN/data/train_other" \
+      source.world.counterfactual=other_object $WORLD progress=false
+  fi
   [ -f "$RUN/data/test/manifest.json" ] || { log "data: $TEST_EPISODES held-out episodes";
     $PY curate.py source=synthetic num_episodes="$TEST_EPISODES" seed="$TEST_SEED" val_fraction=0 \
       out_dir="$RUN/data/test" $WORLD progress=false; }
@@ -61,6 +70,11 @@ if has vae; then
 fi
 
 if has train; then
+  data=""
+  if [ "$MIXED" = 1 ] && [ -f "$RUN/data/train_other/manifest.json" ]; then
+    n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['counts']['train'])" "$RUN/data/train/manifest.json") + OTHER_EPISODES ))
+    data="data.train_shards=[$RUN/data/train,$RUN/data/train_other] data.val_shards=$RUN/data/train data.epoch_size=$n"
+  fi
   jobs_run=0
   for b in $BACKBONES; do
     for cond in edited first_frame; do
@@ -73,7 +87,7 @@ if has train; then
       fi
       log "train: $b condition=$cond for $MD3D_TRAIN_TIME ${resume:+(resumed)}"
       $PY train.py experiment="demo_$b" condition="$cond" backbone.pretrained="$RUN/vae_$b" logger=csv \
-        backbone.train.ema_decay="$EMA_DECAY" hydra.run.dir="$out" $resume \
+        backbone.train.ema_decay="$EMA_DECAY" hydra.run.dir="$out" $resume $data \
         >> "$RUN/logs/train_${b}_$cond.log" 2>&1 &
       jobs_run=$((jobs_run + 1))
       if (( jobs_run % PARALLEL == 0 )); then wait; fi

@@ -62,11 +62,16 @@ def commands(run: str, backbone: str, variant: str) -> str:
         gen += " trajectory=other_object"
     if variant == "condition":
         gen += " mode=condition"
+    train = [f"python train.py experiment=demo_{backbone} condition={cond} backbone.pretrained={run}/vae_{backbone} "
+             f"logger=csv hydra.run.dir={model}"]
+    # A model trained in several steps (resumed, fine-tuned) records them, one command a line, in history.txt.
+    history = Path(model) / "history.txt"
+    if history.is_file():
+        train = [ln.strip() for ln in history.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
     return " && ".join([
         f"python -m md3d.models.vae_pretrain experiment=demo_{backbone} data_dir={run}/data/train "
         f"out_dir={run}/vae_{backbone}",
-        f"python train.py experiment=demo_{backbone} condition={cond} backbone.pretrained={run}/vae_{backbone} "
-        f"logger=csv hydra.run.dir={model}",
+        *train,
         gen,
         f"python evaluate.py generated={{{backbone}_{variant}: {run}/gen/{backbone}_{variant}}} "
         f"reference={run}/data/test out_dir={run}/eval",

@@ -36,3 +36,14 @@ def test_rows_carry_metrics_training_facts_and_commands(tmp_path):
     assert "planner=linear" in lin["command"] and "condition=edited" in lin["command"]
     md = results_doc.markdown(rows)
     assert "| svd_edited | reference | 4.00 | 3.00 | 20.00 | 0.700 |" in md
+
+
+def test_a_models_history_file_replaces_the_single_train_command(tmp_path):
+    run = tmp_path / "run"
+    _eval_json(run / "eval", [{"method": "svd_first_frame_other_object", "episodes": 2, "psnr": 20.0, "ssim": 0.7,
+                               "traj_error_robot": 4.0, "traj_error_object": 3.0}])
+    (run / "svd_first_frame").mkdir(parents=True)
+    (run / "svd_first_frame" / "history.txt").write_text("# how it was trained\npython train.py a\n\npython train.py b\n")
+    row = results_doc.collect(run)[0]
+    assert row["trajectory"] == "other_object" and row["condition"] == "first_frame"
+    assert "python train.py a && python train.py b" in row["command"] and "trajectory=other_object" in row["command"]
