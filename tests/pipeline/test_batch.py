@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from md3d.errors import InputError
+from md3d.io import read_video
 from md3d.pipeline.batch import read_jobs, run_batch
 
 from .sample_helpers import compose_cfg
@@ -45,14 +46,17 @@ def test_batch_resumes_and_isolates_a_bad_job(user_scene, generators, tmp_path):
 
     # a killed run: job a's folder is gone, b is finished -> only a runs again
     b_done = (out / "jobs" / "b" / "done.json").stat().st_mtime_ns
-    a_video = (out / "jobs" / "a" / "video.mp4").read_bytes()
+    a_video = read_video(out / "jobs" / "a" / "video.mp4").astype(np.float32)
     import shutil
 
     shutil.rmtree(out / "jobs" / "a")
     second = run_batch(cfg, generators)
     assert second.ran == ["a"] and second.skipped == ["b"] and list(second.failed) == ["bad"]
     assert (out / "jobs" / "b" / "done.json").stat().st_mtime_ns == b_done
-    assert (out / "jobs" / "a" / "video.mp4").read_bytes() == a_video  # same job, same seed, same video
+    # Same job, same seed, same frames. The MP4 bytes may differ: x264 is multithreaded (DESIGN.md), so the
+    # decoded videos are compared, within a fraction of a grey level.
+    again = read_video(out / "jobs" / "a" / "video.mp4").astype(np.float32)
+    assert again.shape == a_video.shape and np.abs(again - a_video).mean() < 0.5
     assert len(list(read_episodes(out / "shards"))) == 2
 
 
