@@ -2,14 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from .sample_helpers import REPO, compose_cfg
+
+torch.set_num_threads(1)  # the in-process runs match the demo subprocess (OMP_NUM_THREADS=1 below)
 
 
 @pytest.fixture(scope="session")
@@ -26,8 +30,11 @@ def generators():
 def demo_run(tmp_path_factory) -> Path:
     """`python sample.py` with no arguments, run from an empty folder; returns the folder it printed last."""
     cwd = tmp_path_factory.mktemp("demo_cwd")
+    # One torch thread, as the in-process runs it is compared with (tests/models/conftest.py): float sums in
+    # another order change a random-initialised model's video, so "same seed, same video" needs the same threads.
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
     proc = subprocess.run([sys.executable, str(REPO / "sample.py")], cwd=cwd, capture_output=True, text=True,
-                          timeout=600)
+                          timeout=600, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     out = Path(proc.stdout.strip().splitlines()[-1])
     assert out.is_absolute() and out.is_dir()
