@@ -72,7 +72,8 @@ fi
 if has train; then
   data=""
   if [ "$MIXED" = 1 ] && [ -f "$RUN/data/train_other/manifest.json" ]; then
-    n=$(( $($PY -c "import json,sys; print(json.load(open(sys.argv[1]))['counts']['train'])" "$RUN/data/train/manifest.json") + OTHER_EPISODES ))
+    n=$($PY -c "import json,sys; print(sum(json.load(open(f))['counts']['train'] for f in sys.argv[1:]))" \
+      "$RUN/data/train/manifest.json" "$RUN/data/train_other/manifest.json")
     data="data.train_shards=[$RUN/data/train,$RUN/data/train_other] data.val_shards=$RUN/data/train data.epoch_size=$n"
   fi
   jobs_run=0
@@ -114,29 +115,21 @@ if has decoder; then
 fi
 
 if has generate; then
+  # gen NAME COND [ARGS...]: held-out videos of model ${b}_COND into gen/NAME, in the background.
+  gen() {
+    local name=$1 model="$RUN/${b}_$2/export"; shift 2
+    fresh "$model" "$RUN/gen/$name"
+    log "generate: $name ${*:-(reference tracks)}"
+    $PY -m md3d.eval.generate ckpt="$model" reference="$RUN/data/test" out_dir="$RUN/gen/$name" threads=1 \
+      progress=false "$@" > "$RUN/logs/gen_$name.log" 2>&1 &
+  }
   for b in $BACKBONES; do
     for cond in edited first_frame; do
-      fresh "$RUN/${b}_$cond/export" "$RUN/gen/${b}_$cond"
-      log "generate: $b $cond (reference tracks)"
-      $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" \
-        out_dir="$RUN/gen/${b}_$cond" threads=1 progress=false > "$RUN/logs/gen_${b}_$cond.log" 2>&1 &
+      gen "${b}_$cond" "$cond"
+      gen "${b}_${cond}_other_object" "$cond" trajectory=other_object  # counterfactual: another object
     done
-    fresh "$RUN/${b}_edited/export" "$RUN/gen/${b}_condition"
-    fresh "$RUN/${b}_edited/export" "$RUN/gen/${b}_edited_linear"
-    log "generate: $b decoded condition (diagnostic: what copying the condition would show)"
-    $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" mode=condition \
-      out_dir="$RUN/gen/${b}_condition" threads=1 progress=false > "$RUN/logs/gen_${b}_condition.log" 2>&1 &
-    for cond in edited first_frame; do
-      fresh "$RUN/${b}_$cond/export" "$RUN/gen/${b}_${cond}_other_object"
-      log "generate: $b $cond (counterfactual: planned to pick another object)"
-      $PY -m md3d.eval.generate ckpt="$RUN/${b}_$cond/export" reference="$RUN/data/test" trajectory=other_object \
-        out_dir="$RUN/gen/${b}_${cond}_other_object" threads=1 progress=false \
-        > "$RUN/logs/gen_${b}_${cond}_other_object.log" 2>&1 &
-    done
-    log "generate: $b edited (linear planner)"
-    $PY -m md3d.eval.generate ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" trajectory=replan \
-      planner=linear out_dir="$RUN/gen/${b}_edited_linear" threads=1 progress=false \
-      > "$RUN/logs/gen_${b}_edited_linear.log" 2>&1 &
+    gen "${b}_condition" edited mode=condition    # diagnostic: what copying the condition would show
+    gen "${b}_edited_linear" edited trajectory=replan planner=linear
     wait
   done
 fi
