@@ -5,14 +5,16 @@ name: cogvideox
 pretrained: ???
 tiny: null
 seed: 0
-# condition: edited        # (default) | first_frame: ablation with the pipeline's own image condition;
-#                          #   set it with +backbone.condition=first_frame
+condition: edited         # edited (the paper) | first_frame: ablation with the pipeline's own image condition
 height: 480
 width: 720
 num_frames: 49
 max_sequence_length: 226
 vae_tiling: true
-frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE in half precision
+frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE (and a LoRA base) in half precision
+image_noise:              # I2V fine-tuning's noise on the first frame before encoding, log sigma ~ N(-3, 0.5^2)
+  p_mean: -3.0            #   (CogVideoX's recipe); null = none (exports before v2)
+  p_std: 0.5
 scheduler:            # CogVideoXDPMScheduler / CogVideoXDDIMScheduler (5B-I2V settings)
   beta_schedule: scaled_linear
   beta_start: 0.00085
@@ -27,10 +29,12 @@ sampling:
   sampler: dpm              # dpm | ddim
   num_inference_steps: 50
   guidance_scale: 6.0       # text guidance, as the pipeline
-  fps: 8
+  fps: null                 # frame rate of the written video (CogVideoX 1.0 takes no fps); null = the
+                            #   training clips' fps, which the export records
 gripper_latent:
   vector_file: null
   bias_scale: 0.5
+  bias_units: scaled        # scaled (unit-variance latent units) | absolute (exports before v2)
   open_bias_file: null
   closed_bias_file: null
 train:
@@ -41,6 +45,7 @@ train:
   lr: 1.0e-4
   betas: [0.9, 0.95]
   weight_decay: 1.0e-4
+  eps: 1.0e-8
   warmup_steps: 200
   ema_decay: null
   cond_dropout: 0.1         # empty-prompt dropout, for text classifier-free guidance

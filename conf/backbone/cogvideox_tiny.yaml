@@ -52,6 +52,7 @@ max_sequence_length: 16
 vae_tiling: false
 sampling:
   num_inference_steps: 4
+  fps: 5                    # the synthetic episodes' frame rate (a random tiny model has no training fps)
 val:
   num_videos: 1
   num_inference_steps: 2

@@ -5,20 +5,19 @@ name: svd
 pretrained: ???
 tiny: null
 seed: 0
-# condition: edited        # (default) | first_frame: ablation with the pipeline's own image condition;
-#                          #   set it with +backbone.condition=first_frame
+condition: edited         # edited (the paper) | first_frame: ablation with the pipeline's own image condition
 height: 320
 width: 512
 num_frames: 14
-fps_default: 5
 motion_bucket_id: 127
 noise_aug_strength: 0.02
 text_conditioning: false  # true: the instruction through CLIP's text tower as a 2nd cross-attention token;
                           #   pretrained then also needs text_encoder/ and tokenizer/ (a CLIP whose
                           #   projection_dim is 1024, e.g. OpenCLIP ViT-H's text tower)
-vae_chunk: 8
-frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE in half precision
-decode_chunk: 8
+clip_resize: pipeline     # pipeline: the SVD pipeline's _resize_with_antialiasing | bicubic (exports before v2)
+vae_chunk: 8              # frames per VAE encode call
+frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE (and a LoRA base) in half precision
+decode_chunk: null        # frames per temporal-decoder call; null = all frames at once (the pipeline's default)
 scheduler:            # EDMEulerScheduler: SVD's v-prediction preconditioning, sigma_data 1
   sigma_min: 0.002
   sigma_max: 700.0
@@ -33,10 +32,13 @@ sampling:
   num_inference_steps: 25
   guidance_scale: 3.0       # per-frame ramp from min_guidance_scale to this, as SVD's pipeline
   min_guidance_scale: 1.0
-  fps: 5
+  fps: null                 # the added_time_ids fps; null = the training clips' fps (episode fps / stride),
+                            #   which the export records
 gripper_latent:
   vector_file: null         # (C,) .npy; null pools the first frame's gripper circle
   bias_scale: 0.5           # open = +bias_scale, closed = -bias_scale (fixed, no new parameters)
+  bias_units: scaled        # scaled: in the VAE's unit-variance latent units (as strong for SVD as for
+                            #   CogVideoX) | absolute: added as-is to the unscaled image latent (exports before v2)
   open_bias_file: null
   closed_bias_file: null
 train:
@@ -47,6 +49,7 @@ train:
   lr: 1.0e-5
   betas: [0.9, 0.999]
   weight_decay: 0.01
+  eps: 1.0e-8
   warmup_steps: 500
   ema_decay: null
   cond_dropout: 0.1         # drop image latent + CLIP embedding together, for classifier-free guidance

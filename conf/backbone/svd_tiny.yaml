@@ -57,6 +57,7 @@ num_frames: 5
 vae_chunk: 16
 sampling:
   num_inference_steps: 4
+  fps: 5                    # the synthetic episodes' frame rate (a random tiny model has no training fps)
   guidance_scale: 2.0
 val:
   num_videos: 1

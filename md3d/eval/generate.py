@@ -50,6 +50,15 @@ class Tracks:
                 float(ep.meta["object_radius"]) if self.object_radius is None else float(self.object_radius),
                 ep.instruction if self.instruction is None else self.instruction)
 
+    def condition(self, ep: Episode) -> Any:
+        """The typed trajectory condition of `ep`'s first frame with these tracks (image resolution)."""
+        from md3d.latent_edit import TrajectoryCondition
+
+        mask, radius, _ = self.object_of(ep)
+        return TrajectoryCondition(K=ep.K, gripper_xyz=self.gripper, object_xyz=self.object, closed=self.closed,
+                                   object_mask=mask, object_radius=radius,
+                                   gripper_radius=float(ep.meta["gripper_radius"]))
+
 
 @dataclass
 class GenerateSummary:
@@ -108,11 +117,9 @@ def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) ->
 
     gen = torch.Generator().manual_seed(int(seed))
     with torch.no_grad():
-        obj_mask, obj_radius, _ = tracks.object_of(ep)
-        x, Km, mask = module._prepare_image(ep.frames[0], ep.K, obj_mask)
+        x, traj = module.prepare_inputs(ep.frames[0], tracks.condition(ep))
         first = module.encode_first_frame(x[None], gen)
-        cond = module.condition_from_tracks(first[0], Km, tracks.gripper, tracks.object, tracks.closed, mask,
-                                            obj_radius, float(ep.meta["gripper_radius"]))
+        cond = module.condition_latent(first[0], traj)
         if module.backbone_name == "svd":  # SVD's image latent is the unscaled VAE mode
             cond = cond * float(module.vae.config.scaling_factor)
         video = module.decode_latents(cond[None].to(first.dtype), len(tracks.gripper))[0]
@@ -162,12 +169,10 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
                           {"seed": seed, "mode": "decoded condition", **(info or {})}, float(ep.meta.get("fps", 5.0)))
                 summary.written.append(ep.key)
                 continue
-            obj_mask, obj_radius, instruction = tracks.object_of(ep)
-            res = module.generate(
-                image=ep.frames[0], K=ep.K, gripper_xyz=tracks.gripper, object_xyz=tracks.object,
-                closed=tracks.closed, object_mask=obj_mask, object_radius=obj_radius,
-                gripper_radius=float(ep.meta["gripper_radius"]), prompt=instruction, seed=seed,
-                num_inference_steps=num_inference_steps, guidance_scale=guidance_scale)
+            instruction = tracks.object_of(ep)[2]
+            res = module.generate(ep.frames[0], tracks.condition(ep), prompt=instruction, seed=seed,
+                                  num_inference_steps=num_inference_steps, guidance_scale=guidance_scale,
+                                  progress=lambda done, total: None)
         except (InputError, DataError) as exc:
             summary.failed[ep.key] = str(exc)
             log.warning("generate: %s skipped: %s", ep.key, exc)

@@ -5,12 +5,15 @@ vectors are painted into those circles on top of the first-frame latent, and the
 with the backbone's latent layout (identity for SVD, 49 -> 13 pooling for CogVideoX).
 """
 
+from md3d.latent_edit.condition import TrajectoryCondition
 from md3d.latent_edit.edit import (
     GripperLatentConfig,
+    LatentVectors,
     build_edited_latent,
     build_pooled_edited_latent,
     condition_masks,
     gripper_vectors,
+    latent_vectors,
 )
 from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
 from md3d.latent_edit.projection import circle_masks, project_spheres
@@ -18,12 +21,15 @@ from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames
 
 __all__ = [
     "GripperLatentConfig",
+    "LatentVectors",
+    "TrajectoryCondition",
     "build_edited_latent",
     "build_pooled_edited_latent",
     "circle_masks",
     "cogvideox_temporal_pool",
     "condition_masks",
     "gripper_vectors",
+    "latent_vectors",
     "pad_latent_frames",
     "pool_object_vector",
     "pool_region_vector",

@@ -9,11 +9,13 @@ import numpy as np
 import torch
 
 from md3d.errors import InputError
-from md3d.latent_edit.pooling import pool_region_vector
-from md3d.latent_edit.projection import _as_tensor, circle_masks, project_spheres
+from md3d.latent_edit.condition import TrajectoryCondition
+from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector
+from md3d.latent_edit.projection import circle_masks, project_spheres
 
 OBJECT_LABEL = 1
 GRIPPER_LABEL = 2
+BIAS_UNITS = ("scaled", "absolute")
 
 
 @dataclass
@@ -22,13 +24,33 @@ class GripperLatentConfig:
 
     vector_file: a (C,) .npy file with a stored gripper vector; None pools the first frame's gripper circle.
     bias_scale: default biases are +bias_scale (open) and -bias_scale (closed) in every channel.
-    open_bias_file / closed_bias_file: (C,) .npy files overriding the default biases.
+    bias_units: scaled (default) measures bias_scale in the VAE's scaled, unit-variance latent units, so
+    it has the same relative strength on SVD's unscaled image latent as on CogVideoX's scaled one;
+    absolute adds bias_scale as-is to whatever latent the backbone conditions on (exports before v2).
+    open_bias_file / closed_bias_file: (C,) .npy files overriding the default biases (used as-is).
     """
 
-    vector_file: str | None = None
-    bias_scale: float = 0.5
-    open_bias_file: str | None = None
-    closed_bias_file: str | None = None
+    vector_file: str | None
+    bias_scale: float
+    bias_units: str
+    open_bias_file: str | None
+    closed_bias_file: str | None
+
+    def __post_init__(self) -> None:
+        if self.bias_units not in BIAS_UNITS:
+            raise InputError(f"gripper_latent.bias_units must be one of {', '.join(BIAS_UNITS)}, "
+                             f"got {self.bias_units!r}")
+        self.bias_scale = float(self.bias_scale)
+
+
+@dataclass(frozen=True)
+class LatentVectors:
+    """The (C,) vectors painted into the latent: the object's, the gripper's and its open / closed biases."""
+
+    object_vector: torch.Tensor
+    gripper_vector: torch.Tensor
+    open_bias: torch.Tensor
+    closed_bias: torch.Tensor
 
 
 def _load_vector(path: str, channels: int, like: torch.Tensor) -> torch.Tensor:
@@ -41,108 +63,78 @@ def _load_vector(path: str, channels: int, like: torch.Tensor) -> torch.Tensor:
     return torch.as_tensor(v, dtype=like.dtype, device=like.device)
 
 
-def trajectory_masks(
-    height: int,
-    width: int,
-    K: object,
-    spatial_factor: int,
-    gripper_xyz: object,
-    object_xyz: object,
-    object_radius: float,
-    gripper_radius: float,
-    device: torch.device | None = None,
-) -> tuple[torch.Tensor, torch.Tensor]:
+def trajectory_masks(height: int, width: int, cond: TrajectoryCondition, spatial_factor: int,
+                     device: torch.device | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Object and gripper circle masks (T, height, width) bool at latent resolution, one per frame."""
-    g = _as_tensor(gripper_xyz, device=device)
-    o = _as_tensor(object_xyz, device=device)
-    if g.shape != o.shape:
-        raise InputError(f"gripper_xyz {tuple(g.shape)} and object_xyz {tuple(o.shape)} must have the same shape")
-    o_uv, o_r = project_spheres(o, float(object_radius), K, spatial_factor)
-    g_uv, g_r = project_spheres(g, float(gripper_radius), K, spatial_factor)
+    g = torch.as_tensor(cond.gripper_xyz, device=device)
+    o = torch.as_tensor(cond.object_xyz, device=device)
+    o_uv, o_r = project_spheres(o, cond.object_radius, cond.K, spatial_factor)
+    g_uv, g_r = project_spheres(g, cond.gripper_radius, cond.K, spatial_factor)
     return circle_masks(o_uv, o_r, height, width), circle_masks(g_uv, g_r, height, width)
 
 
-def gripper_vectors(
-    first_latent: torch.Tensor,
-    K: object,
-    spatial_factor: int,
-    gripper_xyz0: object,
-    gripper_radius: float,
-    config: GripperLatentConfig | None = None,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def gripper_vectors(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
+                    config: GripperLatentConfig, bias_unit: float = 1.0) -> tuple[torch.Tensor, torch.Tensor,
+                                                                                 torch.Tensor]:
     """Gripper vector, open bias and closed bias, each (C,), for a first-frame latent (C, h, w).
 
     The vector is pooled from the gripper's circle in the first frame (the whole-frame mean when the
-    gripper projects outside the image) unless the config names a stored vector file.
+    gripper projects outside the image) unless the config names a stored vector file. `bias_unit` is one
+    scaled-latent unit in the units of `first_latent` (used with `bias_units: scaled`).
     """
-    cfg = config or GripperLatentConfig()
     c, h, w = first_latent.shape
-    if cfg.vector_file:
-        vec = _load_vector(cfg.vector_file, c, first_latent)
+    if config.vector_file:
+        vec = _load_vector(config.vector_file, c, first_latent)
     else:
-        g0 = _as_tensor(gripper_xyz0, device=first_latent.device).reshape(1, 3)
-        uv, r = project_spheres(g0, float(gripper_radius), K, spatial_factor)
+        g0 = torch.as_tensor(cond.gripper_xyz[:1], device=first_latent.device)
+        uv, r = project_spheres(g0, cond.gripper_radius, cond.K, spatial_factor)
         region = circle_masks(uv, r, h, w)[0]
         vec = pool_region_vector(first_latent, region) if region.any() else first_latent.mean(dim=(-2, -1))
+    scale = config.bias_scale * (float(bias_unit) if config.bias_units == "scaled" else 1.0)
     ones = torch.ones(c, dtype=first_latent.dtype, device=first_latent.device)
-    open_b = _load_vector(cfg.open_bias_file, c, first_latent) if cfg.open_bias_file else cfg.bias_scale * ones
-    closed_b = (
-        _load_vector(cfg.closed_bias_file, c, first_latent) if cfg.closed_bias_file else -cfg.bias_scale * ones
-    )
+    open_b = _load_vector(config.open_bias_file, c, first_latent) if config.open_bias_file else scale * ones
+    closed_b = _load_vector(config.closed_bias_file, c, first_latent) if config.closed_bias_file else -scale * ones
     return vec, open_b, closed_b
 
 
-def _paint_plan(first_latent: torch.Tensor, K: object, spatial_factor: int, gripper_xyz: object,
-                object_xyz: object, closed: object, object_radius: float, gripper_radius: float,
-                object_vector: torch.Tensor, gripper_vector: torch.Tensor, open_bias: torch.Tensor,
-                closed_bias: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+def latent_vectors(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
+                   config: GripperLatentConfig, bias_unit: float = 1.0) -> LatentVectors:
+    """The object vector pooled over the first-frame object mask, and the gripper vector and biases."""
+    obj = pool_object_vector(first_latent, cond.object_mask)
+    return LatentVectors(obj, *gripper_vectors(first_latent, cond, spatial_factor, config, bias_unit))
+
+
+def _paint_plan(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
+                vectors: LatentVectors) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """Validated (object-only cells, gripper cells) masks (T, h, w) with frame 0 empty, object vector (C,),
     per-frame gripper vectors (T, C)."""
     if first_latent.ndim != 3:
         raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
     c, h, w = first_latent.shape
     dev, dt = first_latent.device, first_latent.dtype
-    obj_m, grip_m = trajectory_masks(
-        h, w, K, spatial_factor, gripper_xyz, object_xyz, object_radius, gripper_radius, device=dev
-    )
-    t = obj_m.shape[0]
-    cl = _as_tensor(closed, dtype=torch.bool, device=dev).reshape(-1)
-    if cl.shape[0] != t:
-        raise InputError(f"closed: expected {t} values, got {cl.shape[0]}")
-    for name, v in (("object_vector", object_vector), ("gripper_vector", gripper_vector),
-                    ("open_bias", open_bias), ("closed_bias", closed_bias)):
+    obj_m, grip_m = trajectory_masks(h, w, cond, spatial_factor, device=dev)
+    cl = torch.as_tensor(cond.closed, device=dev)
+    for name in ("object_vector", "gripper_vector", "open_bias", "closed_bias"):
+        v = getattr(vectors, name)
         if tuple(v.shape) != (c,):
             raise InputError(f"{name}: expected ({c},), got {tuple(v.shape)}")
-    grip_v = (gripper_vector.to(device=dev, dtype=dt)
-              + torch.where(cl[:, None], closed_bias.to(device=dev, dtype=dt), open_bias.to(device=dev, dtype=dt)))
+    grip_v = (vectors.gripper_vector.to(device=dev, dtype=dt)
+              + torch.where(cl[:, None], vectors.closed_bias.to(device=dev, dtype=dt),
+                            vectors.open_bias.to(device=dev, dtype=dt)))
     grip_m[0] = False
     obj_m &= ~grip_m  # the gripper is painted last, over the object
     obj_m[0] = False
-    return obj_m, grip_m, object_vector.to(device=dev, dtype=dt), grip_v
+    return obj_m, grip_m, vectors.object_vector.to(device=dev, dtype=dt), grip_v
 
 
-def build_edited_latent(
-    first_latent: torch.Tensor,
-    K: object,
-    spatial_factor: int,
-    gripper_xyz: object,
-    object_xyz: object,
-    closed: object,
-    object_radius: float,
-    gripper_radius: float,
-    object_vector: torch.Tensor,
-    gripper_vector: torch.Tensor,
-    open_bias: torch.Tensor,
-    closed_bias: torch.Tensor,
-) -> torch.Tensor:
+def build_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
+                        vectors: LatentVectors) -> torch.Tensor:
     """Edited latent video (T, C, h, w): frame 0 is `first_latent`; later frames paint object then gripper.
 
-    K is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
+    `cond.K` is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
     `spatial_factor`. The gripper colour is `gripper_vector + (closed_bias if closed[t] else open_bias)`.
     """
-    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, K, spatial_factor, gripper_xyz, object_xyz, closed,
-                                               object_radius, gripper_radius, object_vector, gripper_vector,
-                                               open_bias, closed_bias)
+    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, cond, spatial_factor, vectors)
     out = first_latent.unsqueeze(0).repeat(obj_m.shape[0], 1, 1, 1)
     cells = out.permute(0, 2, 3, 1)  # a (T, h, w, C) view: paint whole channel vectors per masked cell
     cells[obj_m] = obj_v
@@ -151,29 +143,14 @@ def build_edited_latent(
     return out
 
 
-def build_pooled_edited_latent(
-    first_latent: torch.Tensor,
-    K: object,
-    spatial_factor: int,
-    gripper_xyz: object,
-    object_xyz: object,
-    closed: object,
-    object_radius: float,
-    gripper_radius: float,
-    object_vector: torch.Tensor,
-    gripper_vector: torch.Tensor,
-    open_bias: torch.Tensor,
-    closed_bias: torch.Tensor,
-    temporal_factor: int = 4,
-) -> torch.Tensor:
+def build_pooled_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
+                               vectors: LatentVectors, temporal_factor: int = 4) -> torch.Tensor:
     """`cogvideox_temporal_pool(build_edited_latent(...))` (1 + k, C, h, w) without building the T frames.
 
     Every later frame differs from the first-frame latent only in painted cells, so each pooled frame is
     the first latent plus the mean over its `temporal_factor` frames of (painted - first) in those cells.
     """
-    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, K, spatial_factor, gripper_xyz, object_xyz, closed,
-                                               object_radius, gripper_radius, object_vector, gripper_vector,
-                                               open_bias, closed_bias)
+    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, cond, spatial_factor, vectors)
     t = obj_m.shape[0]
     if (t - 1) % temporal_factor:
         raise InputError(f"CogVideoX needs 1 + {temporal_factor}k frames, got {t}")
@@ -190,19 +167,9 @@ def build_pooled_edited_latent(
     return out
 
 
-def condition_masks(
-    height: int,
-    width: int,
-    K: object,
-    spatial_factor: int,
-    gripper_xyz: object,
-    object_xyz: object,
-    object_radius: float,
-    gripper_radius: float,
-) -> np.ndarray:
+def condition_masks(height: int, width: int, cond: TrajectoryCondition, spatial_factor: int) -> np.ndarray:
     """The painted regions as uint8 labels (T, height, width): 0 none, 1 object, 2 gripper (frame 0 all 0)."""
-    obj_m, grip_m = trajectory_masks(height, width, K, spatial_factor, gripper_xyz, object_xyz,
-                                     object_radius, gripper_radius)
+    obj_m, grip_m = trajectory_masks(height, width, cond, spatial_factor)
     lab = torch.zeros(obj_m.shape, dtype=torch.uint8)
     lab[obj_m] = OBJECT_LABEL
     lab[grip_m] = GRIPPER_LABEL

@@ -24,10 +24,11 @@ def project_spheres(
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """Project spheres (T, 3) of radius r (scalar or (T,)) to circles at latent resolution.
 
-    Image-space centre `(fx X/Z + cx, fy Y/Z + cy)` and radius `fx r / Z` (K at image resolution), then
+    Image-space centre `(fx X/Z + cx, fy Y/Z + cy)` and radii `(fx r / Z, fy r / Z)` (K at image resolution:
+    an ellipse when the pixels are not square, e.g. after a non-uniform resize), then
     divided by the VAE's spatial factor with the pixel-centre convention of `md3d.geometry.scale_intrinsics`
     (pixel u -> latent cell `(u + 0.5) / f - 0.5`). Returns centres (T, 2) as (x, y) in latent cells and
-    radii (T,) in latent cells; spheres at or behind the camera (Z <= min_depth) get radius 0 (no circle).
+    radii (T, 2) as (x, y) in latent cells; spheres at or behind the camera (Z <= min_depth) get radius 0.
     """
     Kd = as_intrinsics(np.asarray(K.detach().cpu() if isinstance(K, torch.Tensor) else K))
     c = _as_tensor(centres)
@@ -44,25 +45,33 @@ def project_spheres(
     v = fy * c[:, 1] / safe_z + cy
     f = float(spatial_factor)
     uv = torch.stack([(u + 0.5) / f - 0.5, (v + 0.5) / f - 0.5], dim=-1)
-    radii = torch.where(valid, fx * r / safe_z / f, torch.zeros_like(z))
+    radii = torch.stack([torch.where(valid, fx * r / safe_z / f, torch.zeros_like(z)),
+                         torch.where(valid, fy * r / safe_z / f, torch.zeros_like(z))], dim=-1)
     return uv, radii
 
 
 def circle_masks(centres: torch.Tensor, radii: torch.Tensor, height: int, width: int) -> torch.Tensor:
-    """Rasterise circles (T, 2) (x, y) / (T,) as bool masks (T, height, width); cell (i, j) sits at (j, i).
+    """Rasterise circles / ellipses (T, 2) (x, y) with radii (T,) or (T, 2) (x, y) as bool masks (T, height,
+    width); cell (i, j) sits at (j, i).
 
-    A cell is inside when its centre lies within the radius; every circle with a positive radius also
-    covers the cell nearest its centre (when that cell is on the grid) so that far, tiny spheres still mark
-    one latent cell instead of vanishing.
+    A cell is inside when its centre lies within the ellipse; every shape with positive radii also covers
+    the cell nearest its centre (when that cell is on the grid) so that far, tiny spheres still mark one
+    latent cell instead of vanishing.
     """
+    r = radii if radii.ndim == 2 else radii[:, None].expand(-1, 2)
     ys = torch.arange(height, device=centres.device, dtype=centres.dtype).view(1, height, 1)
     xs = torch.arange(width, device=centres.device, dtype=centres.dtype).view(1, 1, width)
     cx = centres[:, 0].view(-1, 1, 1)
     cy = centres[:, 1].view(-1, 1, 1)
-    r2 = torch.where(radii > 0, radii**2, torch.full_like(radii, -1.0)).view(-1, 1, 1)  # r <= 0: no circle
-    masks = (xs - cx) ** 2 + (ys - cy) ** 2 <= r2
-    # the cell nearest the centre, for circles too small to reach it (a radius >= sqrt(2)/2 always does)
-    small = (radii > 0) & (radii < 0.7072)
+    positive = (r > 0).all(dim=1)
+    rx = torch.where(positive, r[:, 0], torch.ones_like(r[:, 0])).view(-1, 1, 1)
+    ry = torch.where(positive, r[:, 1], torch.ones_like(r[:, 1])).view(-1, 1, 1)
+    dx2, dy2 = (xs - cx) ** 2, (ys - cy) ** 2
+    round_ = (rx == ry).view(-1, 1, 1)  # square pixels: the plain circle test (bit-identical to before)
+    inside = torch.where(round_, dx2 + dy2 <= rx**2, dx2 / rx**2 + dy2 / ry**2 <= 1.0)
+    masks = inside & positive.view(-1, 1, 1)
+    # the cell nearest the centre, for shapes too small to reach it (radii >= sqrt(2)/2 always do)
+    small = positive & (r.min(dim=1).values < 0.7072)
     if bool(small.any()):
         near = torch.round(centres).long()
         on = small & (near[:, 0] >= 0) & (near[:, 0] < width) & (near[:, 1] >= 0) & (near[:, 1] < height)

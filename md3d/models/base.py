@@ -10,9 +10,10 @@ from __future__ import annotations
 import contextlib
 import copy
 import json
+import logging
 import tempfile
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
@@ -23,20 +24,48 @@ import torch
 import torch.nn.functional as F
 
 from md3d.errors import CheckpointError, DataError, InputError
-from md3d.geometry import as_intrinsics, scale_intrinsics
 from md3d.latent_edit import (
-    GripperLatentConfig,
+    LatentVectors,
+    TrajectoryCondition,
     build_edited_latent,
     condition_masks,
-    gripper_vectors,
-    pool_object_vector,
+    latent_vectors,
 )
 from md3d.models.components import build_tiny, load_components, save_components
+from md3d.models.config import BackboneConfig, backbone_config
 from md3d.models.ema import EMA
 
+log = logging.getLogger(__name__)
+
 EXPORT_FORMAT = "md3d-export"
-EXPORT_VERSION = 1
+EXPORT_VERSION = 2  # 2: model_index.json, a `sampling` block, gripper bias units, CLIP resize, image noise
 EXPORT_META = "md3d.json"
+# Prefixes that FSDP and activation checkpointing add to parameter names.
+WRAPPER_PREFIXES = ("_fsdp_wrapped_module.", "_checkpoint_wrapped_module.", "_forward_module.", "module.")
+ProgressFn = Callable[[int, int], None]
+
+
+def clean_name(name: str) -> str:
+    """A parameter name without the wrapper prefixes FSDP / checkpoint wrappers insert at any depth."""
+    for prefix in WRAPPER_PREFIXES[:2]:
+        name = name.replace(prefix, "")
+    return name
+
+
+def denoising_progress(progress: ProgressFn | None, total: int) -> tuple[ProgressFn, Callable[[], None]]:
+    """`(step_done, close)`: calls `progress(done, total)` after each step, or a tqdm bar on stderr when None."""
+    if progress is not None:
+        return progress, lambda: None
+    import sys
+
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=total, desc="denoising", unit="step", file=sys.stderr, leave=False)
+
+    def step(done: int, _total: int) -> None:
+        bar.update(done - bar.n)
+
+    return step, bar.close
 
 
 @dataclass
@@ -77,15 +106,19 @@ class VideoBackboneModule(L.LightningModule):
     def __init__(self, cfg: Any, components: dict[str, Any] | None = None) -> None:
         super().__init__()
         self.cfg = to_plain(cfg)
+        self.config: BackboneConfig = backbone_config(self.cfg)  # validated once; the code reads only this
+        if self.config.name != self.backbone_name:
+            raise InputError(f"backbone.name={self.config.name} given to the {self.backbone_name} module")
         self.save_hyperparameters({"cfg": self.cfg})
-        self.train_cfg: dict = dict(self.cfg.get("train") or {})
         comps = components if components is not None else self._load_components()
         self.setup_components(comps)
         self.noise_scheduler = self.make_scheduler()
-        self.gripper_cfg = GripperLatentConfig(**(self.cfg.get("gripper_latent") or {}))
         self._configure_trainable()
-        decay = self.train_cfg.get("ema_decay")
+        decay = self.config.train.ema_decay
         self.ema = EMA(self._trainable_named(), float(decay)) if decay else None
+        self._ema_step = -1  # the optimizer step the EMA last followed
+        self._micro = (-1, 0)  # (global step, micro-batch index within it) of the last training batch
+        self.train_fps: list[float] = []  # the clip frame rates seen in training (the export's sampling fps)
         self.strict_loading = True
 
     # ---- hooks every backbone implements -------------------------------------------------------------
@@ -113,10 +146,19 @@ class VideoBackboneModule(L.LightningModule):
         """The conditioning latent (B, C, h, w) of the first frame (B, 3, H, W), as the backbone's pipeline."""
         raise NotImplementedError
 
-    def edited_condition(self, first_latent: torch.Tensor, *edit_args: Any) -> torch.Tensor:
-        """The edited latent on the backbone's latent frames; `edit_args` as `build_edited_latent` after
-        the first latent (SVD: one latent per frame, so the edited video itself)."""
-        return build_edited_latent(first_latent, *edit_args)
+    @property
+    def bias_unit(self) -> float:
+        """One unit of the VAE's scaled (unit-variance) latent in the units of the condition latent."""
+        return 1.0
+
+    def training_first_frame(self, image: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+        """The conditioning latent in training (a backbone may augment it); by default `encode_first_frame`."""
+        return self.encode_first_frame(image, generator)
+
+    def edited_condition(self, first_latent: torch.Tensor, trajectory: TrajectoryCondition,
+                         vectors: LatentVectors) -> torch.Tensor:
+        """The edited latent on the backbone's latent frames (SVD: one latent per frame, the edited video)."""
+        return build_edited_latent(first_latent, trajectory, self.spatial_factor, vectors)
 
     def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
         """The condition without a trajectory, as the backbone's own pipeline (SVD: the repeated first latent)."""
@@ -136,8 +178,10 @@ class VideoBackboneModule(L.LightningModule):
         raise NotImplementedError
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
-                       guidance_scale: float, generator: torch.Generator) -> torch.Tensor:
-        """Denoise from pure noise to clean latents with classifier-free guidance."""
+                       guidance_scale: float, generator: torch.Generator,
+                       progress: ProgressFn | None = None) -> torch.Tensor:
+        """Denoise from pure noise to clean latents with classifier-free guidance; `progress(done, total)`
+        after each step (None: a tqdm bar on stderr)."""
         raise NotImplementedError
 
     def decode_latents(self, latents: torch.Tensor, num_frames: int) -> torch.Tensor:
@@ -150,7 +194,7 @@ class VideoBackboneModule(L.LightningModule):
         return dict(self.component_classes)
 
     def _load_components(self) -> dict[str, Any]:
-        tiny, pretrained = self.cfg.get("tiny"), self.cfg.get("pretrained")
+        tiny, pretrained = self.config.tiny, self.config.pretrained
         spec = self.component_spec()
         if pretrained:
             return load_components(spec, pretrained)
@@ -174,11 +218,13 @@ class VideoBackboneModule(L.LightningModule):
         return [m for n, m in self.named_children() if n != self.denoiser_name and isinstance(m, torch.nn.Module)]
 
     def _trainable_named(self) -> dict[str, torch.nn.Parameter]:
-        return {n: p for n, p in self.named_parameters() if p.requires_grad}
+        """Trainable parameters by their plain names (as in the checkpoint's state_dict, wrappers removed)."""
+        return {clean_name(n): p for n, p in self.named_parameters() if p.requires_grad}
 
     def _configure_trainable(self) -> None:
         self.requires_grad_(False)
-        mode = self.train_cfg.get("mode", "full")
+        tc = self.config.train
+        mode = tc.mode
         den = self.denoiser
         if mode == "full":
             den.requires_grad_(True)
@@ -191,24 +237,25 @@ class VideoBackboneModule(L.LightningModule):
             from peft import LoraConfig, inject_adapter_in_model
 
             inject_adapter_in_model(LoraConfig(
-                r=int(self.train_cfg.get("lora_rank", 16)),
-                lora_alpha=int(self.train_cfg.get("lora_alpha") or self.train_cfg.get("lora_rank", 16)),
-                init_lora_weights=True,
-                target_modules=list(self.train_cfg.get("lora_targets", ["to_q", "to_k", "to_v", "to_out.0"])),
+                r=int(tc.lora_rank), lora_alpha=int(tc.lora_alpha or tc.lora_rank), init_lora_weights=True,
+                target_modules=list(tc.lora_targets),
             ), den)
-        else:
-            raise InputError(f"backbone.train.mode must be full, temporal or lora, got {mode!r}")
         if not any(p.requires_grad for p in den.parameters()):
             raise InputError(f"backbone.train.mode={mode}: no parameter of the {self.denoiser_name} is trainable")
-        if self.train_cfg.get("gradient_checkpointing"):
+        if tc.gradient_checkpointing:
             den.enable_gradient_checkpointing()
-        frozen_dtype = self.cfg.get("frozen_dtype")  # e.g. bfloat16: halve the memory of VAE / T5 / CLIP
-        if frozen_dtype and not hasattr(torch, str(frozen_dtype)):
-            raise InputError(f"backbone.frozen_dtype must be a torch dtype name (bfloat16, float16), got {frozen_dtype}")
+        # frozen_dtype (e.g. bfloat16) halves the memory of VAE / T5 / CLIP and, in LoRA mode, of the frozen
+        # denoiser base (the LoRA weights stay fp32; peft casts their input).
+        frozen = getattr(torch, self.config.frozen_dtype) if self.config.frozen_dtype else None
         for m in self.frozen_modules():
             m.eval()
-            if frozen_dtype:
-                m.to(getattr(torch, str(frozen_dtype)))
+            if frozen is not None:
+                m.to(frozen)
+        if frozen is not None and mode == "lora":
+            with torch.no_grad():
+                for p in den.parameters():
+                    if not p.requires_grad:
+                        p.data = p.data.to(frozen)
 
     def train(self, mode: bool = True) -> VideoBackboneModule:
         """Switch the denoiser's mode; frozen encoders stay in eval mode (no dropout in T5/CLIP)."""
@@ -218,33 +265,24 @@ class VideoBackboneModule(L.LightningModule):
         return self
 
     # ---- the condition -------------------------------------------------------------------------------
-    def condition_from_tracks(self, first_latent: torch.Tensor, K: Any, gripper_xyz: Any, object_xyz: Any,
-                              closed: Any, object_mask: Any, object_radius: float,
-                              gripper_radius: float) -> torch.Tensor:
-        """The aligned edited latent for one sample, from its first-frame latent (C, h, w) and tracks.
+    def condition_latent(self, first_latent: torch.Tensor, trajectory: TrajectoryCondition) -> torch.Tensor:
+        """The aligned edited latent for one sample, from its first-frame latent (C, h, w) and trajectory
+        (at the frames' resolution).
 
         `condition: first_frame` in the backbone config gives the usual image-to-video condition instead
         (no trajectory; the evaluation's ablation)."""
-        mode = self.cfg.get("condition", "edited")
-        if mode == "first_frame":
-            return self.first_frame_condition(first_latent, len(gripper_xyz))
-        if mode != "edited":
-            raise InputError(f"backbone.condition must be edited or first_frame, got {mode!r}")
-        f = self.spatial_factor
-        obj_v = pool_object_vector(first_latent, object_mask)
-        grip_v, open_b, closed_b = gripper_vectors(first_latent, K, f, torch.as_tensor(gripper_xyz)[0],
-                                                   gripper_radius, self.gripper_cfg)
-        return self.edited_condition(first_latent, K, f, gripper_xyz, object_xyz, closed, object_radius,
-                                     gripper_radius, obj_v, grip_v, open_b, closed_b)
+        if self.config.condition == "first_frame":
+            return self.first_frame_condition(first_latent, trajectory.num_frames)
+        vectors = latent_vectors(first_latent, trajectory, self.spatial_factor, self.config.gripper_latent,
+                                 self.bias_unit)
+        return self.edited_condition(first_latent, trajectory, vectors)
 
     def condition_from_batch(self, first_latents: torch.Tensor, batch: dict) -> torch.Tensor:
-        """Stack `condition_from_tracks` over a batch in the DataModule's format."""
+        """Stack `condition_latent` over a batch in the DataModule's format."""
         out = []
         for i in range(first_latents.shape[0]):
             try:
-                out.append(self.condition_from_tracks(
-                    first_latents[i], batch["K"][i], batch["gripper"][i], batch["object"][i], batch["closed"][i],
-                    batch["mask"][i], float(batch["object_radius"][i]), float(batch["gripper_radius"][i])))
+                out.append(self.condition_latent(first_latents[i], TrajectoryCondition.from_batch(batch, i)))
             except InputError as exc:
                 key = batch.get("key", ["?"] * (i + 1))[i]
                 raise DataError(f"episode {key}: {exc}") from exc
@@ -252,11 +290,20 @@ class VideoBackboneModule(L.LightningModule):
 
     # ---- training ------------------------------------------------------------------------------------
     def _generator(self, *salt: int) -> torch.Generator:
-        """A CPU generator fixed by the config seed and `salt` (the step), so resuming replays the same noise."""
-        seed = int(self.cfg.get("seed", 0))
+        """A CPU generator fixed by the config seed and `salt`, so resuming replays the same noise."""
+        seed = int(self.config.seed)
         for s in salt:
             seed = (seed * 1_000_003 + int(s)) % (2**63)
         return torch.Generator().manual_seed(seed)
+
+    def training_generator(self) -> torch.Generator:
+        """The generator of the current training micro-batch: fixed by (seed, global rank, optimizer step,
+        micro-batch index within the step), so ranks and accumulated micro-batches draw different noise,
+        timesteps, VAE samples and dropout, and a resumed run draws what the first run did."""
+        step = int(self.global_step)
+        micro = self._micro[1] + 1 if self._micro[0] == step else 0
+        self._micro = (step, micro)
+        return self._generator(0, int(self.global_rank), step, micro)
 
     def compute_loss(self, batch: dict, generator: torch.Generator) -> torch.Tensor:
         """Encode, build the condition, apply condition dropout and return the diffusion loss of a batch."""
@@ -269,11 +316,11 @@ class VideoBackboneModule(L.LightningModule):
             else:
                 self._check_cached(latents, frames, batch.get("key"))
                 latents = self.cached_latents(latents.to(frames.device, torch.float32))
-            first = self.encode_first_frame(frames[:, 0], generator)
+            first = self.training_first_frame(frames[:, 0], generator)
             cond = self.condition_from_batch(first, batch)
             context = self.encode_context(frames[:, 0], list(batch["instruction"]),
                                           torch.as_tensor(batch["fps"], dtype=torch.float32))
-            p = float(self.train_cfg.get("cond_dropout", 0.0))
+            p = self.config.train.cond_dropout
             if p > 0:
                 drop = (torch.rand(b, generator=generator) < p).to(frames.device)
                 cond, context = self.drop_condition(cond, context, drop)
@@ -302,47 +349,57 @@ class VideoBackboneModule(L.LightningModule):
         return next(self.denoiser.parameters()).dtype
 
     def training_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        """One optimisation step's loss (noise fixed by seed and global step)."""
-        loss = self.compute_loss(batch, self._generator(self.global_step))
+        """One micro-batch's loss (randomness fixed by seed, rank, optimizer step and micro-batch index)."""
+        loss = self.compute_loss(batch, self.training_generator())
         self.log("train/loss", loss, prog_bar=True, batch_size=batch["frames"].shape[0])
+        fps = batch.get("fps")
+        if fps is not None and len(self.train_fps) < 1024:
+            self.train_fps.extend(float(v) for v in torch.as_tensor(fps).reshape(-1).tolist())
         return loss
 
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
-        """Update the EMA after each optimiser step."""
-        if self.ema is not None:
+        """Update the EMA once per optimizer step (not per accumulated micro-batch)."""
+        if self.ema is not None and int(self.global_step) > self._ema_step:
             self.ema.update()
+            self._ema_step = int(self.global_step)
+
+    @property
+    def sharded(self) -> bool:
+        """Whether the trainer shards the parameters (FSDP, DeepSpeed ZeRO-3): forwards are collective."""
+        strategy = getattr(self._trainer, "strategy", None) if self._trainer is not None else None
+        name = type(strategy).__name__
+        return "FSDP" in name or ("DeepSpeed" in name and int(getattr(strategy, "config", {})
+                                                                 .get("zero_optimization", {}).get("stage", 0)) == 3)
 
     def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
-        """Validation loss with fixed noise; the first batch also renders side-by-side videos."""
+        """Validation loss with fixed noise; the first batch also renders side-by-side videos (on every rank
+        when the model is sharded, since its forwards are collective; rank 0 writes them)."""
         with self.ema_weights():
-            loss = self.compute_loss(batch, self._generator(10**9, batch_idx))
+            loss = self.compute_loss(batch, self._generator(1, int(self.global_rank), 10**9, batch_idx))
             self.log("val/loss", loss, prog_bar=True, batch_size=batch["frames"].shape[0], sync_dist=True)
-            n = int((self.cfg.get("val") or {}).get("num_videos", 0))
-            if batch_idx == 0 and n > 0 and self.global_rank == 0:
-                self._log_videos(batch, n)
+            n = self.config.val.num_videos
+            if batch_idx == 0 and n > 0 and (self.global_rank == 0 or self.sharded):
+                self._log_videos(batch, n, write=self.global_rank == 0)
         return loss
 
-    def _log_videos(self, batch: dict, n: int) -> None:
+    def _log_videos(self, batch: dict, n: int, write: bool = True) -> None:
         from md3d.viz.video import side_by_side_video
 
-        val_cfg = self.cfg.get("val") or {}
         root = Path(self.trainer.default_root_dir if self.trainer else ".") / "val_videos"
         paths = []
         for i in range(min(n, batch["frames"].shape[0])):
             image = to_uint8(batch["frames"][i, 0])
-            res = self.generate(
-                image, batch["K"][i].cpu().numpy(), batch["gripper"][i].cpu().numpy(),
-                batch["object"][i].cpu().numpy(), batch["closed"][i].cpu().numpy(),
-                batch["mask"][i].cpu().numpy() > 0.5, float(batch["object_radius"][i]),
-                float(batch["gripper_radius"][i]), prompt=batch["instruction"][i], seed=i,
-                num_inference_steps=int(val_cfg.get("num_inference_steps", 4)),
-            )
+            res = self.generate(image, TrajectoryCondition.from_batch(batch, i), prompt=batch["instruction"][i],
+                                seed=i, num_inference_steps=self.config.val.num_inference_steps,
+                                progress=lambda done, total: None)
+            if not write:
+                continue
             path = root / f"step{self.global_step:07d}_{i}.mp4"
             side_by_side_video(to_uint8(batch["frames"][i]), res.frames, batch["K"][i].cpu().numpy(),
                                batch["gripper"][i].cpu().numpy(), batch["object"][i].cpu().numpy(), path,
                                fps=float(batch["fps"][i]), closed=batch["closed"][i].cpu().numpy())
             paths.append(path)
-        for logger in self.loggers:
+        for logger in self.loggers if write else []:
             if type(logger).__name__ == "WandbLogger":
                 import wandb
 
@@ -351,32 +408,48 @@ class VideoBackboneModule(L.LightningModule):
 
     def configure_optimizers(self) -> dict:
         """AdamW over the trainable parameters with a linear warm-up, stepped every optimiser step."""
-        tc = self.train_cfg
+        tc = self.config.train
         params = [p for p in self.parameters() if p.requires_grad]
-        opt = torch.optim.AdamW(params, lr=float(tc.get("lr", 1e-5)), betas=tuple(tc.get("betas", (0.9, 0.999))),
-                                weight_decay=float(tc.get("weight_decay", 1e-2)), eps=float(tc.get("eps", 1e-8)))
-        warmup = max(1, int(tc.get("warmup_steps", 0)))
+        opt = torch.optim.AdamW(params, lr=tc.lr, betas=tuple(tc.betas), weight_decay=tc.weight_decay, eps=tc.eps)
+        warmup = max(1, int(tc.warmup_steps))
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / warmup))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
     # ---- checkpoints: only what trains (frozen weights come from the pretrained folder) -------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:
-        """Keep only trainable weights (+ EMA) in Lightning checkpoints."""
+        """Keep only trainable weights (+ EMA, the EMA's step, the training fps) in Lightning checkpoints.
+
+        Names are compared without FSDP's wrapper prefixes (its state_dict uses plain names). DeepSpeed
+        keeps the weights in its own files (frozen ones excluded by `exclude_frozen_parameters`), so its
+        client state has no state_dict."""
         keep = set(self._trainable_named())
-        checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if k in keep}
+        if "state_dict" in checkpoint:
+            checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if clean_name(k) in keep}
         if self.ema is not None:
             checkpoint["md3d_ema"] = self.ema.state_dict()
+            checkpoint["md3d_ema_step"] = self._ema_step
+        checkpoint["md3d_train_fps"] = list(self.train_fps)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         """Fill the frozen weights from the loaded components so strict loading still checks names."""
-        sd = checkpoint["state_dict"]
-        unknown = set(sd) - set(self.state_dict())
-        if unknown:
-            raise CheckpointError(f"checkpoint has {len(unknown)} unknown weights, e.g. {sorted(unknown)[0]}")
-        for k, v in self.state_dict().items():
-            sd.setdefault(k, v)
+        sd = checkpoint.get("state_dict")
+        if sd is not None:  # absent in DeepSpeed's client state: the engine loads the weights itself
+            own = self.state_dict()
+            unknown = set(sd) - set(own)
+            if unknown:
+                raise CheckpointError(f"checkpoint has {len(unknown)} unknown weights, e.g. {sorted(unknown)[0]}")
+            for k, v in own.items():
+                sd.setdefault(k, v)
         if self.ema is not None and "md3d_ema" in checkpoint:
             self.ema.load_state_dict(checkpoint["md3d_ema"])
+            self._ema_step = int(checkpoint.get("md3d_ema_step", -1))
+        self.train_fps = [float(v) for v in checkpoint.get("md3d_train_fps", [])]
+
+    def setup(self, stage: str) -> None:
+        """Refuse EMA under sharded training (its shadows would follow unsharded parameter objects)."""
+        if stage == "fit" and self.ema is not None and self.sharded:
+            raise InputError("backbone.train.ema_decay is not supported with FSDP / ZeRO-3 sharding; "
+                             "set backbone.train.ema_decay=null or use trainer=ddp / deepspeed (stage 2)")
 
     @contextlib.contextmanager
     def ema_weights(self) -> Iterator[None]:
@@ -405,79 +478,115 @@ class VideoBackboneModule(L.LightningModule):
         comps[self.denoiser_name] = den
         return comps
 
-    def export(self, directory: str | Path) -> Path:
-        """Write a diffusers-layout folder (save_pretrained per component, scheduler, md3d.json), atomically."""
+    pipeline_class: ClassVar[str] = ""  # the diffusers pipeline that loads an export
+    pipeline_components: ClassVar[tuple[str, ...]] = ()
+
+    def sampling_fps(self) -> float:
+        """The fps of the micro-conditioning: `sampling.fps`, else the median fps of the training clips."""
+        if self.config.sampling.fps is not None:
+            return float(self.config.sampling.fps)
+        if self.train_fps:
+            return float(np.median(self.train_fps))
+        raise InputError("backbone.sampling.fps is null (the fps of the training clips), but this model has not "
+                         "been trained here; set backbone.sampling.fps=<frames per second>")
+
+    def model_index(self) -> dict[str, Any]:
+        """diffusers' model_index.json for the export, so `<Pipeline>.from_pretrained(export)` loads it."""
+        import diffusers
+
+        comps = self.export_components()
+        index: dict[str, Any] = {"_class_name": self.pipeline_class, "_diffusers_version": diffusers.__version__}
+        for name in self.pipeline_components:
+            obj = self.noise_scheduler if name == "scheduler" else comps[name]
+            index[name] = [type(obj).__module__.split(".")[0], type(obj).__name__]
+        return index
+
+    def export(self, directory: str | Path, global_step: int | None = None) -> Path:
+        """Write a diffusers-layout folder (save_pretrained per component, scheduler, model_index.json,
+        md3d.json with a `sampling` block), atomically."""
         from md3d.utils.atomic import atomic_dir
 
         cfg = copy.deepcopy(self.cfg)
         cfg["tiny"], cfg["pretrained"] = None, None
-        cfg.setdefault("train", {})["mode"] = "full" if cfg.get("train", {}).get("mode") == "lora" else \
-            cfg.get("train", {}).get("mode", "full")
+        if cfg["train"]["mode"] == "lora":
+            cfg["train"]["mode"] = "full"  # the LoRA weights are merged into the exported denoiser
+        fps = self.sampling_fps()
+        if self.train_fps and abs(float(np.median(self.train_fps)) - fps) > 1e-6:
+            log.warning("export: backbone.sampling.fps=%s differs from the training clips' fps %s",
+                        fps, float(np.median(self.train_fps)))
+        cfg["sampling"]["fps"] = fps
+        if global_step is None:
+            global_step = int(self.global_step) if self._trainer is not None else 0
         with self.ema_weights(), atomic_dir(directory) as tmp:
             save_components(self.export_components(), tmp)
             self.noise_scheduler.save_pretrained(tmp / "scheduler")
+            (tmp / "model_index.json").write_text(json.dumps(self.model_index(), indent=2))
             meta = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, "backbone": self.backbone_name,
-                    "global_step": int(self.global_step) if self._trainer is not None else 0, "config": cfg}
+                    "global_step": int(global_step), "config": cfg,
+                    "sampling": {"backbone": self.backbone_name, "num_frames": self.config.num_frames,
+                                 "height": self.config.height, "width": self.config.width, "fps": fps}}
             (tmp / EXPORT_META).write_text(json.dumps(meta, indent=2))
         return Path(directory)
 
     # ---- generation ----------------------------------------------------------------------------------
-    def _prepare_image(self, image: np.ndarray, K: Any, mask: np.ndarray) -> tuple[torch.Tensor, np.ndarray,
-                                                                                     torch.Tensor]:
+    def _prepare_image(self, image: np.ndarray) -> torch.Tensor:
+        """uint8 (H, W, 3) -> (3, height, width) in [-1, 1] at the backbone's resolution."""
         img = np.asarray(image)
         if img.ndim != 3 or img.shape[-1] != 3 or img.dtype != np.uint8:
             raise InputError(f"image: expected uint8 (H, W, 3), got {img.dtype} {img.shape}")
-        m = np.asarray(mask)
-        if m.shape != img.shape[:2]:
-            raise InputError(f"object_mask: expected {img.shape[:2]}, got {m.shape}")
-        h0, w0 = img.shape[:2]
-        h, w = int(self.cfg["height"]), int(self.cfg["width"])
+        h, w = self.config.height, self.config.width
         x = torch.as_tensor(img, device=self.device).permute(2, 0, 1).float() / 127.5 - 1.0
-        mt = torch.as_tensor(m.astype(np.float32), device=self.device)
-        Km = as_intrinsics(K)
-        if (h0, w0) != (h, w):
+        if img.shape[:2] != (h, w):
             x = F.interpolate(x[None], size=(h, w), mode="bilinear", antialias=True, align_corners=False)[0]
-            mt = F.interpolate(mt[None, None], size=(h, w), mode="nearest-exact")[0, 0]
-            Km = scale_intrinsics(Km, w / w0, h / h0)
-        return x, Km, mt
+        return x
+
+    def prepare_inputs(self, image: np.ndarray, trajectory: TrajectoryCondition) -> tuple[torch.Tensor,
+                                                                                         TrajectoryCondition]:
+        """The image and the trajectory at the backbone's resolution (the trajectory's mask must match the image)."""
+        if tuple(np.asarray(image).shape[:2]) != trajectory.size:
+            raise InputError(f"trajectory: its object mask is {trajectory.size}, the image {np.asarray(image).shape[:2]}")
+        x = self._prepare_image(image)
+        return x, trajectory.to_resolution(self.config.height, self.config.width)
 
     @torch.no_grad()
-    def generate(self, image: np.ndarray, K: Any, gripper_xyz: Any, object_xyz: Any, closed: Any,
-                 object_mask: np.ndarray, object_radius: float, gripper_radius: float, prompt: str = "",
-                 seed: int = 0, num_inference_steps: int | None = None,
-                 guidance_scale: float | None = None) -> GenerationResult:
-        """Generate a video following the trajectory; frames at the backbone's (height, width), uint8."""
+    def generate(self, image: np.ndarray, trajectory: TrajectoryCondition, prompt: str = "", seed: int = 0,
+                 num_inference_steps: int | None = None, guidance_scale: float | None = None,
+                 progress: ProgressFn | None = None) -> GenerationResult:
+        """Generate a video following `trajectory` (K and mask at the image's resolution) from `image`
+        (uint8 (H, W, 3)); frames at the backbone's (height, width), uint8.
+
+        `progress(steps_done, total_steps)` is called after each denoising step (None: a tqdm bar on
+        stderr). Timings: encode, edit (building the condition), denoise, decode, total."""
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
-        g_xyz = np.asarray(gripper_xyz, np.float32)
-        o_xyz = np.asarray(object_xyz, np.float32)
-        if g_xyz.ndim != 2 or g_xyz.shape[1] != 3 or o_xyz.shape != g_xyz.shape:
-            raise InputError(f"gripper_xyz/object_xyz: expected two (T, 3) arrays, got {g_xyz.shape}, {o_xyz.shape}")
-        num_frames = g_xyz.shape[0]
+        if not isinstance(trajectory, TrajectoryCondition):
+            raise InputError(f"trajectory: expected a TrajectoryCondition, got {type(trajectory).__name__}")
+        num_frames = trajectory.num_frames
         self.check_num_frames(num_frames)
-        s_cfg = self.cfg.get("sampling") or {}
-        steps = int(num_inference_steps or s_cfg.get("num_inference_steps", 25))
-        gs = float(guidance_scale if guidance_scale is not None else s_cfg.get("guidance_scale", 3.0))
+        s_cfg = self.config.sampling
+        steps = int(num_inference_steps or s_cfg.num_inference_steps)
+        gs = float(guidance_scale if guidance_scale is not None else s_cfg.guidance_scale)
         gen = torch.Generator().manual_seed(int(seed))
         was_training = self.training
         self.eval()
         try:
-            x, Km, mask = self._prepare_image(image, K, object_mask)
-            fps = torch.tensor([float(s_cfg.get("fps", 5.0))])
+            x, traj = self.prepare_inputs(image, trajectory)
+            fps = torch.tensor([float(traj.fps if traj.fps is not None else self.sampling_fps())])
             first = self.encode_first_frame(x[None], gen)
-            cond = self.condition_from_tracks(first[0], Km, g_xyz, o_xyz, np.asarray(closed).astype(bool),
-                                              mask, object_radius, gripper_radius)[None]
+            t_edit = time.perf_counter()
+            cond = self.condition_latent(first[0], traj)[None]
+            timings["edit"] = time.perf_counter() - t_edit
             context = self.encode_context(x[None], [prompt], fps)
-            timings["encode"] = time.perf_counter() - t0
+            timings["encode"] = time.perf_counter() - t0 - timings["edit"]
             t1 = time.perf_counter()
-            latents = self.sample_latents(cond.to(self.dtype_of_denoiser), context, num_frames, steps, gs, gen)
+            latents = self.sample_latents(cond.to(self.dtype_of_denoiser), context, num_frames, steps, gs, gen,
+                                          progress)
             timings["denoise"] = time.perf_counter() - t1
             t2 = time.perf_counter()
             video = self.decode_latents(latents, num_frames)[0]
             timings["decode"] = time.perf_counter() - t2
         finally:
             self.train(was_training)
-        masks = condition_masks(first.shape[-2], first.shape[-1], Km, self.spatial_factor, g_xyz, o_xyz,
-                                object_radius, gripper_radius)
+        masks = condition_masks(first.shape[-2], first.shape[-1], traj, self.spatial_factor)
         timings["total"] = time.perf_counter() - t0
         return GenerationResult(frames=to_uint8(video), condition_masks=masks, timings=timings)

@@ -8,8 +8,14 @@ import torch
 import torch.nn.functional as F
 
 from md3d.errors import InputError
-from md3d.latent_edit import build_pooled_edited_latent, pad_latent_frames, unpad_latent_frames
-from md3d.models.base import VideoBackboneModule
+from md3d.latent_edit import (
+    LatentVectors,
+    TrajectoryCondition,
+    build_pooled_edited_latent,
+    pad_latent_frames,
+    unpad_latent_frames,
+)
+from md3d.models.base import ProgressFn, VideoBackboneModule, denoising_progress
 from md3d.models.components import COGVIDEOX_COMPONENTS
 
 
@@ -29,6 +35,8 @@ class CogVideoXModule(VideoBackboneModule):
     backbone_name = "cogvideox"
     component_classes = COGVIDEOX_COMPONENTS
     denoiser_name = "transformer"
+    pipeline_class = "CogVideoXImageToVideoPipeline"
+    pipeline_components = ("scheduler", "text_encoder", "tokenizer", "transformer", "vae")
 
     def setup_components(self, components: dict[str, Any]) -> None:
         """Transformer, VAE, T5 encoder and tokenizer."""
@@ -36,7 +44,7 @@ class CogVideoXModule(VideoBackboneModule):
         self.vae = components["vae"]
         self.text_encoder = components["text_encoder"]
         self.tokenizer = components["tokenizer"]
-        if self.cfg.get("vae_tiling"):
+        if self.config.vae_tiling:
             self.vae.enable_tiling()
         if self.transformer.config.in_channels != 2 * self.vae.config.latent_channels:
             raise InputError(f"CogVideoX transformer in_channels={self.transformer.config.in_channels} must be "
@@ -49,10 +57,8 @@ class CogVideoXModule(VideoBackboneModule):
         kw = {"beta_schedule": "scaled_linear", "beta_start": 0.00085, "beta_end": 0.012,
               "prediction_type": "v_prediction", "rescale_betas_zero_snr": True, "timestep_spacing": "trailing",
               "set_alpha_to_one": True, "clip_sample": False, "snr_shift_scale": 1.0}
-        kw.update(self.cfg.get("scheduler") or {})
-        sampler = (self.cfg.get("sampling") or {}).get("sampler", "dpm")
-        if sampler not in ("dpm", "ddim"):
-            raise InputError(f"backbone.sampling.sampler must be dpm or ddim, got {sampler!r}")
+        kw.update(self.config.scheduler)
+        sampler = self.config.sampling.sampler
         return (CogVideoXDPMScheduler if sampler == "dpm" else CogVideoXDDIMScheduler)(**kw)
 
     @property
@@ -83,6 +89,12 @@ class CogVideoXModule(VideoBackboneModule):
         sf = float(self.vae.config.scaling_factor)
         return 1.0 / sf if self.vae.config.invert_scale_latents else sf
 
+    @property
+    def bias_unit(self) -> float:
+        """The image latent is VAE latent x `_latent_scale()`; a scaled-latent unit is VAE latent x sf
+        (1 for CogVideoX 1.0, whose image latent is the scaled latent)."""
+        return self._latent_scale() / float(self.vae.config.scaling_factor)
+
     def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """Scaled VAE samples (B, T', C, h, w), padded in front for patch_size_t."""
         self.check_num_frames(frames.shape[1])
@@ -100,22 +112,37 @@ class CogVideoXModule(VideoBackboneModule):
         lat = dist.mean + dist.std * _randn(tuple(dist.mean.shape), generator, dist.mean)
         return lat[:, :, 0] * self._latent_scale()
 
-    def edited_condition(self, first_latent: torch.Tensor, *edit_args: Any) -> torch.Tensor:
+    def training_first_frame(self, image: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+        """With `image_noise` (CogVideoX I2V fine-tuning): the first frame + sigma N(0, 1) before encoding,
+        log sigma ~ N(p_mean, p_std^2) per sample."""
+        noise = self.config.image_noise
+        if noise is not None:
+            z = torch.randn(image.shape[0], generator=generator).to(image.device, torch.float32)
+            sigma = torch.exp(noise.p_mean + noise.p_std * z).view(-1, 1, 1, 1)
+            image = image + sigma * _randn(tuple(image.shape), generator, image.float())
+        return self.encode_first_frame(image, generator)
+
+    def edited_condition(self, first_latent: torch.Tensor, trajectory: TrajectoryCondition,
+                         vectors: LatentVectors) -> torch.Tensor:
         """The edited video with frame 0 kept and the rest average-pooled by 2 twice (49 -> 13), built
         without materialising the 49 frames, then padded in front for patch_size_t."""
-        pooled = build_pooled_edited_latent(first_latent, *edit_args, temporal_factor=self.temporal_factor)
+        pooled = build_pooled_edited_latent(first_latent, trajectory, self.spatial_factor, vectors,
+                                            temporal_factor=self.temporal_factor)
         return pad_latent_frames(pooled, self.patch_size_t, dim=0)
 
     def first_frame_condition(self, first_latent: torch.Tensor, num_frames: int) -> torch.Tensor:
-        """The pipeline's image latent: frame 0, zeros after (padded in front for patch_size_t)."""
+        """The pipeline's image latent: frame 0, zeros after; for patch_size_t (1.5) the zeros are extended
+        to the padded length, as the pipeline builds `[img, 0, 0, ...]`."""
         self.check_num_frames(num_frames)
-        cond = torch.zeros(self.latent_frames(num_frames), *first_latent.shape, dtype=first_latent.dtype,
-                           device=first_latent.device)
+        n = self.latent_frames(num_frames)
+        if self.patch_size_t:
+            n += (-n) % self.patch_size_t
+        cond = torch.zeros(n, *first_latent.shape, dtype=first_latent.dtype, device=first_latent.device)
         cond[0] = first_latent
-        return pad_latent_frames(cond, self.patch_size_t, dim=0)
+        return cond
 
     def _max_text_len(self) -> int:
-        return int(self.cfg.get("max_sequence_length") or self.transformer.config.max_text_seq_length)
+        return int(self.config.max_sequence_length or self.transformer.config.max_text_seq_length)
 
     def _encode_text(self, prompts: list[str], device: torch.device) -> torch.Tensor:
         ids = self.tokenizer(prompts, padding="max_length", max_length=self._max_text_len(), truncation=True,
@@ -181,8 +208,10 @@ class CogVideoXModule(VideoBackboneModule):
         return F.mse_loss(pred, target)
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
-                       guidance_scale: float, generator: torch.Generator) -> torch.Tensor:
-        """DPM (CogVideoXDPMScheduler, with its old x0 state) or DDIM steps, text CFG as the pipeline."""
+                       guidance_scale: float, generator: torch.Generator,
+                       progress: ProgressFn | None = None) -> torch.Tensor:
+        """DPM (CogVideoXDPMScheduler, with its old x0 state) or DDIM steps, text CFG as the pipeline;
+        `progress(done, total)` after each step (None: a tqdm bar on stderr)."""
         from diffusers import CogVideoXDPMScheduler
 
         sched = type(self.noise_scheduler).from_config(self.noise_scheduler.config)
@@ -193,6 +222,7 @@ class CogVideoXModule(VideoBackboneModule):
         text = torch.cat([self._negative(context["text"]), context["text"]]) if do_cfg else context["text"]
         cond_in = torch.cat([cond] * 2) if do_cfg else cond
         old_x0 = None
+        step_done, close = denoising_progress(progress, len(timesteps))
         for i, ts in enumerate(timesteps):
             x = torch.cat([latents] * 2) if do_cfg else latents
             x = sched.scale_model_input(x, ts)
@@ -207,6 +237,8 @@ class CogVideoXModule(VideoBackboneModule):
             else:
                 latents = sched.step(pred, ts, latents, generator=generator, return_dict=False)[0]
             latents = latents.to(cond.dtype)
+            step_done(i + 1, len(timesteps))
+        close()
         n_latent = (num_frames - 1) // self.temporal_factor + 1
         return unpad_latent_frames(latents, n_latent, dim=1)
 

@@ -7,7 +7,8 @@ from pathlib import Path
 from typing import Any
 
 from md3d.errors import CheckpointError, InputError
-from md3d.models.base import EXPORT_FORMAT, EXPORT_META, VideoBackboneModule, to_plain
+from md3d.models.base import EXPORT_FORMAT, EXPORT_META, EXPORT_VERSION, VideoBackboneModule, to_plain
+from md3d.models.config import upgrade_export_config
 
 
 def backbone_class(name: str) -> type[VideoBackboneModule]:
@@ -28,9 +29,20 @@ def read_export_meta(ckpt_dir: str | Path) -> dict:
     meta_path = Path(ckpt_dir) / EXPORT_META
     if not meta_path.is_file():
         raise CheckpointError(f"{ckpt_dir} is not an md3d export (no {EXPORT_META}); run train.py to make one")
-    meta = json.loads(meta_path.read_text())
-    if meta.get("format") != EXPORT_FORMAT:
-        raise CheckpointError(f"{meta_path}: format {meta.get('format')!r} is not {EXPORT_FORMAT!r}")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise CheckpointError(f"{meta_path}: not readable JSON ({exc})") from exc
+    if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
+        raise CheckpointError(f"{meta_path}: format {meta.get('format') if isinstance(meta, dict) else None!r} "
+                              f"is not {EXPORT_FORMAT!r}")
+    version = meta.get("version")
+    if not isinstance(version, int) or not 1 <= version <= EXPORT_VERSION:
+        raise CheckpointError(f"{meta_path}: export format version {version!r} is not one this md3d reads "
+                              f"(1 to {EXPORT_VERSION})")
+    if not isinstance(meta.get("config"), dict):
+        raise CheckpointError(f"{meta_path}: no `config` mapping")
+    meta["config"] = upgrade_export_config(meta["config"], version)
     return meta
 
 

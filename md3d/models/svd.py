@@ -8,7 +8,7 @@ import torch
 import torch.nn.functional as F
 
 from md3d.errors import InputError
-from md3d.models.base import VideoBackboneModule
+from md3d.models.base import ProgressFn, VideoBackboneModule, denoising_progress
 from md3d.models.components import SVD_COMPONENTS, SVD_TEXT_COMPONENTS
 from md3d.models.edm import edm_loss_weight, edm_preconditioning, sample_lognormal_sigmas
 
@@ -29,11 +29,13 @@ class SVDModule(VideoBackboneModule):
     component_classes = SVD_COMPONENTS
     denoiser_name = "unet"
     temporal_patterns = ("temporal_transformer_blocks", "temporal_res_block", "time_mixer", "time_pos_embed")
+    pipeline_class = "StableVideoDiffusionPipeline"
+    pipeline_components = ("feature_extractor", "image_encoder", "scheduler", "unet", "vae")
 
     @property
     def text_conditioning(self) -> bool:
         """Whether the instruction is encoded by a CLIP text tower as a second cross-attention token."""
-        return bool(self.cfg.get("text_conditioning"))
+        return bool(self.config.text_conditioning)
 
     def component_spec(self) -> dict[str, str]:
         """SVD's components, plus CLIP's text tower and tokenizer with text_conditioning."""
@@ -61,7 +63,7 @@ class SVDModule(VideoBackboneModule):
 
         kw = {"sigma_min": 0.002, "sigma_max": 700.0, "sigma_data": 1.0, "prediction_type": "v_prediction",
               "sigma_schedule": "karras", "rho": 7.0}
-        kw.update(self.cfg.get("scheduler") or {})
+        kw.update(self.config.scheduler)
         return EDMEulerScheduler(**kw)
 
     @property
@@ -70,11 +72,16 @@ class SVDModule(VideoBackboneModule):
         return 2 ** (len(self.vae.config.block_out_channels) - 1)
 
     @property
+    def bias_unit(self) -> float:
+        """The image latent is unscaled: one scaled-latent unit is 1 / scaling_factor of it."""
+        return 1.0 / float(self.vae.config.scaling_factor)
+
+    @property
     def _noise_aug(self) -> float:
-        return float(self.cfg.get("noise_aug_strength", 0.02))
+        return float(self.config.noise_aug_strength)
 
     def _vae_encode(self, x: torch.Tensor) -> Any:
-        chunk = int(self.cfg.get("vae_chunk", 16))
+        chunk = self.config.vae_chunk
         dists = [self.vae.encode(x[i:i + chunk].to(self.vae.dtype)).latent_dist for i in range(0, len(x), chunk)]
         return dists
 
@@ -94,7 +101,14 @@ class SVDModule(VideoBackboneModule):
         """CLIP image embedding (B, 1, D) of the first frame (+ the instruction's CLIP text embedding as a
         second token with text_conditioning) and added_time_ids (B, 3)."""
         size = int(self.image_encoder.config.image_size)
-        x = F.interpolate(image.float(), size=(size, size), mode="bicubic", align_corners=True, antialias=True)
+        if self.config.clip_resize == "pipeline":  # the pipeline's resize of the [-1, 1] image
+            from diffusers.pipelines.stable_video_diffusion.pipeline_stable_video_diffusion import (
+                _resize_with_antialiasing,
+            )
+
+            x = _resize_with_antialiasing(image.float(), (size, size))
+        else:  # exports before format 2
+            x = F.interpolate(image.float(), size=(size, size), mode="bicubic", align_corners=True, antialias=True)
         x = (x + 1.0) / 2.0
         mean = torch.tensor(self.feature_extractor.image_mean, device=x.device).view(1, 3, 1, 1)
         std = torch.tensor(self.feature_extractor.image_std, device=x.device).view(1, 3, 1, 1)
@@ -105,7 +119,7 @@ class SVDModule(VideoBackboneModule):
                                  max_length=self.text_encoder.config.max_position_embeddings).input_ids
             text = self.text_encoder(ids.to(image.device)).text_embeds.unsqueeze(1)
             emb = torch.cat([emb, text.to(emb.dtype)], dim=1)
-        motion = float(self.cfg.get("motion_bucket_id", 127))
+        motion = float(self.config.motion_bucket_id)
         ids = torch.stack([fps.float() - 1.0, torch.full_like(fps.float(), motion),
                            torch.full_like(fps.float(), self._noise_aug)], dim=1)
         return {"image_embeds": emb, "added_time_ids": ids.to(image.device)}
@@ -126,10 +140,10 @@ class SVDModule(VideoBackboneModule):
                        generator: torch.Generator) -> torch.Tensor:
         """EDM: lognormal sigma, denoised = c_skip x + c_out F(c_in x, c_noise), lambda-weighted MSE."""
         sd = float(self.noise_scheduler.config.sigma_data)
-        edm = self.cfg.get("edm") or {}
+        edm = self.config.edm
         b = latents.shape[0]
-        sigma = sample_lognormal_sigmas(b, float(edm.get("p_mean", 0.7)), float(edm.get("p_std", 1.6)),
-                                        generator).to(latents.device, torch.float32)
+        sigma = sample_lognormal_sigmas(b, float(edm.p_mean), float(edm.p_std), generator).to(latents.device,
+                                                                                              torch.float32)
         noise = _randn(tuple(latents.shape), generator, latents).float()
         s = sigma.view(b, 1, 1, 1, 1)
         noisy = latents.float() + s * noise
@@ -140,15 +154,17 @@ class SVDModule(VideoBackboneModule):
         return (w * (denoised - latents.float()) ** 2).mean()
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
-                       guidance_scale: float, generator: torch.Generator) -> torch.Tensor:
-        """EDM Euler (EDMEulerScheduler.step) with SVD's per-frame guidance ramp from min_guidance_scale."""
+                       guidance_scale: float, generator: torch.Generator,
+                       progress: ProgressFn | None = None) -> torch.Tensor:
+        """EDM Euler (EDMEulerScheduler.step) with SVD's per-frame guidance ramp from min_guidance_scale;
+        `progress(done, total)` after each step (None: a tqdm bar on stderr)."""
         from diffusers import EDMEulerScheduler
 
         sched = EDMEulerScheduler.from_config(self.noise_scheduler.config)
         sched.set_timesteps(num_inference_steps)
         b, t, c, h, w = cond.shape
         latents = _randn((b, t, c, h, w), generator, cond).float() * sched.init_noise_sigma
-        min_gs = float((self.cfg.get("sampling") or {}).get("min_guidance_scale", 1.0))
+        min_gs = float(self.config.sampling.min_guidance_scale)
         do_cfg = guidance_scale > 1.0
         gs = torch.linspace(min_gs, guidance_scale, t, device=cond.device).view(1, t, 1, 1, 1)
         if do_cfg:
@@ -157,7 +173,8 @@ class SVDModule(VideoBackboneModule):
             cond_in = torch.cat([torch.zeros_like(cond), cond])
         else:
             ctx, cond_in = context, cond
-        for ts in sched.timesteps:
+        step_done, close = denoising_progress(progress, len(sched.timesteps))
+        for i, ts in enumerate(sched.timesteps):
             x = torch.cat([latents] * 2) if do_cfg else latents
             x = sched.scale_model_input(x, ts)
             pred = self._unet(torch.cat([x, cond_in.to(x.dtype)], dim=2),
@@ -166,11 +183,14 @@ class SVDModule(VideoBackboneModule):
                 uncond, condp = pred.chunk(2)
                 pred = uncond + gs * (condp - uncond)
             latents = sched.step(pred, ts, latents).prev_sample.float()
+            step_done(i + 1, len(sched.timesteps))
+        close()
         return latents
 
     def decode_latents(self, latents: torch.Tensor, num_frames: int) -> torch.Tensor:
-        """Temporal-decoder VAE in chunks of `decode_chunk` frames, as the pipeline."""
-        chunk = int(self.cfg.get("decode_chunk", 14))
+        """Temporal-decoder VAE in chunks of `decode_chunk` frames (null: all frames at once, the
+        pipeline's default), as the pipeline."""
+        chunk = self.config.decode_chunk or latents.shape[1]
         videos = []
         for video in (latents / self.vae.config.scaling_factor).to(self.vae.dtype):
             parts = [self.vae.decode(video[i:i + chunk], num_frames=len(video[i:i + chunk])).sample

@@ -6,9 +6,7 @@ finished, so a failed or interrupted job never leaves a folder that looks comple
 
 from __future__ import annotations
 
-import contextlib
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -115,55 +113,35 @@ def gripper_radius(cfg: Any, scene: Any) -> float:
     return radius * float(np.median(depth)) / float(_get(cfg, "nominal_depth", 0.75))
 
 
+def trajectory_condition(scene: Any, motion: Motion, radius: float) -> Any:
+    """The typed condition the backbone takes: the motion's tracks in the perceived scene (image resolution)."""
+    from md3d.latent_edit import TrajectoryCondition
+
+    return TrajectoryCondition(K=scene.K, gripper_xyz=motion.gripper_xyz, object_xyz=motion.object_xyz,
+                               closed=motion.closed, object_mask=scene.object_mask,
+                               object_radius=float(scene.object_radius), gripper_radius=radius)
+
+
 def generate_video(generator: Any, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion,
-                   radius: float) -> Any:
-    """Stage 3+4: edited latent from the motion, then the backbone's sampling loop (module.generate)."""
+                   radius: float, progress: Any = None) -> Any:
+    """Stage 3+4: edited latent from the motion, then the backbone's sampling loop (module.generate);
+    `progress(steps_done, total_steps)` after each denoising step (None: a tqdm bar on stderr)."""
     return generator.generate(
-        image=inputs.image,
-        K=scene.K,
-        gripper_xyz=motion.gripper_xyz,
-        object_xyz=motion.object_xyz,
-        closed=motion.closed,
-        object_mask=scene.object_mask,
-        object_radius=float(scene.object_radius),
-        gripper_radius=radius,
+        inputs.image,
+        trajectory_condition(scene, motion, radius),
         prompt=inputs.prompt,
         seed=inputs.seed,
         num_inference_steps=cfg.get("num_inference_steps"),
         guidance_scale=cfg.get("guidance_scale"),
+        progress=progress,
     )
 
 
-@contextlib.contextmanager
-def timed_editing(generator: Any, sink: dict[str, float]) -> Iterator[None]:
-    """Time the backbone's latent editing (`condition_from_tracks`: projection, pooling, painting, temporal
-    alignment) inside generate() by wrapping that one method on this instance for the duration."""
-    original = getattr(generator, "condition_from_tracks", None)
-    if original is None:
-        yield
-        return
-
-    def timed(*args: Any, **kwargs: Any) -> Any:
-        start = time.perf_counter()
-        try:
-            return original(*args, **kwargs)
-        finally:
-            sink["edit"] = sink.get("edit", 0.0) + time.perf_counter() - start
-
-    generator.condition_from_tracks = timed
-    try:
-        yield
-    finally:
-        del generator.condition_from_tracks
-
-
-def split_generation_time(wall: float, model_timings: dict[str, float] | None, edit: float) -> dict[str, float]:
-    """Split generate()'s wall time into 'editing' and 'generation' (the rest), keeping the model's own
-    breakdown as 'generation/<part>' rows (its 'encode' includes the editing, which is taken out of it)."""
+def split_generation_time(wall: float, model_timings: dict[str, float] | None) -> dict[str, float]:
+    """Split generate()'s wall time into 'editing' (the model's 'edit' timing: building the condition)
+    and 'generation' (the rest), keeping the model's own breakdown as 'generation/<part>' rows."""
     parts = {k: float(v) for k, v in (model_timings or {}).items() if k != "total"}
-    editing = parts.pop("edit", edit)
-    if "encode" in parts:
-        parts["encode"] = max(parts["encode"] - editing, 0.0)
+    editing = parts.pop("edit", 0.0)
     out = {"editing": editing, "generation": max(wall - editing, 0.0)}
     out.update({f"generation/{k}": v for k, v in parts.items()})
     return out
@@ -190,12 +168,10 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
             motion = plan_motion(cfg, scene, num_frames(cfg))
         radius = gripper_radius(cfg, scene)
         generator = generators.get(timer)
-        edit: dict[str, float] = {}
         start = time.perf_counter()
-        with timed_editing(generator, edit):
-            result = generate_video(generator, cfg, inputs, scene, motion, radius)
+        result = generate_video(generator, cfg, inputs, scene, motion, radius)
         wall = time.perf_counter() - start
-        for name, sec in split_generation_time(wall, getattr(result, "timings", None), edit.get("edit", 0.0)).items():
+        for name, sec in split_generation_time(wall, getattr(result, "timings", None)).items():
             timer.add(name, sec)
         with timer.stage("outputs"):
             write_outputs(tmp, cfg, inputs, scene, motion, result, radius, timer, settings_yaml)

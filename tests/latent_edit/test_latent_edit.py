@@ -10,6 +10,8 @@ from md3d.errors import InputError
 from md3d.geometry import project, scale_intrinsics
 from md3d.latent_edit import (
     GripperLatentConfig,
+    LatentVectors,
+    TrajectoryCondition,
     build_edited_latent,
     build_pooled_edited_latent,
     circle_masks,
@@ -34,18 +36,30 @@ def _random_tracks(rng: np.random.Generator, t: int) -> tuple[np.ndarray, np.nda
     return np.concatenate([xy, z], 1).astype(np.float32), rng.uniform(-0.2, 0.2, size=(t, 3)).astype(np.float32)
 
 
+def _cond(grip, obj, closed, object_radius, gripper_radius, mask=None) -> TrajectoryCondition:
+    return TrajectoryCondition(K=K, gripper_xyz=grip, object_xyz=obj, closed=closed,
+                               object_mask=np.ones((H, W)) if mask is None else mask,
+                               object_radius=object_radius, gripper_radius=gripper_radius)
+
+
+def _gripper_config(**kw) -> GripperLatentConfig:
+    base = {"vector_file": None, "bias_scale": 0.5, "bias_units": "absolute", "open_bias_file": None,
+            "closed_bias_file": None}
+    return GripperLatentConfig(**{**base, **kw})
+
+
 def _reference_masks(centres: np.ndarray, radius: float, h: int, w: int) -> np.ndarray:
-    """Independent rasteriser: latent-resolution intrinsics, then a loop over cells."""
+    """Independent rasteriser: latent-resolution intrinsics, then a loop over cells (an ellipse: fx != fy)."""
     k_lat = scale_intrinsics(K, 1 / F, 1 / F)
     uv, z = project(centres, k_lat)
     out = np.zeros((len(centres), h, w), bool)
     for t in range(len(centres)):
-        r = k_lat[0, 0] * radius / z[t]
+        rx, ry = k_lat[0, 0] * radius / z[t], k_lat[1, 1] * radius / z[t]
         for i in range(h):
             for j in range(w):
-                d2 = (j - uv[t, 0]) ** 2 + (i - uv[t, 1]) ** 2
+                d2 = ((j - uv[t, 0]) / rx) ** 2 + ((i - uv[t, 1]) / ry) ** 2
                 near = (j == np.round(uv[t, 0])) and (i == np.round(uv[t, 1]))
-                out[t, i, j] = d2 <= r * r or near
+                out[t, i, j] = d2 <= 1.0 or near
     return out
 
 
@@ -57,14 +71,15 @@ def test_projection_matches_pinhole_formula():
     v = K[1, 1] * pts[:, 1] / pts[:, 2] + K[1, 2]
     np.testing.assert_allclose(uv[:, 0].numpy(), (u + 0.5) / F - 0.5, rtol=1e-5, atol=1e-4)
     np.testing.assert_allclose(uv[:, 1].numpy(), (v + 0.5) / F - 0.5, rtol=1e-5, atol=1e-4)
-    np.testing.assert_allclose(r.numpy(), K[0, 0] * 0.05 / pts[:, 2] / F, rtol=1e-5)
+    np.testing.assert_allclose(r[:, 0].numpy(), K[0, 0] * 0.05 / pts[:, 2] / F, rtol=1e-5)
+    np.testing.assert_allclose(r[:, 1].numpy(), K[1, 1] * 0.05 / pts[:, 2] / F, rtol=1e-5)  # fy, not fx
 
 
 def test_radius_shrinks_with_distance_and_behind_camera_is_empty():
     pts = np.array([[0, 0, 1.0], [0, 0, 2.0], [0, 0, -1.0]], np.float32)
     _, r = project_spheres(pts, 0.1, K, F)
-    assert r[0] == pytest.approx(2 * r[1].item())
-    assert r[2] == 0
+    torch.testing.assert_close(r[0], 2 * r[1])
+    assert (r[2] == 0).all()
     masks = circle_masks(*project_spheres(pts, 0.1, K, F), H // F, W // F)
     assert masks[0].sum() > masks[1].sum() > 0 and masks[2].sum() == 0
 
@@ -86,7 +101,8 @@ def test_edited_latent_matches_independent_painting():
     closed = rng.random(t) > 0.5
     first = torch.randn(c, h, w, generator=torch.Generator().manual_seed(0))
     vo, vg, bo, bc = (torch.randn(c) for _ in range(4))
-    got = build_edited_latent(first, K, F, grip, obj, closed, 0.12, 0.05, vo, vg, bo, bc).numpy()
+    cond = _cond(grip, obj, closed, 0.12, 0.05)
+    got = build_edited_latent(first, cond, F, LatentVectors(vo, vg, bo, bc)).numpy()
 
     om, gm = _reference_masks(obj, 0.12, h, w), _reference_masks(grip, 0.05, h, w)
     ref = np.repeat(first.numpy()[None], t, 0)
@@ -101,7 +117,7 @@ def test_edited_latent_matches_independent_painting():
     np.testing.assert_allclose(got, ref, rtol=0, atol=0)
     # frame 0 is the first-frame latent, untouched even where circles fall
     assert torch.equal(torch.as_tensor(got[0]), first)
-    labels = condition_masks(h, w, K, F, grip, obj, 0.12, 0.05)
+    labels = condition_masks(h, w, cond, F)
     assert labels.dtype == np.uint8 and labels.shape == (t, h, w) and not labels[0].any()
     np.testing.assert_array_equal(labels[1:] == 2, gm[1:])
 
@@ -116,11 +132,16 @@ def test_painted_values_are_pooled_vectors():
     grip = np.array([[0.0, 0.0, 1.0]] * 5, np.float32)
     obj = np.array([[0.3, 0.2, 1.5]] * 5, np.float32)
     closed = np.array([0, 0, 1, 1, 0], bool)
-    vg, bo, bc = gripper_vectors(first, K, F, grip[0], 0.04, GripperLatentConfig(bias_scale=0.25))
+    cond = _cond(grip, obj, closed, 0.1, 0.04, mask)
+    vg, bo, bc = gripper_vectors(first, cond, F, _gripper_config(bias_scale=0.25))
     torch.testing.assert_close(bo, torch.full((c,), 0.25))
     torch.testing.assert_close(bc, torch.full((c,), -0.25))
-    ed = build_edited_latent(first, K, F, grip, obj, closed, 0.1, 0.04, vo, vg, bo, bc)
-    om, gm = (condition_masks(h, w, K, F, grip, obj, 0.1, 0.04) == v for v in (1, 2))
+    # scaled units: one unit of the unit-variance latent in the condition's units (SVD: 1 / 0.18215)
+    _, bo_s, bc_s = gripper_vectors(first, cond, F, _gripper_config(bias_scale=0.25, bias_units="scaled"), 5.0)
+    torch.testing.assert_close(bo_s, torch.full((c,), 1.25))
+    torch.testing.assert_close(bc_s, torch.full((c,), -1.25))
+    ed = build_edited_latent(first, cond, F, LatentVectors(vo, vg, bo, bc))
+    om, gm = (condition_masks(h, w, cond, F) == v for v in (1, 2))
     for k in range(1, 5):
         cells = ed[k].permute(1, 2, 0)
         assert torch.allclose(cells[torch.as_tensor(om[k])], vo.expand(int(om[k].sum()), c))
@@ -131,11 +152,12 @@ def test_painted_values_are_pooled_vectors():
 def test_gripper_vector_from_file(tmp_path):
     first = torch.randn(4, 6, 8)
     np.save(tmp_path / "g.npy", np.arange(4, dtype=np.float32))
-    vg, _, _ = gripper_vectors(first, K, F, [0, 0, 1.0], 0.05, GripperLatentConfig(vector_file=str(tmp_path / "g.npy")))
+    cond = _cond(np.array([[0, 0, 1.0]]), np.array([[0, 0, 1.0]]), [False], 0.05, 0.05)
+    vg, _, _ = gripper_vectors(first, cond, F, _gripper_config(vector_file=str(tmp_path / "g.npy")))
     torch.testing.assert_close(vg, torch.arange(4, dtype=torch.float32))
     with pytest.raises(InputError, match="expected 4 values"):
         np.save(tmp_path / "bad.npy", np.zeros(3, np.float32))
-        gripper_vectors(first, K, F, [0, 0, 1.0], 0.05, GripperLatentConfig(vector_file=str(tmp_path / "bad.npy")))
+        gripper_vectors(first, cond, F, _gripper_config(vector_file=str(tmp_path / "bad.npy")))
 
 
 def test_empty_object_mask_raises():
@@ -177,10 +199,27 @@ def test_pooled_builder_equals_build_then_pool(t):
     obj, _ = _random_tracks(rng, t)
     closed = rng.random(t) > 0.5
     first = torch.randn(c, h, w)
-    vecs = [torch.randn(c) for _ in range(4)]
-    args = (first, K, F, grip, obj, closed, 0.2, 0.1, *vecs)
+    args = (first, _cond(grip, obj, closed, 0.2, 0.1), F, LatentVectors(*(torch.randn(c) for _ in range(4))))
     want = cogvideox_temporal_pool(build_edited_latent(*args))
     got = build_pooled_edited_latent(*args)
     assert got.shape == (1 + (t - 1) // 4, c, h, w)
     torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
     assert torch.equal(got[0], first)
+
+
+def test_trajectory_condition_validates_once_and_resizes():
+    grip = np.zeros((5, 3), np.float32) + [0, 0, 1]
+    with pytest.raises(InputError, match="object_xyz"):
+        _cond(grip, grip[:4], np.zeros(5, bool), 0.1, 0.05)
+    with pytest.raises(InputError, match="closed"):
+        _cond(grip, grip, np.zeros(4, bool), 0.1, 0.05)
+    with pytest.raises(InputError, match="gripper_radius"):
+        _cond(grip, grip, np.zeros(5, bool), 0.1, 0.0)
+    mask = np.zeros((H, W), bool)
+    mask[10:30, 20:40] = True
+    cond = _cond(grip, grip, np.zeros(5, bool), 0.1, 0.05, mask)
+    assert cond.num_frames == 5 and cond.size == (H, W) and cond.object_mask.dtype == np.float32
+    half = cond.to_resolution(H // 2, W // 2)
+    assert half.size == (H // 2, W // 2) and half.object_mask[5:15, 10:20].all() and half.object_mask.sum() == 100
+    np.testing.assert_allclose(half.K, scale_intrinsics(K, 0.5, 0.5))
+    assert cond.to_resolution(H, W) is cond

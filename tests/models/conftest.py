@@ -49,14 +49,14 @@ def make_batch(b: int, t: int, size: int, seed: int = 0) -> dict:
 
 
 def sample_inputs(batch: dict, i: int = 0) -> dict:
-    """generate(...) keyword arguments for sample i of a batch."""
+    """generate(...) keyword arguments for sample i of a batch (image, trajectory, prompt)."""
+    from md3d.latent_edit import TrajectoryCondition
+
     img = ((batch["frames"][i, 0].permute(1, 2, 0) + 1) * 127.5).round().clamp(0, 255).to(torch.uint8).numpy()
-    return {
-        "image": img, "K": batch["K"][i].numpy(), "gripper_xyz": batch["gripper"][i].numpy(),
-        "object_xyz": batch["object"][i].numpy(), "closed": batch["closed"][i].numpy(),
-        "object_mask": batch["mask"][i].numpy() > 0.5, "object_radius": 0.08, "gripper_radius": 0.04,
-        "prompt": batch["instruction"][i],
-    }
+    traj = TrajectoryCondition(K=batch["K"][i], gripper_xyz=batch["gripper"][i], object_xyz=batch["object"][i],
+                               closed=batch["closed"][i], object_mask=batch["mask"][i] > 0.5,
+                               object_radius=0.08, gripper_radius=0.04)
+    return {"image": img, "trajectory": traj, "prompt": batch["instruction"][i]}
 
 
 @pytest.fixture(scope="session")

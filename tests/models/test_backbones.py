@@ -22,7 +22,7 @@ def _expected_condition(m, batch, seed):
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
         m.encode_video(batch["frames"], g)
-        first = m.encode_first_frame(batch["frames"][:, 0], g)
+        first = m.training_first_frame(batch["frames"][:, 0], g)
         return first, m.condition_from_batch(first, batch)
 
 

@@ -1,0 +1,262 @@
+"""Typed backbone configs: `conf/backbone/*.yaml` validated once into dataclasses (unknown or missing keys fail).
+
+The YAML is the single source of every value: the dataclasses declare the keys and their types but no
+defaults, so a key cannot have two defaults that disagree. Exports of an older format get the values
+their model was trained with filled in by `upgrade_export_config` before validation.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import types
+import typing
+from dataclasses import dataclass
+from typing import Any
+
+from md3d.errors import InputError
+from md3d.latent_edit import GripperLatentConfig
+
+CONDITIONS = ("edited", "first_frame")
+TRAIN_MODES = ("full", "temporal", "lora")
+
+
+def _is_dataclass_type(tp: Any) -> bool:
+    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
+
+
+def _optional_dataclass(tp: Any) -> type | None:
+    """The dataclass in `X` or `X | None`, else None."""
+    if _is_dataclass_type(tp):
+        return tp
+    if typing.get_origin(tp) in (typing.Union, types.UnionType):
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        if len(inner) == 1 and _is_dataclass_type(inner[0]):
+            return inner[0]
+    return None
+
+
+def build_dataclass(cls: type, data: Any, path: str) -> Any:
+    """`cls(**data)` with nested dataclasses built the same way; unknown or missing keys raise InputError."""
+    if not isinstance(data, typing.Mapping):
+        raise InputError(f"{path}: expected a mapping, got {type(data).__name__}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; expected some of {', '.join(sorted(fields))}")
+    missing = sorted(n for n, f in fields.items() if n not in data and f.default is dataclasses.MISSING
+                     and f.default_factory is dataclasses.MISSING)
+    if missing:
+        raise InputError(f"{path}: missing key(s) {', '.join(missing)}")
+    values = {}
+    for name, value in data.items():
+        sub = _optional_dataclass(hints[name])
+        values[name] = build_dataclass(sub, value, f"{path}.{name}") if sub is not None and value is not None \
+            else value
+    try:
+        return cls(**values)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{path}: {exc}") from exc
+
+
+def _positive(path: str, value: Any, integer: bool = False) -> Any:
+    kind = int if integer else float
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value <= 0 or (integer and value != int(value)):
+        raise InputError(f"{path} must be a positive {'integer' if integer else 'number'}, got {value!r}")
+    return kind(value)
+
+
+@dataclass
+class SamplingConfig:
+    """Denoising at inference: steps, guidance and the fps of the micro-conditioning (None: the training fps)."""
+
+    num_inference_steps: int
+    guidance_scale: float
+    fps: float | None
+
+    def __post_init__(self) -> None:
+        self.num_inference_steps = _positive("backbone.sampling.num_inference_steps", self.num_inference_steps, True)
+        self.guidance_scale = float(self.guidance_scale)
+        self.fps = None if self.fps is None else _positive("backbone.sampling.fps", self.fps)
+
+
+@dataclass
+class SVDSamplingConfig(SamplingConfig):
+    """SVD's per-frame guidance ramps from min_guidance_scale to guidance_scale."""
+
+    min_guidance_scale: float
+
+
+@dataclass
+class CogVideoXSamplingConfig(SamplingConfig):
+    """CogVideoX's sampler: dpm (CogVideoXDPMScheduler, the pipeline's default) or ddim."""
+
+    sampler: str
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.sampler not in ("dpm", "ddim"):
+            raise InputError(f"backbone.sampling.sampler must be dpm or ddim, got {self.sampler!r}")
+
+
+@dataclass
+class TrainConfig:
+    """What trains and how: mode full | temporal | lora, AdamW, warm-up, EMA, condition dropout."""
+
+    mode: str
+    lora_rank: int
+    lora_alpha: int | None
+    lora_targets: list[str]
+    lr: float
+    betas: list[float]
+    weight_decay: float
+    eps: float
+    warmup_steps: int
+    ema_decay: float | None
+    cond_dropout: float
+    gradient_checkpointing: bool
+
+    def __post_init__(self) -> None:
+        if self.mode not in TRAIN_MODES:
+            raise InputError(f"backbone.train.mode must be full, temporal or lora, got {self.mode!r}")
+        if not 0.0 <= float(self.cond_dropout) < 1.0:
+            raise InputError(f"backbone.train.cond_dropout must be in [0, 1), got {self.cond_dropout}")
+        if self.ema_decay is not None and not 0.0 < float(self.ema_decay) < 1.0:
+            raise InputError(f"backbone.train.ema_decay must be in (0, 1) or null, got {self.ema_decay}")
+        self.lr, self.weight_decay, self.eps = float(self.lr), float(self.weight_decay), float(self.eps)
+        self.cond_dropout = float(self.cond_dropout)
+        self.betas = [float(b) for b in self.betas]
+        self.lora_targets = list(self.lora_targets)
+
+
+@dataclass
+class ValConfig:
+    """Validation videos: how many from the first batch, with how many denoising steps."""
+
+    num_videos: int
+    num_inference_steps: int
+
+
+@dataclass
+class EDMConfig:
+    """SVD's training noise levels: log sigma ~ N(p_mean, p_std^2)."""
+
+    p_mean: float
+    p_std: float
+
+
+@dataclass
+class ImageNoiseConfig:
+    """CogVideoX I2V fine-tuning's image-latent noise: latent + sigma * N(0, 1), log sigma ~ N(p_mean, p_std^2)."""
+
+    p_mean: float
+    p_std: float
+
+
+@dataclass
+class BackboneConfig:
+    """The keys every backbone has (conf/backbone/<name>.yaml)."""
+
+    name: str
+    pretrained: str | None
+    tiny: dict | None
+    seed: int
+    condition: str
+    height: int
+    width: int
+    num_frames: int
+    frozen_dtype: str | None
+    scheduler: dict
+    sampling: SamplingConfig
+    gripper_latent: GripperLatentConfig
+    train: TrainConfig
+    val: ValConfig
+
+    def __post_init__(self) -> None:
+        if self.condition not in CONDITIONS:
+            raise InputError(f"backbone.condition must be edited or first_frame, got {self.condition!r}")
+        for key in ("height", "width", "num_frames"):
+            setattr(self, key, _positive(f"backbone.{key}", getattr(self, key), integer=True))
+        if self.frozen_dtype is not None:
+            import torch
+
+            if not isinstance(getattr(torch, str(self.frozen_dtype), None), torch.dtype):
+                raise InputError(f"backbone.frozen_dtype must be a torch dtype name (bfloat16, float16) or null, "
+                                 f"got {self.frozen_dtype}")
+
+
+@dataclass
+class SVDConfig(BackboneConfig):
+    """Stable Video Diffusion's extra keys (conf/backbone/svd.yaml)."""
+
+    sampling: SVDSamplingConfig
+    motion_bucket_id: int
+    noise_aug_strength: float
+    text_conditioning: bool
+    clip_resize: str
+    vae_chunk: int
+    decode_chunk: int | None
+    edm: EDMConfig
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.clip_resize not in ("pipeline", "bicubic"):
+            raise InputError(f"backbone.clip_resize must be pipeline or bicubic, got {self.clip_resize!r}")
+        self.vae_chunk = _positive("backbone.vae_chunk", self.vae_chunk, integer=True)
+        if self.decode_chunk is not None:
+            self.decode_chunk = _positive("backbone.decode_chunk", self.decode_chunk, integer=True)
+
+
+@dataclass
+class CogVideoXConfig(BackboneConfig):
+    """CogVideoX's extra keys (conf/backbone/cogvideox.yaml)."""
+
+    sampling: CogVideoXSamplingConfig
+    max_sequence_length: int | None
+    vae_tiling: bool
+    image_noise: ImageNoiseConfig | None
+
+
+CONFIG_CLASSES: dict[str, type[BackboneConfig]] = {"svd": SVDConfig, "cogvideox": CogVideoXConfig}
+
+
+def backbone_config(cfg: Any) -> BackboneConfig:
+    """Validate a plain backbone dict into its typed config (SVDConfig or CogVideoXConfig)."""
+    if not isinstance(cfg, typing.Mapping):
+        raise InputError(f"backbone config: expected a mapping, got {type(cfg).__name__}")
+    name = cfg.get("name")
+    if name not in CONFIG_CLASSES:
+        raise InputError(f"backbone.name must be svd or cogvideox, got {name!r}")
+    return build_dataclass(CONFIG_CLASSES[name], dict(cfg), "backbone")
+
+
+# Values that exports of format version 1 were trained and sampled with, for keys added in version 2.
+_V1_DEFAULTS: dict[str, dict[str, Any]] = {
+    "common": {"condition": "edited", "gripper_latent": {"bias_units": "absolute"}, "train": {"eps": 1e-8}},
+    "svd": {"clip_resize": "bicubic", "decode_chunk": 14, "vae_chunk": 16, "sampling": {"fps": 5.0}},
+    "cogvideox": {"image_noise": None, "max_sequence_length": None, "vae_tiling": False,
+                  "sampling": {"fps": 5.0, "sampler": "dpm"}},
+}
+_V1_DROPPED = ("fps_default",)
+
+
+def _fill(target: dict, defaults: dict) -> None:
+    for key, value in defaults.items():
+        if isinstance(value, dict) and isinstance(target.get(key), dict):
+            _fill(target[key], value)
+        else:
+            target.setdefault(key, copy.deepcopy(value))
+
+
+def upgrade_export_config(cfg: dict, version: int) -> dict:
+    """The config of an export written by format `version`, with the keys later versions added set to
+    what that model used (version 1: absolute gripper biases, bicubic CLIP resize, no image-latent noise,
+    the old code defaults where the YAML had no key)."""
+    out = copy.deepcopy(cfg)
+    if version < 2:
+        for key in _V1_DROPPED:
+            out.pop(key, None)
+        _fill(out, _V1_DEFAULTS["common"])
+        _fill(out, _V1_DEFAULTS.get(str(out.get("name")), {}))
+    return out
