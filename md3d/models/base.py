@@ -116,7 +116,7 @@ class VideoBackboneModule(L.LightningModule):
         self._configure_trainable()
         decay = self.config.train.ema_decay
         self.ema = EMA(self._trainable_named(), float(decay)) if decay else None
-        self._ema_step = -1  # the optimizer step the EMA last followed
+        self._ema_step = 0  # the optimizer step count the EMA last followed (it updates when it grows)
         self._micro = (-1, 0)  # (global step, micro-batch index within it) of the last training batch
         self.train_fps: list[float] = []  # the clip frame rates seen in training (the export's sampling fps)
         self.strict_loading = True
@@ -240,6 +240,9 @@ class VideoBackboneModule(L.LightningModule):
                 r=int(tc.lora_rank), lora_alpha=int(tc.lora_alpha or tc.lora_rank), init_lora_weights=True,
                 target_modules=list(tc.lora_targets),
             ), den)
+            from md3d.models.training import mark_lora_layers
+
+            mark_lora_layers(den)  # their own FSDP units (fp32) apart from the frozen base
         if not any(p.requires_grad for p in den.parameters()):
             raise InputError(f"backbone.train.mode={mode}: no parameter of the {self.denoiser_name} is trainable")
         if tc.gradient_checkpointing:
@@ -364,12 +367,15 @@ class VideoBackboneModule(L.LightningModule):
             self._ema_step = int(self.global_step)
 
     @property
+    def _strategy(self) -> Any:
+        return getattr(self._trainer, "strategy", None) if self._trainer is not None else None
+
+    @property
     def sharded(self) -> bool:
         """Whether the trainer shards the parameters (FSDP, DeepSpeed ZeRO-3): forwards are collective."""
-        strategy = getattr(self._trainer, "strategy", None) if self._trainer is not None else None
+        strategy = self._strategy
         name = type(strategy).__name__
-        return "FSDP" in name or ("DeepSpeed" in name and int(getattr(strategy, "config", {})
-                                                                 .get("zero_optimization", {}).get("stage", 0)) == 3)
+        return "FSDP" in name or ("DeepSpeed" in name and bool(getattr(strategy, "zero_stage_3", False)))
 
     def validation_step(self, batch: dict, batch_idx: int) -> torch.Tensor:
         """Validation loss with fixed noise; the first batch also renders side-by-side videos (on every rank
@@ -442,11 +448,15 @@ class VideoBackboneModule(L.LightningModule):
                 sd.setdefault(k, v)
         if self.ema is not None and "md3d_ema" in checkpoint:
             self.ema.load_state_dict(checkpoint["md3d_ema"])
-            self._ema_step = int(checkpoint.get("md3d_ema_step", -1))
+            self._ema_step = int(checkpoint.get("md3d_ema_step", checkpoint.get("global_step", 0)))
         self.train_fps = [float(v) for v in checkpoint.get("md3d_train_fps", [])]
 
     def setup(self, stage: str) -> None:
-        """Refuse EMA under sharded training (its shadows would follow unsharded parameter objects)."""
+        """Refuse EMA under sharded training (its shadows would follow unsharded parameter objects); FSDP
+        and DeepSpeed load a checkpoint's (trainable-only) weights themselves, before `on_load_checkpoint`
+        could fill in the frozen ones, so they load non-strictly."""
+        if self.sharded or "DeepSpeed" in type(self._strategy).__name__:
+            self.strict_loading = False  # their checkpoints hold the trainable weights only
         if stage == "fit" and self.ema is not None and self.sharded:
             raise InputError("backbone.train.ema_decay is not supported with FSDP / ZeRO-3 sharding; "
                              "set backbone.train.ema_decay=null or use trainer=ddp / deepspeed (stage 2)")

@@ -64,8 +64,8 @@ def run_training(cfg: Any) -> dict[str, Any]:
     from md3d.models import load_backbone
 
     ckpt_path = cfg.get("ckpt_path")
-    if ckpt_path and ckpt_path != "last" and not Path(ckpt_path).is_file():
-        raise InputError(f"ckpt_path: no checkpoint file {ckpt_path}")
+    if ckpt_path and ckpt_path != "last" and not Path(ckpt_path).exists():  # DeepSpeed's is a folder
+        raise InputError(f"ckpt_path: no checkpoint {ckpt_path}")
     run_dir = Path(cfg.run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
@@ -77,9 +77,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
                           callbacks=build_callbacks(cfg))
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
-        export_dir = None
-        if cfg.get("export", True) and trainer.is_global_zero:
-            export_dir = module.export(run_dir / "export")
+        export_dir = export_trained(module, trainer, run_dir / "export") if cfg.get("export", True) else None
     finally:
         finish_loggers(logger)
     ckpt_cb = getattr(trainer, "checkpoint_callback", None)
@@ -87,10 +85,119 @@ def run_training(cfg: Any) -> dict[str, Any]:
     return {"run_dir": run_dir, "export": export_dir, "last_ckpt": last, "is_global_zero": trainer.is_global_zero}
 
 
-def block_wrap_policy() -> set[type]:
-    """FSDP wrapping units: the transformer / UNet blocks of both backbones."""
-    from diffusers.models.attention import BasicTransformerBlock, TemporalBasicTransformerBlock
-    from diffusers.models.resnet import SpatioTemporalResBlock
-    from diffusers.models.transformers.cogvideox_transformer_3d import CogVideoXBlock
+def export_trained(module: Any, trainer: Any, directory: Path) -> Path | None:
+    """Export the trained module (rank 0 writes; None on other ranks). Called on EVERY rank: under FSDP
+    the full state is gathered collectively (offloaded to the CPU, on rank 0 only) and loaded into a fresh,
+    unwrapped copy of the module that rank 0 exports; otherwise rank 0 exports the module itself."""
+    from lightning.pytorch.strategies import FSDPStrategy
 
-    return {CogVideoXBlock, BasicTransformerBlock, TemporalBasicTransformerBlock, SpatioTemporalResBlock}
+    strategy = trainer.strategy
+    if not isinstance(strategy, FSDPStrategy):
+        return module.export(directory) if trainer.is_global_zero else None
+    from torch.distributed.fsdp import FullStateDictConfig, StateDictType
+    from torch.distributed.fsdp import FullyShardedDataParallel as FSDP
+
+    with FSDP.state_dict_type(strategy.model, StateDictType.FULL_STATE_DICT,
+                              FullStateDictConfig(offload_to_cpu=strategy.root_device.type != "cpu",
+                                                  rank0_only=True)):
+        state = strategy.model.state_dict()
+    out = None
+    if trainer.is_global_zero:
+        fresh = type(module)(module.cfg)
+        keep = set(fresh._trainable_named())
+        trained = {k: v for k, v in state.items() if k in keep}
+        missing = keep - set(trained)
+        if missing:
+            raise RuntimeError(f"FSDP export: gathered state lacks {len(missing)} trained weights, e.g. "
+                               f"{sorted(missing)[0]}")
+        fresh.load_state_dict(trained, strict=False)
+        fresh.train_fps = list(module.train_fps)
+        out = fresh.export(directory, global_step=int(trainer.global_step))
+    strategy.barrier("md3d-export")
+    return out
+
+
+BLOCK_CLASSES = (
+    "diffusers.models.transformers.cogvideox_transformer_3d:CogVideoXBlock",
+    "diffusers.models.attention:BasicTransformerBlock",
+    "diffusers.models.attention:TemporalBasicTransformerBlock",
+    "diffusers.models.resnet:SpatioTemporalResBlock",
+)
+
+
+def _block_types() -> tuple[type, ...]:
+    from md3d.models.components import resolve_class
+
+    return tuple(resolve_class(spec) for spec in BLOCK_CLASSES)
+
+
+def _is_wrap_unit(module: Any, blocks: tuple[type, ...]) -> bool:
+    """Blocks are FSDP units; so is every LoRA A / B layer (fp32, trainable), so that a block's own flat
+    parameter holds only its frozen base weights (one dtype: the frozen_dtype) in LoRA mode."""
+    import torch
+
+    if isinstance(module, blocks):
+        return True
+    return isinstance(module, torch.nn.Linear) and getattr(module, "_md3d_lora", False)
+
+
+def block_wrap_policy() -> Any:
+    """FSDP auto-wrap policy: the transformer / UNet blocks of both backbones and the LoRA layers."""
+    import functools
+
+    from torch.distributed.fsdp.wrap import lambda_auto_wrap_policy
+
+    blocks = _block_types()
+    return functools.partial(lambda_auto_wrap_policy, lambda_fn=lambda m: _is_wrap_unit(m, blocks))
+
+
+def mark_lora_layers(module: Any) -> None:
+    """Tag peft's LoRA A / B linear layers so `block_wrap_policy` makes them their own FSDP units."""
+    from peft.tuners.lora import LoraLayer
+
+    for layer in module.modules():
+        if isinstance(layer, LoraLayer):
+            for sub in (*layer.lora_A.values(), *layer.lora_B.values()):
+                sub._md3d_lora = True
+
+
+def fsdp_strategy(**kwargs: Any) -> Any:
+    """Lightning's FSDPStrategy that leaves the frozen components (VAE, text / image encoders) out of
+    the sharding (`ignored_states`): they are never trained and may be in another dtype (frozen_dtype)
+    than the denoiser, which FSDP's flat parameters do not allow. They are moved to the device as is.
+    On CPU (gloo, e.g. the tests) FSDP is given `device_id=cpu`, which Lightning leaves unset."""
+    import torch
+    from lightning.pytorch.strategies import FSDPStrategy
+
+    class MD3DFSDPStrategy(FSDPStrategy):
+        """FSDP over the denoiser only (see `fsdp_strategy`)."""
+
+        def _setup_model(self, model: Any) -> Any:
+            frozen = list(model.frozen_modules()) if hasattr(model, "frozen_modules") else []
+            if frozen:
+                self.kwargs["ignored_states"] = frozen
+            if self.root_device.type == "cpu":
+                from torch.distributed.fsdp import FullyShardedDataParallel
+
+                wrapped = FullyShardedDataParallel(
+                    module=model, cpu_offload=self.cpu_offload, mixed_precision=self.mixed_precision_config,
+                    sharding_strategy=self.sharding_strategy, device_id=torch.device("cpu"), **self.kwargs)
+            else:
+                wrapped = super()._setup_model(model)
+            for m in frozen:
+                m.to(self.root_device)
+            return wrapped
+
+        def lightning_module_state_dict(self) -> dict[str, Any]:
+            """The full state dict on rank 0; offloading to the CPU only from an accelerator (FSDP's
+            offload of tensors already on the CPU frees memory the state dict still points to)."""
+            if self._state_dict_type != "full" or self.root_device.type != "cpu":
+                return super().lightning_module_state_dict()
+            from torch.distributed.fsdp import FullStateDictConfig, StateDictType
+            from torch.distributed.fsdp import FullyShardedDataParallel as FSDP
+
+            with FSDP.state_dict_type(self.model, StateDictType.FULL_STATE_DICT,
+                                      FullStateDictConfig(offload_to_cpu=False, rank0_only=True)):
+                return self.model.state_dict()
+
+    return MD3DFSDPStrategy(**kwargs)

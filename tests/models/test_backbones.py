@@ -216,7 +216,7 @@ def test_ema_weights_are_exported(tmp_path):
         m.compute_loss(batch, m._generator(i)).backward()
         opt.step()
         opt.zero_grad()
-        m.on_train_batch_end(None, batch, i)
+        m.ema.update()  # the trainer calls it once per optimizer step (tests/train/test_distributed.py)
     out = m.export(tmp_path / "ema")
     exported = type(m.unet).from_pretrained(out / "unet").state_dict()
     name = next(n for n, p in m.unet.named_parameters() if p.requires_grad)

@@ -1,0 +1,60 @@
+"""Two-process training on CPU (gloo): per-rank / per-micro-batch randomness, EMA per optimizer step, FSDP.
+
+Each test launches tests/train/dist_worker.py, which Lightning relaunches once per rank.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+WORKER = ROOT / "tests" / "train" / "dist_worker.py"
+
+
+def _run(strategy: str, out: Path) -> list[dict]:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           "OMP_NUM_THREADS": "1", "MASTER_PORT": str(29500 + os.getpid() % 1000 + (strategy == "fsdp"))}
+    proc = subprocess.run([sys.executable, str(WORKER), "--strategy", strategy, "--out", str(out)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-4000:]
+    return [json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)]
+
+
+def test_ddp_ranks_and_micro_batches_draw_their_own_noise_and_ema_follows_optimizer_steps(tmp_path):
+    ranks = _run("ddp", tmp_path)
+    for info in ranks:
+        assert info["global_step"] == 2
+        levels = info["noise_levels"]
+        assert len(levels) == 4  # 2 optimizer steps x 2 accumulated micro-batches
+        assert len(set(levels)) == 4, levels  # every micro-batch its own sigma
+        assert info["ema_updates"] == 2  # once per optimizer step, not per micro-batch
+    assert not set(ranks[0]["noise_levels"]) & set(ranks[1]["noise_levels"])  # every rank its own
+
+
+def test_fsdp_cogvideox_checkpoint_holds_the_block_weights_and_exports(tmp_path):
+    from md3d.models import load_backbone
+
+    ranks = _run("fsdp", tmp_path)
+    assert ranks[0]["noise_levels"] != ranks[1]["noise_levels"]
+    ckpt = torch.load(tmp_path / "last.ckpt", weights_only=True, map_location="cpu")
+    sd = ckpt["state_dict"]
+    exported = load_backbone(None, ckpt_dir=tmp_path / "export")
+    trainable = {f"transformer.{n}" for n, _ in exported.transformer.named_parameters()}
+    assert set(sd) == trainable  # all of the transformer (blocks included), nothing frozen
+    assert any(".transformer_blocks.0." in k for k in sd)
+    assert not any("_fsdp_wrapped_module" in k for k in sd)
+    for name, value in exported.transformer.state_dict().items():
+        torch.testing.assert_close(value, sd[f"transformer.{name}"])
+    from tests.models.conftest import compose_backbone
+
+    untrained = load_backbone(compose_backbone("cogvideox_tiny")).transformer.state_dict()
+    assert any(not torch.equal(untrained[n], v) for n, v in exported.transformer.state_dict().items())
+    meta = json.loads((tmp_path / "export" / "md3d.json").read_text())
+    assert meta["global_step"] == 2 and meta["sampling"]["backbone"] == "cogvideox"
+
