@@ -12,9 +12,6 @@ defaults:
 
 backbone:
   frozen_dtype: bfloat16
-  height: 480
-  width: 720
-  num_frames: 49
   train:
     mode: full
     lr: 2.0e-5
@@ -25,8 +22,8 @@ backbone:
     gradient_checkpointing: true
 
 data:
-  image_size: [480, 720]
-  num_frames: 49
+  image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's size and length (one source)
+  num_frames: ${backbone.num_frames}
   latents_backbone: null    # cogvideox, to train from cached latents.cogvideox.npy
   batch_size: 1
   num_workers: 6

@@ -12,9 +12,6 @@ defaults:
 
 backbone:
   frozen_dtype: bfloat16
-  height: 320
-  width: 512
-  num_frames: 14
   train:
     mode: full
     lr: 1.0e-5
@@ -24,8 +21,8 @@ backbone:
     gradient_checkpointing: true
 
 data:
-  image_size: [320, 512]
-  num_frames: 14
+  image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's size and length (one source)
+  num_frames: ${backbone.num_frames}
   latents_backbone: null    # svd, to train from cached latents.svd.npy
   batch_size: 1
   num_workers: 6

@@ -66,8 +66,8 @@ vae:                          # VAE pre-training (python -m md3d.models.vae_pret
   lr: 2.0e-3
 data:
   train_shards: ${oc.env:MD3D_DEMO_DIR,runs/demo}/data/train
-  image_size: [64, 64]
-  num_frames: 9
+  image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's size and length (one source)
+  num_frames: ${backbone.num_frames}
   batch_size: 2
   num_workers: 1
   generate: null

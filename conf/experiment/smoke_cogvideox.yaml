@@ -3,7 +3,3 @@
 defaults:
   - smoke_svd
   - override /backbone: cogvideox_tiny
-
-data:
-  image_size: [32, 32]
-  num_frames: 9

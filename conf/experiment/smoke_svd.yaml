@@ -8,8 +8,8 @@ defaults:
 
 data:
   train_shards: ${oc.env:MD3D_CACHE,.cache/md3d}/synthetic_smoke_32x9
-  image_size: [16, 16]
-  num_frames: 5
+  image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's size and length (one source)
+  num_frames: ${backbone.num_frames}
   batch_size: 2
   num_workers: 0
   persistent_workers: false
