@@ -156,13 +156,16 @@ def trajectory_loss(
     points: np.ndarray,
     sdf: np.ndarray,
     safe_distance: float,
-    w_len: float = 1.0,
-    w_acc: float = 1.0,
-    w_cur: float = 1.0,
-    w_col: float = 1.0,
-    eps: float = 1e-6,
+    *,
+    w_len: float,
+    w_acc: float,
+    w_cur: float,
+    w_col: float,
+    eps: float,
 ) -> tuple[float, np.ndarray, dict[str, float]]:
-    """Eq. 5 at `points` (N, 3) in voxel coordinates: (total, gradient (N, 3), unweighted terms)."""
+    """Eq. 5 at `points` (N, 3) in voxel coordinates: (total, gradient (N, 3), unweighted terms).
+
+    The weights have no defaults here: `PlannerConfig` (conf/planner/) is their one source."""
     p, field = _prepare(points, sdf)
     grad = np.zeros_like(p)
     terms = np.zeros(4)
@@ -177,15 +180,18 @@ def optimize_path(
     points: np.ndarray,
     sdf: np.ndarray,
     safe_distance: float,
-    w_len: float = 1.0,
-    w_acc: float = 1.0,
-    w_cur: float = 1.0,
-    w_col: float = 1.0,
-    eps: float = 1e-6,
-    iterations: int = 200,
-    lr: float = 0.1,
+    *,
+    w_len: float,
+    w_acc: float,
+    w_cur: float,
+    w_col: float,
+    eps: float,
+    iterations: int,
+    lr: float,
 ) -> np.ndarray:
-    """Run Adam on Eq. 5 for `iterations` steps with both endpoints fixed; returns the new (N, 3) points."""
+    """Run Adam on Eq. 5 for `iterations` steps with both endpoints fixed; returns the new (N, 3) points.
+
+    No defaults: the planner passes its `PlannerConfig` (the one source of the weights and Adam settings)."""
     p, field = _prepare(points, sdf)
     if len(p) < 3 or iterations <= 0:
         return p.copy()

@@ -305,8 +305,8 @@ def _plan_stage(
     t0 = time.perf_counter()
     resampled = resample_polyline(initial, num_points(path_length(initial), cfg.points_per_path))
     optimised = optimize_path(
-        resampled, sdf, cfg.safe_distance_vox + st.extra_radius, cfg.w_len, cfg.w_acc, cfg.w_cur, cfg.w_col,
-        cfg.curvature_eps, cfg.iterations, cfg.lr,
+        resampled, sdf, cfg.safe_distance_vox + st.extra_radius, w_len=cfg.w_len, w_acc=cfg.w_acc,
+        w_cur=cfg.w_cur, w_col=cfg.w_col, eps=cfg.curvature_eps, iterations=cfg.iterations, lr=cfg.lr,
     )
     optimised[0], optimised[-1] = st.start, st.goal
     if collides(optimised, blocked):

@@ -11,7 +11,8 @@ import pytest
 from md3d.planning import compute_sdf
 from md3d.planning.optimize import optimize_path, trajectory_loss
 
-WEIGHTS = dict(w_len=0.7, w_acc=1.3, w_cur=0.9, w_col=2.0)
+WEIGHTS = dict(w_len=0.7, w_acc=1.3, w_cur=0.9, w_col=2.0, eps=1e-6)
+UNIT = dict(w_len=1.0, w_acc=1.0, w_cur=1.0, w_col=1.0, eps=1e-6)  # the terms come back unweighted anyway
 
 
 def _reference():
@@ -77,11 +78,11 @@ def test_curvature_term_is_the_papers_formula():
     # a right-angle corner: v = (1, 0, 0), a = (-1, 1, 0): ||v x a||^2 = 1, (||v||^3)^2 = 1
     p = np.array([[0.0, 0, 0], [1, 0, 0], [1, 1, 0]])
     far = np.full((4, 4, 4), 100.0, dtype=np.float32)
-    terms = trajectory_loss(p, far, 1.0)[2]
+    terms = trajectory_loss(p, far, 1.0, **UNIT)[2]
     assert terms["cur"] == pytest.approx(0.5 * 1 / (1 + 1e-6))
     assert terms["acc"] == pytest.approx(0.5 * 2)
     assert terms["len"] == pytest.approx(2.0)
     assert terms["col"] == 0.0
     # doubling the step keeps the cross/velocity ratio scale-dependent exactly as written: 4^2 / (2^3)^2
-    terms2 = trajectory_loss(2 * p, far, 1.0)[2]
+    terms2 = trajectory_loss(2 * p, far, 1.0, **UNIT)[2]
     assert terms2["cur"] == pytest.approx(0.5 * 16 / (64 + 1e-6))

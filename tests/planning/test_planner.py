@@ -16,6 +16,8 @@ from md3d.planning.scenes import cluttered_scene, tabletop_scene
 from md3d.planning.sdf import sample_sdf
 from md3d.planning.velocity import get_profile
 
+UNIT = dict(w_len=1.0, w_acc=1.0, w_cur=1.0, w_col=1.0, eps=1e-6)  # only the unweighted terms are read
+
 CONF = Path(__file__).resolve().parents[2] / "conf"
 
 
@@ -75,8 +77,8 @@ def test_optimised_paths_are_shorter_and_smoother(tabletop, tabletop_plan):
     sdf = compute_sdf(s.grid.occupied & ~s.object_voxels)
     for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
         assert path_length(optimised) <= path_length(initial)
-        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1)[2]
-        after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1)[2]
+        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1, **UNIT)[2]
+        after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1, **UNIT)[2]
         assert after["acc"] < before["acc"]
         assert after["cur"] < before["cur"]
 
@@ -271,6 +273,6 @@ def test_safety_length_and_smoothness_across_scenes(kind, seed, occupied_hits):
     for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
         assert occupied_hits(s.grid, obstacles, optimised) == 0
         assert path_length(optimised) <= path_length(initial)
-        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1)[2]
-        after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1)[2]
+        before = trajectory_loss(resample_polyline(s.grid.world_to_voxel(initial), len(optimised)), sdf, 1, **UNIT)[2]
+        after = trajectory_loss(s.grid.world_to_voxel(optimised), sdf, 1, **UNIT)[2]
         assert after["acc"] < before["acc"] and after["cur"] < before["cur"]
