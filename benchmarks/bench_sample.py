@@ -146,10 +146,11 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
 
     from md3d.geometry import scale_intrinsics
     from md3d.latent_edit import (
+        GripperLatentConfig,
+        TrajectoryCondition,
         build_edited_latent,
         build_pooled_edited_latent,
-        gripper_vectors,
-        pool_object_vector,
+        latent_vectors,
     )
 
     frames, height, width, channels, _, _, factor = spec
@@ -159,17 +160,18 @@ def editing_seconds(scene, plan, spec, repeats: int) -> float:
     cols = (np.arange(width) * w0) // width
     mask = scene.object_mask[rows][:, cols]
     first = torch.randn(channels, height // factor, width // factor)
+    cond = TrajectoryCondition.from_plan(plan, K, mask, scene.object_radius, 0.03)
+    gcfg = GripperLatentConfig(vector_file=None, bias_scale=0.5, bias_units="scaled", open_bias_file=None,
+                               closed_bias_file=None)
     times = []
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # small ops: a thread pool on a shared 2-core machine only adds waiting
     for _ in range(repeats + 1):
         t0 = time.perf_counter()
-        obj_v = pool_object_vector(first, mask)
-        grip_v, open_b, closed_b = gripper_vectors(first, K, factor, plan.gripper_xyz[0], 0.03)
+        vectors = latent_vectors(first, cond, factor, gcfg)
         # the condition each backbone builds: SVD the per-frame edited latent, CogVideoX its 4x pooled form
         build = build_pooled_edited_latent if frames == 49 else build_edited_latent
-        build(first, K, factor, plan.gripper_xyz, plan.object_xyz, plan.gripper_closed, scene.object_radius,
-              0.03, obj_v, grip_v, open_b, closed_b)
+        build(first, cond, factor, vectors)
         times.append(time.perf_counter() - t0)
     torch.set_num_threads(threads)
     return median(times[1:])

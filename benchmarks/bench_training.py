@@ -151,8 +151,11 @@ def bench_steps(repeats: int, steps: int) -> list[tuple[str, float, float, float
 def bench_edit(repeats: int) -> tuple[float, ...]:
     """(pooled builder, build 49 frames then pool, per-frame loop) ms for 49 frames at 60x90x16."""
     from md3d.latent_edit import (
+        GripperLatentConfig,
+        LatentVectors,
+        TrajectoryCondition,
         build_edited_latent,
-    build_pooled_edited_latent,
+        build_pooled_edited_latent,
         circle_masks,
         cogvideox_temporal_pool,
         gripper_vectors,
@@ -169,20 +172,23 @@ def bench_edit(repeats: int) -> tuple[float, ...]:
     first = torch.randn(16, 60, 90)
     mask = np.zeros((480, 720), bool)
     mask[200:260, 300:380] = True
+    cond = TrajectoryCondition(K=K, gripper_xyz=grip, object_xyz=obj, closed=closed, object_mask=mask,
+                               object_radius=0.08, gripper_radius=0.03)
+    gcfg = GripperLatentConfig(vector_file=None, bias_scale=0.5, bias_units="scaled", open_bias_file=None,
+                               closed_bias_file=None)
+
+    def vectors() -> LatentVectors:
+        return LatentVectors(pool_object_vector(first, mask), *gripper_vectors(first, cond, 8, gcfg))
 
     def vectorised():
-        vo = pool_object_vector(first, mask)
-        vg, bo, bc = gripper_vectors(first, K, 8, grip[0], 0.03)
-        build_pooled_edited_latent(first, K, 8, grip, obj, closed, 0.08, 0.03, vo, vg, bo, bc)
+        build_pooled_edited_latent(first, cond, 8, vectors())
 
     def build_then_pool():
-        vo = pool_object_vector(first, mask)
-        vg, bo, bc = gripper_vectors(first, K, 8, grip[0], 0.03)
-        cogvideox_temporal_pool(build_edited_latent(first, K, 8, grip, obj, closed, 0.08, 0.03, vo, vg, bo, bc))
+        cogvideox_temporal_pool(build_edited_latent(first, cond, 8, vectors()))
 
     def per_frame():
-        vo = pool_object_vector(first, mask)
-        vg, bo, bc = gripper_vectors(first, K, 8, grip[0], 0.03)
+        vo, vg, bo, bc = (getattr(vectors(), n) for n in ("object_vector", "gripper_vector", "open_bias",
+                                                          "closed_bias"))
         frames = [first.clone()]
         for k in range(1, t):
             f = first.clone()
