@@ -51,8 +51,8 @@ def main() -> None:
     out = Path(args.out)
     ddp = args.strategy == "ddp"
     name = "svd_tiny" if ddp else "cogvideox_tiny"
-    overrides = ["train.cond_dropout=0.5", "val.num_videos=0", "train.warmup_steps=1",
-                 *(["train.ema_decay=0.9", "train.mode=full"] if ddp else [])]
+    overrides = ["train.cond_dropout=0.5", "train.warmup_steps=1", "val.num_inference_steps=1",
+                 *(["train.ema_decay=0.9", "train.mode=full", "val.num_videos=0"] if ddp else ["val.num_videos=1"])]
     module = load_backbone(compose_backbone(name, overrides))
     c = module.config
     batch = make_batch(1, c.num_frames, c.height)
@@ -75,10 +75,12 @@ def main() -> None:
         module.ema.update = counted
     strategy = "ddp" if ddp else fsdp_strategy(auto_wrap_policy=block_wrap_policy(), state_dict_type="full")
     trainer = L.Trainer(accelerator="cpu", devices=2, strategy=strategy, max_steps=2, accumulate_grad_batches=2,
-                        limit_val_batches=0, logger=False, enable_checkpointing=False, enable_progress_bar=False,
+                        val_check_interval=4, check_val_every_n_epoch=None,
+                        limit_val_batches=0 if ddp else 1, num_sanity_val_steps=0, logger=False, enable_checkpointing=False, enable_progress_bar=False,
                         enable_model_summary=False, default_root_dir=str(out), use_distributed_sampler=False)
     loader = torch.utils.data.DataLoader(RepeatedBatch(batch, 8), batch_size=None)
-    trainer.fit(module, train_dataloaders=loader)
+    # FSDP: one validation batch at the end renders a video on every rank (collective forwards), rank 0 writes
+    trainer.fit(module, train_dataloaders=loader, val_dataloaders=None if ddp else loader)
     info = {"rank": trainer.global_rank, "noise_levels": seen, "ema_updates": ema_updates[0],
             "global_step": trainer.global_step}
     if not ddp:

@@ -49,6 +49,7 @@ def test_fsdp_cogvideox_checkpoint_holds_the_block_weights_and_exports(tmp_path)
     assert set(sd) == trainable  # all of the transformer (blocks included), nothing frozen
     assert any(".transformer_blocks.0." in k for k in sd)
     assert not any("_fsdp_wrapped_module" in k for k in sd)
+    assert len(list((tmp_path / "val_videos").glob("*.mp4"))) == 1  # generated on both ranks, written by rank 0
     for name, value in exported.transformer.state_dict().items():
         torch.testing.assert_close(value, sd[f"transformer.{name}"])
     from tests.models.conftest import compose_backbone
