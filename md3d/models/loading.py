@@ -46,11 +46,28 @@ def read_export_meta(ckpt_dir: str | Path) -> dict:
     return meta
 
 
-def load_backbone(backbone_cfg: Any, ckpt_dir: str | Path | None = None) -> VideoBackboneModule:
+def _merge(exported: dict, override: dict) -> dict:
+    """`exported` with the non-null values of `override` on top, key by key (nested mappings too)."""
+    out = dict(exported)
+    for key, value in override.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        elif value is not None:
+            out[key] = value
+    return out
+
+
+SAMPLING_KEYS = ("sampling", "val", "seed")  # what a config may change on an export it samples from
+TRAINING_KEYS = (*SAMPLING_KEYS, "train", "gripper_latent")  # ... and on one it continues training
+
+
+def load_backbone(backbone_cfg: Any, ckpt_dir: str | Path | None = None,
+                  for_training: bool = False) -> VideoBackboneModule:
     """Build the backbone module from `backbone_cfg`; with `ckpt_dir`, load the weights of an md3d export.
 
-    The export's own config gives the architecture; `backbone_cfg` entries for sampling, training and
-    gripper latents override it (so `sample.py backbone.sampling.num_inference_steps=...` still works).
+    The export's own config gives the architecture and how its condition is built; the non-null entries
+    of `backbone_cfg` for sampling / val / seed override it (so `sample.py backbone.sampling.num_inference_steps=...`
+    still works), and with `for_training` (train.py init_from=) also for train and gripper_latent.
     """
     cfg = to_plain(backbone_cfg) if backbone_cfg is not None else {}
     if ckpt_dir is not None:
@@ -58,10 +75,8 @@ def load_backbone(backbone_cfg: Any, ckpt_dir: str | Path | None = None) -> Vide
         exported = meta["config"]
         if cfg.get("name") and cfg["name"] != meta["backbone"]:
             raise CheckpointError(f"{ckpt_dir} holds a {meta['backbone']} export, but backbone.name={cfg['name']}")
-        for key in ("sampling", "train", "gripper_latent", "val", "seed"):
-            if key in cfg:
-                exported[key] = cfg[key]
-        cfg = {**exported, "tiny": None, "pretrained": str(ckpt_dir)}
+        override = {k: cfg[k] for k in (TRAINING_KEYS if for_training else SAMPLING_KEYS) if k in cfg}
+        cfg = {**_merge(exported, override), "tiny": None, "pretrained": str(ckpt_dir)}
     if "name" not in cfg:
         raise InputError("backbone config has no `name` (svd or cogvideox)")
     return backbone_class(cfg["name"])(cfg)

@@ -70,7 +70,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
-    module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"))
+    module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"), for_training=True)
     datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,

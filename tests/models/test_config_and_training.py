@@ -176,3 +176,13 @@ def test_svd_decodes_all_frames_at_once_by_default():
     m.decode_latents(torch.randn(1, 5, 4, 8, 8), 5)
     h.remove()
     assert calls == [5]
+
+
+def test_sampling_from_an_export_keeps_how_its_condition_was_built(tmp_path):
+    m = load_backbone(compose_backbone("svd_tiny", ["gripper_latent.bias_scale=0.25", "sampling.fps=3"]))
+    out = m.export(tmp_path / "e")
+    yaml = compose_backbone("svd", ["sampling.num_inference_steps=7"])  # fps: null, bias_scale 0.5
+    sampled = load_backbone(yaml, ckpt_dir=out)
+    assert sampled.config.gripper_latent.bias_scale == 0.25  # the export's, not the YAML's
+    assert sampled.config.sampling.fps == 3.0 and sampled.config.sampling.num_inference_steps == 7
+    assert load_backbone(yaml, ckpt_dir=out, for_training=True).config.gripper_latent.bias_scale == 0.5
