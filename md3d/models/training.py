@@ -56,6 +56,15 @@ def check_data_matches_backbone(cfg: Any) -> None:
                          f"{cfg.backbone.num_frames}")
 
 
+def check_strategy_installed(cfg: Any) -> None:
+    """trainer=deepspeed needs the optional DeepSpeed package: say how to install it, before any work."""
+    import importlib.util
+
+    target = str(((cfg.get("trainer") or {}).get("strategy") or {}).get("_target_", ""))
+    if "DeepSpeed" in target and importlib.util.find_spec("deepspeed") is None:
+        raise InputError("trainer=deepspeed needs DeepSpeed, which is not installed: pip install -e .[deepspeed]")
+
+
 def run_training(cfg: Any) -> dict[str, Any]:
     """Fit the backbone on the DataModule of `cfg.data`, then export it (rank 0); returns the output paths."""
     import lightning as L
@@ -70,6 +79,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
     run_dir.mkdir(parents=True, exist_ok=True)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
+    check_strategy_installed(cfg)
     module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"), for_training=True)
     datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
@@ -88,10 +98,19 @@ def run_training(cfg: Any) -> dict[str, Any]:
 def export_trained(module: Any, trainer: Any, directory: Path) -> Path | None:
     """Export the trained module (rank 0 writes; None on other ranks). Called on EVERY rank: under FSDP
     the full state is gathered collectively (offloaded to the CPU, on rank 0 only) and loaded into a fresh,
-    unwrapped copy of the module that rank 0 exports; otherwise rank 0 exports the module itself."""
+    unwrapped copy of the module that rank 0 exports; under DeepSpeed ZeRO-3 the partitioned parameters are
+    gathered around rank 0's export (a CUDA-only path, not exercised by the CPU tests); otherwise (DDP,
+    ZeRO-2, one device) rank 0 exports the module itself."""
     from lightning.pytorch.strategies import FSDPStrategy
 
     strategy = trainer.strategy
+    if getattr(strategy, "zero_stage_3", False):  # DeepSpeed ZeRO-3: gather the partitioned weights (collective)
+        import deepspeed
+
+        with deepspeed.zero.GatheredParameters(list(module.parameters()), modifier_rank=None):
+            out = module.export(directory) if trainer.is_global_zero else None
+        strategy.barrier("md3d-export")
+        return out
     if not isinstance(strategy, FSDPStrategy):
         return module.export(directory) if trainer.is_global_zero else None
     from torch.distributed.fsdp import FullStateDictConfig, StateDictType

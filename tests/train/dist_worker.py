@@ -46,13 +46,15 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--strategy", choices=["ddp", "fsdp"], required=True)
     ap.add_argument("--out", required=True)
+    ap.add_argument("--lora", action="store_true", help="FSDP of LoRA adapters over a bf16 frozen base")
     args = ap.parse_args()
     torch.set_num_threads(1)
     out = Path(args.out)
     ddp = args.strategy == "ddp"
     name = "svd_tiny" if ddp else "cogvideox_tiny"
     overrides = ["train.cond_dropout=0.5", "train.warmup_steps=1", "val.num_inference_steps=1",
-                 *(["train.ema_decay=0.9", "train.mode=full", "val.num_videos=0"] if ddp else ["val.num_videos=1"])]
+                 *(["train.ema_decay=0.9", "train.mode=full", "val.num_videos=0"] if ddp else ["val.num_videos=1"]),
+                 *(["train.mode=lora", "train.lora_rank=4", "frozen_dtype=bfloat16"] if args.lora else [])]
     module = load_backbone(compose_backbone(name, overrides))
     c = module.config
     batch = make_batch(1, c.num_frames, c.height)

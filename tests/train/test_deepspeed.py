@@ -27,3 +27,21 @@ def test_zero2_checkpoint_holds_only_trainable_weights_and_resumes(tmp_path):
     res = json.loads((tmp_path / "result.json").read_text())
     assert res["saved"] == res["trainable"] and len(res["saved"]) < res["total"]  # no frozen VAE / CLIP / UNet
     assert res["weights_restored"] and res["ema_restored"] and not res["client_has_state_dict"]
+
+
+def test_trainer_deepspeed_without_the_package_is_one_clear_error(monkeypatch):
+    import importlib.util
+
+    from hydra import compose, initialize_config_dir
+
+    from md3d.errors import InputError
+    from md3d.models.training import check_strategy_installed
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["trainer=deepspeed"])
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "deepspeed" else real(name, *a))
+    with pytest.raises(InputError, match=r"pip install -e \.\[deepspeed\]"):
+        check_strategy_installed(cfg)
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        check_strategy_installed(compose("train", overrides=["trainer=ddp"]))  # no DeepSpeed needed

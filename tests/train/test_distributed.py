@@ -17,11 +17,12 @@ ROOT = Path(__file__).resolve().parents[2]
 WORKER = ROOT / "tests" / "train" / "dist_worker.py"
 
 
-def _run(strategy: str, out: Path) -> list[dict]:
+def _run(strategy: str, out: Path, *extra: str) -> list[dict]:
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
-           "OMP_NUM_THREADS": "1", "MASTER_PORT": str(29500 + os.getpid() % 1000 + (strategy == "fsdp"))}
-    proc = subprocess.run([sys.executable, str(WORKER), "--strategy", strategy, "--out", str(out)], cwd=ROOT,
-                          env=env, capture_output=True, text=True, timeout=600)
+           "OMP_NUM_THREADS": "1",
+           "MASTER_PORT": str(29500 + os.getpid() % 1000 + 2 * (strategy == "fsdp") + bool(extra))}
+    proc = subprocess.run([sys.executable, str(WORKER), "--strategy", strategy, "--out", str(out), *extra],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-4000:]
     return [json.loads((out / f"rank{r}.json").read_text()) for r in (0, 1)]
 
@@ -59,3 +60,20 @@ def test_fsdp_cogvideox_checkpoint_holds_the_block_weights_and_exports(tmp_path)
     meta = json.loads((tmp_path / "export" / "md3d.json").read_text())
     assert meta["global_step"] == 2 and meta["sampling"]["backbone"] == "cogvideox"
 
+
+
+def test_fsdp_lora_over_a_bf16_base_checkpoints_fp32_adapters_and_exports_them_merged(tmp_path):
+    from md3d.models import load_backbone
+    from tests.models.conftest import compose_backbone
+
+    _run("fsdp", tmp_path, "--lora")
+    sd = torch.load(tmp_path / "last.ckpt", weights_only=True, map_location="cpu")["state_dict"]
+    assert sd and all(".lora_" in k and ".transformer_blocks." in k for k in sd)  # the blocks' adapters
+    assert {v.dtype for v in sd.values()} == {torch.float32}
+    exported = load_backbone(None, ckpt_dir=tmp_path / "export").transformer.state_dict()
+    assert not any("lora" in k for k in exported)  # merged into the plain transformer
+    assert any(v.abs().sum() > 0 for k, v in sd.items() if ".lora_B." in k)  # the adapters trained
+    base = load_backbone(compose_backbone("cogvideox_tiny")).transformer.state_dict()
+    adapted = [k for k in exported if k.endswith(("to_q.weight", "to_k.weight", "to_v.weight", "to_out.0.weight"))]
+    bf16 = torch.bfloat16  # the base trained in frozen_dtype
+    assert adapted and any(not torch.equal(exported[k].to(bf16), base[k].to(bf16)) for k in adapted)  # merged in
