@@ -41,13 +41,13 @@ EXPORT_FORMAT = "md3d-export"
 EXPORT_VERSION = 2  # 2: model_index.json, a `sampling` block, gripper bias units, CLIP resize, image noise
 EXPORT_META = "md3d.json"
 # Prefixes that FSDP and activation checkpointing add to parameter names.
-WRAPPER_PREFIXES = ("_fsdp_wrapped_module.", "_checkpoint_wrapped_module.", "_forward_module.", "module.")
+WRAPPER_PREFIXES = ("_fsdp_wrapped_module.", "_checkpoint_wrapped_module.")
 ProgressFn = Callable[[int, int], None]
 
 
 def clean_name(name: str) -> str:
     """A parameter name without the wrapper prefixes FSDP / checkpoint wrappers insert at any depth."""
-    for prefix in WRAPPER_PREFIXES[:2]:
+    for prefix in WRAPPER_PREFIXES:
         name = name.replace(prefix, "")
     return name
 

@@ -219,18 +219,19 @@ def run(backbone_cfg: Any, data_dir: str | Path, out_dir: str | Path, cfg: VaePr
     """Build the backbone's components, pre-train its VAE, write all components to `out_dir` (diffusers layout)."""
     from md3d.models.base import to_plain
     from md3d.models.components import build_tiny, load_components, save_components
+    from md3d.models.config import backbone_config
     from md3d.models.loading import backbone_class
     from md3d.utils.atomic import atomic_dir, write_text_atomic
 
-    bcfg = to_plain(backbone_cfg)
-    classes = backbone_class(bcfg["name"]).component_classes
-    if bcfg.get("pretrained"):
-        comps = load_components(classes, bcfg["pretrained"])
-    elif bcfg.get("tiny"):
-        comps = build_tiny(classes, bcfg["tiny"], seed=int(bcfg["tiny"].get("seed", 0)))
+    bcfg = backbone_config(to_plain(backbone_cfg))
+    classes = backbone_class(bcfg.name).component_classes
+    if bcfg.pretrained:
+        comps = load_components(classes, bcfg.pretrained)
+    elif bcfg.tiny:
+        comps = build_tiny(classes, bcfg.tiny, seed=int(bcfg.tiny.get("seed", 0)))
     else:
         raise InputError("vae pretrain: the backbone config needs `tiny` settings or a `pretrained` folder")
-    frames = load_frames(data_dir, int(bcfg["height"]), int(bcfg["width"]), max_episodes)
+    frames = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes)
     report = pretrain_vae(comps["vae"], frames, cfg)
     log.info("vae pretrain: held-out PSNR %.2f -> %.2f dB", report["heldout_psnr_before"],
              report["heldout_psnr_after"])
