@@ -2,8 +2,9 @@
 
 `StableVideoDiffusionPipeline` / `CogVideoXImageToVideoPipeline.from_pretrained(export)` read the
 export's model_index.json; with `backbone.condition=first_frame` (the pipelines' own image condition)
-and the same seed, their videos equal md3d's `generate` within one grey level (float summation order
-and the pipelines' PIL / numpy round trips; the measured float difference is ~1e-6).
+and the same seed, their videos equal md3d's `generate` within one grey level (the pipelines round-trip the
+image through PIL / numpy, x / 255 * 2 - 1 against md3d's x / 127.5 - 1, and some ops run in another order);
+measured on the decoded float frames: SVD 1.6e-6, CogVideoX 1.0 6.6e-7, 1.5-style 5.4e-7 (max abs).
 """
 
 from __future__ import annotations
