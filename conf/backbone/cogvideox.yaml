@@ -11,7 +11,8 @@ width: 720
 num_frames: 49
 max_sequence_length: 226
 vae_tiling: true
-frozen_dtype: null        # bfloat16 | float16: store the frozen encoders / VAE (and a LoRA base) in half precision
+frozen_dtype: bfloat16    # bfloat16 | float16 | null: the frozen T5 / VAE and, in LoRA mode (the default), the
+                          #   frozen transformer base in half precision (~11 GB less for 5B); LoRA weights fp32
 image_noise:              # I2V fine-tuning's noise on the first frame before encoding, log sigma ~ N(-3, 0.5^2)
   p_mean: -3.0            #   (CogVideoX's recipe); null = none (exports before v2)
   p_std: 0.5

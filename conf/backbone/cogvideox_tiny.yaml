@@ -48,6 +48,7 @@ tiny:
 height: 32
 width: 32
 num_frames: 9
+frozen_dtype: null        # fp32 on the CPU
 max_sequence_length: 16
 vae_tiling: false
 sampling:

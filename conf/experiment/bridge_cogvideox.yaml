@@ -11,7 +11,6 @@ defaults:
   - override /logger: wandb
 
 backbone:
-  frozen_dtype: bfloat16
   train:
     mode: full
     lr: 2.0e-5
