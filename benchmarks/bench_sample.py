@@ -55,7 +55,8 @@ def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object,
 
     from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.inputs import inputs_from_config
-    from md3d.pipeline.run import perceive_scene, plan_motion, run_job
+    from md3d.pipeline.run import run_job
+    from md3d.pipeline.stages import perceive, plan
 
     cfg = compose()
     generators = LazyGenerator(cfg)
@@ -66,21 +67,21 @@ def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object,
         run_job(cfg, inputs, generators, Path(tmp) / "warmup", OmegaConf.to_yaml(cfg))  # numba / torch warm-up
         for i in range(repeats):
             runs.append(run_job(cfg, inputs, generators, Path(tmp) / f"run{i}", OmegaConf.to_yaml(cfg)).timings)
-    scene = perceive_scene(cfg, inputs)
-    return runs, cfg, generators.get(), (scene, plan_motion, inputs)
+    scene = perceive(cfg, inputs)
+    return runs, cfg, generators.get(), (scene, plan, inputs)
 
 
 def step_flops(module, cfg, inputs, scene, motion) -> float:
     """FLOPs of one denoising step of the tiny backbone (generate with k+1 steps minus k steps)."""
     from torch.utils.flop_counter import FlopCounterMode
 
-    from md3d.pipeline.run import generate_video
+    from md3d.pipeline.stages import condition, generate
 
     counts = []
     for steps in (1, 2):
         cfg.num_inference_steps = steps
         with FlopCounterMode(display=False) as fc:
-            generate_video(module, cfg, inputs, scene, motion, 0.03)
+            generate(module, condition(module, inputs, scene, motion, 0.03), steps)
         counts.append(fc.get_total_flops())
     cfg.num_inference_steps = None
     return float(counts[1] - counts[0])

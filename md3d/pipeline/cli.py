@@ -22,7 +22,7 @@ def sample_main(cfg: Any) -> Path:
     """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.generator import LazyGenerator, checkpoint
+    from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.outputs import default_out_dir
     from md3d.pipeline.timing import StageTimer, print_timings
 
@@ -44,18 +44,21 @@ def sample_main(cfg: Any) -> Path:
                   file=sys.stderr)
             raise SystemExit(1)
         return summary.out_dir
+    from md3d.pipeline.progress import TerminalReporter
     from md3d.pipeline.run import run_job
+    from md3d.pipeline.settings import untrained_warning
 
     inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
-    if inputs.image_path is None and checkpoint(cfg) is None:
-        print(f"note: no trained demo model at {cfg.get('demo_ckpt')} (scripts/train_demo_models.sh makes one): "
-              "the demo backbone is random-initialised, so the video is noise; the plan, overlay and "
-              "condition show what it was asked to follow", file=sys.stderr)
     check_trajectory_file(cfg)
     generators = LazyGenerator(cfg)
     generators.check()
-    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer())
+    warning = untrained_warning(cfg, inputs.image_path)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
+    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter())
     print_timings(result.timings)
+    if warning:  # repeated after the table, where the user looks when the run ends
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     print(result.out_dir.resolve(), flush=True)
     return result.out_dir
 

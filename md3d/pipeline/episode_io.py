@@ -48,7 +48,7 @@ def episode_from_folder(folder: str | Path, key: str | None = None) -> Any:
     """Read a finished job folder (video.mp4, plan.npz, mask.png, meta.json) into an md3d Episode."""
     from md3d.data.episode import Episode, make_key
     from md3d.io import read_image, read_video
-    from md3d.pipeline.run import first_frame_mask
+    from md3d.pipeline.folders import first_frame_mask
 
     folder = Path(folder)
     try:

@@ -2,11 +2,44 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from md3d.errors import CheckpointError
 from md3d.pipeline.device import resolve_device, resolve_dtype
+
+
+@dataclass(frozen=True)
+class ExportSampling:
+    """What an export says sampling needs: its backbone, clip length, frame size and frame rate."""
+
+    backbone: str
+    num_frames: int
+    height: int
+    width: int
+    fps: float
+
+
+def export_sampling(ckpt: str | Path) -> ExportSampling:
+    """The sampling settings of a train.py export: md3d.json's `sampling` block when present, else its
+    `backbone` and `config` (`num_frames`, `height`, `width`, `sampling.fps` or `fps_default`)."""
+    from md3d.models.loading import read_export_meta
+
+    meta = read_export_meta(ckpt)
+    config = meta.get("config") or {}
+    block = meta.get("sampling") or {}
+    fps = block.get("fps") or (config.get("sampling") or {}).get("fps") or config.get("fps_default") or 8
+    try:
+        return ExportSampling(
+            backbone=str(block.get("backbone") or meta.get("backbone") or config["name"]),
+            num_frames=int(block.get("num_frames") or config["num_frames"]),
+            height=int(block.get("height") or config["height"]),
+            width=int(block.get("width") or config["width"]),
+            fps=float(fps),
+        )
+    except (KeyError, TypeError, ValueError) as exc:
+        raise CheckpointError(f"{ckpt}/md3d.json: no sampling settings ({exc}); re-export it with train.py") from exc
 
 
 def demo_checkpoint(cfg: Any) -> Path | None:
@@ -27,19 +60,30 @@ def checkpoint(cfg: Any) -> str | None:
     return None if demo is None else str(demo)
 
 
+def backbone_for(cfg: Any) -> Any:
+    """The backbone config to load: `cfg.backbone`, or with an export whose backbone differs from it (or the
+    demo model) just the export's name, so the export's own settings are used and nothing is repeated."""
+    ckpt = checkpoint(cfg)
+    if ckpt is None:
+        return cfg.backbone
+    name = export_sampling(ckpt).backbone
+    if demo_checkpoint(cfg) is not None or (cfg.get("backbone") or {}).get("name") != name:
+        return {"name": name}
+    return cfg.backbone
+
+
 def load_generator(cfg: Any) -> Any:
-    """Load `cfg.backbone` (weights from `cfg.ckpt` when given), move it to `cfg.device` / `cfg.dtype`, and
+    """Load the backbone (weights from `cfg.ckpt` when given), move it to `cfg.device` / `cfg.dtype`, and
     optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only).
 
-    The built-in demo uses the trained demo model when there is one, with that export's own settings."""
+    An export (or the built-in demo's trained model) brings its own backbone and settings."""
     from md3d.models import load_backbone
 
     LazyGenerator(cfg).check()
     ckpt = checkpoint(cfg)
     device = resolve_device(cfg.get("device", "auto"))
     dtype = resolve_dtype(cfg.get("dtype", "auto"), device)
-    backbone = {"name": cfg.backbone.name} if demo_checkpoint(cfg) is not None else cfg.backbone
-    module = load_backbone(backbone, ckpt)
+    module = load_backbone(backbone_for(cfg), ckpt)
     module.eval()
     if cfg.get("cpu_offload") and device.startswith("cuda"):
         module.to(dtype=dtype)
@@ -74,6 +118,7 @@ class LazyGenerator:
     def __init__(self, cfg: Any, module: Any = None) -> None:
         self.cfg = cfg
         self.module = module
+        self.loads = 0  # how many times a backbone was loaded (the app reuses one across runs)
 
     def get(self, timer: Any = None) -> Any:
         """The loaded module; the first call loads it (timed as stage 'loading' on `timer`)."""
@@ -83,6 +128,7 @@ class LazyGenerator:
             else:
                 with timer.stage("loading"):
                     self.module = load_generator(self.cfg)
+            self.loads += 1
         return self.module
 
     def check(self) -> None:

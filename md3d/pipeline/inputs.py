@@ -12,6 +12,10 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.perception.config import CLICK_KEYS
 
+# The table-click gripper mode (md3d.perception Clicks.gripper_height): `gripper` is then a click on the table
+# below the gripper and the start is that point lifted by `gripper_height` along the support-plane normal.
+INPUT_KEYS = (*CLICK_KEYS, *(("gripper_height",) if "gripper_height" not in CLICK_KEYS else ()))
+
 
 @dataclass
 class SampleInputs:
@@ -40,7 +44,7 @@ def make_inputs(
         raise InputError(f"image: expected uint8 RGB (H, W, 3), got {img.dtype} {img.shape}")
     if prompt is None or not str(prompt).strip():
         raise InputError('prompt: empty instruction; give one, e.g. prompt="put the carrot on the plate"')
-    given = {k: v for k, v in clicks.items() if k in CLICK_KEYS and v is not None}
+    given = {k: v for k, v in clicks.items() if k in INPUT_KEYS and v is not None}
     try:
         seed = int(seed)
     except (TypeError, ValueError) as exc:

@@ -11,11 +11,10 @@ import numpy as np
 from md3d.io import write_image, write_video
 from md3d.pipeline.control import Motion
 from md3d.pipeline.episode_io import episode_meta
-from md3d.pipeline.generator import checkpoint
+from md3d.pipeline.folders import DONE_MARKER
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.outputs import (
     STAGE_NAMES,
-    condition_video,
     overlay_video,
     plan_arrays,
     plan_summary,
@@ -23,22 +22,13 @@ from md3d.pipeline.outputs import (
     write_json,
     write_plan_npz,
 )
+from md3d.pipeline.settings import RunInfo
 from md3d.pipeline.timing import StageTimer, ordered
 from md3d.utils.atomic import write_text_atomic
 from md3d.viz.report import scene_payload, write_report
 
 OUTPUT_FILES = ("video.mp4", "overlay.mp4", "condition.mp4", "plan.npz", "plan.json", "occupancy.npz",
                 "scene.ply", "plan_3d.png", "velocity.png", "report.html")
-
-
-def _first_frame_image(image: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """The input image at the generated frames' resolution (what frame 0 is conditioned on)."""
-    from PIL import Image
-
-    h, w = frames.shape[1:3]
-    if image.shape[:2] == (h, w):
-        return image
-    return np.asarray(Image.fromarray(image).resize((w, h), Image.BILINEAR))
 
 
 def write_plots(folder: Path, scene: Any, motion: Motion) -> None:
@@ -66,58 +56,28 @@ def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
                          object_voxels=scene.object_voxels, up=up)
 
 
-def _name(group: Any) -> str:
-    if group is None:
-        return "none"
-    return str(group.get("name") or group.get("_target_") or "custom")
-
-
-def weights(cfg: Any) -> str:
-    """Where the backbone's weights came from: an export, a pretrained folder, or a random tiny build."""
-    ckpt = checkpoint(cfg)
-    pretrained = (cfg.get("backbone") or {}).get("pretrained")
-    return ckpt or (str(pretrained) if pretrained else "random-initialised")
-
-
-def estimators(cfg: Any, motion: Motion) -> dict[str, str]:
-    """Which parts produced the episode's labels and video (for meta.json)."""
-    import md3d
-
-    return {
-        "scene": _name(cfg.get("scene")),
-        "segmenter": _name(cfg.get("segmenter")),
-        "motion": "planner:" + _name(cfg.get("planner")) if motion.source == "planner" else "trajectory_file",
-        "velocity": _name(cfg.get("velocity")) if motion.source == "planner" else "given",
-        "backbone": _name(cfg.get("backbone")),
-        "weights": weights(cfg),
-        "md3d": md3d.__version__,
-    }
-
-
-def _fps(cfg: Any) -> float:
-    return float(cfg.get("fps") or ((cfg.get("backbone") or {}).get("sampling") or {}).get("fps") or 8)
-
-
-def write_plan_files(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, K_video: np.ndarray,
-                     frames_shape: tuple[int, ...], gripper_radius: float, timings: dict[str, float]) -> None:
+def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion,
+                     K_video: np.ndarray, frames_shape: tuple[int, ...], gripper_radius: float,
+                     timings: dict[str, float]) -> None:
     """plan.npz, plan.json and meta.json (the episode schema's meta of this generated clip)."""
-    fps = _fps(cfg)
+    fps = info.fps
     radii = {"object_radius": float(scene.object_radius), "gripper_radius": float(gripper_radius)}
     write_plan_npz(folder / "plan.npz", motion, plan_arrays(motion, scene.K, K_video))
     summary = plan_summary(motion, scene.K, K_video, timings, radii)
     summary.update(prompt=inputs.prompt, seed=inputs.seed, image=inputs.image_path or "demo",
-                   clicks=inputs.click_dict(), fps=fps)
+                   clicks=inputs.click_dict(), fps=fps,
+                   warnings=list(info.warnings))
     write_json(folder / "plan.json", summary)
     h, w = frames_shape[1:3]
     write_json(folder / "meta.json", episode_meta(
         inputs.prompt, fps, motion.grasp_frame, motion.release_frame, scene.object_radius, gripper_radius,
-        (w, h), estimators(cfg, motion), seed=inputs.seed, image=inputs.image_path or "demo",
-        metric=bool(getattr(scene, "metric", True)),
+        (w, h), info.estimators, seed=inputs.seed, image=inputs.image_path or "demo",
+        metric=bool(getattr(scene, "metric", True)), warnings=list(info.warnings),
     ))
 
 
-def report_facts(cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...],
-                 fps: float, gripper_radius: float) -> dict[str, Any]:
+def report_facts(info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...],
+                 gripper_radius: float) -> dict[str, Any]:
     """The facts listed beside the 3D view of report.html."""
     t, h, w = frames_shape[:3]
     return {
@@ -125,36 +85,33 @@ def report_facts(cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, fra
         "image": inputs.image_path or "built-in demo scene",
         "motion": "planned (A* + optimisation + retiming)" if motion.source == "planner"
         else f"given trajectory ({motion.meta.get('file')})",
-        "frames": f"{t} at {w}x{h}, {fps:g} fps",
+        "frames": f"{t} at {w}x{h}, {info.fps:g} fps",
         "grasp / release frame": f"{motion.grasp_frame} / {motion.release_frame}",
         "object radius": f"{scene.object_radius:.4f}",
         "gripper radius": f"{gripper_radius:.4f}",
         "seed": inputs.seed,
-        "weights": weights(cfg),
+        "weights": info.weights,
         "adjustments": "; ".join(getattr(motion.plan, "adjustments", []) or []) or "none",
     }
 
 
-def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, motion: Motion, result: Any,
-                  gripper_radius: float, timer: StageTimer, settings_yaml: str) -> None:
+def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, cond: Any,
+                  result: Any, timer: StageTimer) -> None:
     """Videos, plan files, plots, config.yaml and report.html into `folder` (each timed as an 'outputs/...'
-    row of `timer`); done.json last."""
-    from md3d.pipeline.run import DONE_MARKER
-
+    row of `timer`); done.json last. `cond` is the job's md3d.pipeline.stages.Condition."""
     folder = Path(folder)
     frames = np.asarray(result.frames, dtype=np.uint8)
-    fps = _fps(cfg)
     K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
     with timer.stage("outputs/videos"):
         overlay = overlay_video(frames, motion, K_video)
-        condition = condition_video(_first_frame_image(inputs.image, frames), np.asarray(result.condition_masks))
-        for name, video in (("video", frames), ("overlay", overlay), ("condition", condition)):
-            write_video(folder / f"{name}.mp4", video, fps=fps)
+        for name, video in (("video", frames), ("overlay", overlay), ("condition", cond.video)):
+            write_video(folder / f"{name}.mp4", video, fps=info.fps)
     with timer.stage("outputs/plan files"):
         if inputs.image_path is None:  # the demo scene: keep its image so the run can be repeated by hand
             write_image(folder / "image.png", inputs.image)
-        write_plan_files(folder, cfg, inputs, scene, motion, K_video, frames.shape, gripper_radius, timer.seconds)
-        write_text_atomic(folder / "config.yaml", settings_yaml)
+        write_plan_files(folder, info, inputs, scene, motion, K_video, frames.shape, cond.gripper_radius,
+                         timer.seconds)
+        write_text_atomic(folder / "config.yaml", info.settings_yaml)
     with timer.stage("outputs/plots"):
         write_plots(folder, scene, motion)
     with timer.stage("outputs/report"):
@@ -162,13 +119,14 @@ def write_outputs(folder: Path, cfg: Any, inputs: SampleInputs, scene: Any, moti
             folder / "report.html",
             title=f"md3d sample: {inputs.prompt}",
             videos={"video": frames, "overlay (planned tracks)": overlay,
-                    "condition (what the model was told)": condition},
+                    "condition (what the model was told)": cond.video},
             scene=report_scene(scene, motion),
             timings=ordered(timer.seconds),
-            settings=settings_yaml,
-            info=report_facts(cfg, inputs, scene, motion, frames.shape, fps, gripper_radius),
+            settings=info.settings_yaml,
+            info=report_facts(info, inputs, scene, motion, frames.shape, cond.gripper_radius),
             images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
                     if (folder / name).is_file()},
+            warnings=list(info.warnings),
         )
     write_json(folder / DONE_MARKER, {"finished": _dt.datetime.now(_dt.timezone.utc).isoformat(),
                                       "seed": inputs.seed, "motion": motion.source, "files": list(OUTPUT_FILES)})

@@ -92,9 +92,11 @@ def build_report_html(
     settings: str,
     info: Mapping[str, Any] | None = None,
     images: Mapping[str, str] | None = None,
+    warnings: Sequence[str] = (),
 ) -> str:
     """The whole page as one string: `videos` name -> (T, H, W, 3) uint8, `scene` from scene_payload,
-    `settings` as YAML text, `info` a flat dict of facts, `images` name -> PNG file (embedded inline)."""
+    `settings` as YAML text, `info` a flat dict of facts, `images` name -> PNG file (embedded inline),
+    `warnings` shown in a banner under the title."""
     data = {
         "videos": {name: _jpeg_uris(frames) for name, frames in videos.items()},
         "scene": scene,
@@ -116,11 +118,13 @@ def build_report_html(
         f'<figure><img class="vid" data-video="{html.escape(name)}" alt="{html.escape(name)}">'
         f"<figcaption>{html.escape(name)}</figcaption></figure>" for name in videos
     )
+    banner = "".join(f'<p class="warning"><b>warning:</b> {html.escape(w)}</p>' for w in warnings)
     payload = json.dumps(data, separators=(",", ":")).replace("</", "<\\/")
     return (_TEMPLATE.replace("%TITLE%", html.escape(title))
             .replace("%VIDEOS%", video_cells).replace("%TIMINGS%", rows + f"<tr><th>total</th><th>{total:.3f}</th><th></th></tr>")
             .replace("%FACTS%", facts).replace("%PICTURES%", pictures)
-            .replace("%SETTINGS%", html.escape(settings)).replace("%DATA%", payload))
+            .replace("%SETTINGS%", html.escape(settings)).replace("%WARNINGS%", banner)
+            .replace("%DATA%", payload))
 
 
 def write_report(path: str | os.PathLike, **kwargs: Any) -> Path:
@@ -140,10 +144,12 @@ figure img{max-width:420px}
 #view{border:1px solid #ccc;background:#fff;cursor:grab;touch-action:none}
 table{border-collapse:collapse;font-size:.9em}td,th{border:1px solid #ddd;padding:2px 8px;text-align:left}
 pre{background:#f0f0f0;padding:.6em;max-height:28em;overflow:auto;font-size:.8em}
+.warning{background:#fff3cd;border:1px solid #e0a800;padding:.5em .8em;max-width:60em}
 .legend span{display:inline-block;margin-right:1em;font-size:.85em}
 .legend i{display:inline-block;width:.9em;height:.9em;margin-right:.3em;vertical-align:middle}
 </style></head><body>
 <h1>%TITLE%</h1>
+%WARNINGS%
 <div class="row">%VIDEOS%</div>
 <p><button id="play">pause</button> frame <input id="frame" type="range" min="0" value="0" style="width:320px">
 <span id="flabel"></span></p>

@@ -49,13 +49,13 @@ def test_unreachable_target(user_scene, tmp_path, capsys, monkeypatch):
     """A target walled in on every side (a shell of occupied voxels added to the real perceived scene)."""
     import dataclasses
 
-    import md3d.pipeline.run as run
+    import md3d.pipeline.stages as stages
     from md3d.planning import OccupancyGrid
 
-    perceive = run.perceive_scene
+    perceive = stages.perceive
 
-    def walled_in(cfg, inputs):
-        scene = perceive(cfg, inputs)
+    def walled_in(cfg, inputs, report=stages.quiet):
+        scene = perceive(cfg, inputs, report)
         grid = scene.grid
         c = np.floor(grid.world_to_voxel(scene.place_point) + 0.5).astype(int)
         occ = grid.occupied.copy()
@@ -65,7 +65,7 @@ def test_unreachable_target(user_scene, tmp_path, capsys, monkeypatch):
         walled = OccupancyGrid(occupied=occ, origin=grid.origin, voxel_size=grid.voxel_size)
         return dataclasses.replace(scene, grid=walled, object_voxels=scene.object_voxels & ~occ)
 
-    monkeypatch.setattr(run, "perceive_scene", walled_in)
+    monkeypatch.setattr(stages, "perceive", walled_in)
     line = _fails(user_overrides(user_scene), capsys, tmp_path / "o", "unreachable")
     assert "manipulate" in line, line
 

@@ -32,17 +32,19 @@ def test_cpu_offload_hooks_leave_the_video_unchanged(user_scene):
     """cpu_offload's accelerate hooks (execution device = cpu here, cuda on a GPU) give the same frames."""
     import numpy as np
 
+    from md3d.pipeline import stages
     from md3d.pipeline.generator import _offload, load_generator
     from md3d.pipeline.inputs import inputs_from_config
-    from md3d.pipeline.run import generate_video, num_frames, perceive_scene, plan_motion
+    from md3d.pipeline.settings import num_frames
 
     from .sample_helpers import compose_cfg, user_overrides
 
     cfg = compose_cfg(*user_overrides(user_scene, num_inference_steps=1))
     inputs = inputs_from_config(cfg)
-    scene = perceive_scene(cfg, inputs)
-    motion = plan_motion(cfg, scene, num_frames(cfg))
+    scene = stages.perceive(cfg, inputs)
+    motion = stages.plan(cfg, scene, num_frames(cfg))
     module = load_generator(cfg)
-    plain = generate_video(module, cfg, inputs, scene, motion, 0.03).frames
+    cond = stages.condition(module, inputs, scene, motion, 0.03)
+    plain = stages.generate(module, cond, 1).frames
     _offload(module, "cpu")
-    assert np.array_equal(generate_video(module, cfg, inputs, scene, motion, 0.03).frames, plain)
+    assert np.array_equal(stages.generate(module, cond, 1).frames, plain)

@@ -1,0 +1,81 @@
+"""Progress of a sampling run: stage events for the app / terminal, and denoising steps from the backbone.
+
+A `Reporter` is called as `report(stage, done, total)`: (0, 1) when a stage starts, (1, 1) when it ends, and
+(i, n) after each denoising step of the "generate" stage. `denoising_progress` is the one adapter between the
+backbone's sampling loop and a step callback `progress(steps_done, total)`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+StepProgress = Callable[[int, int], None]
+Reporter = Callable[[str, int, int], None]
+
+STAGES = ("perceive", "plan", "condition", "generate", "write")
+
+
+def quiet(stage: str, done: int, total: int) -> None:
+    """A reporter that reports nothing."""
+
+
+class TerminalReporter:
+    """One stderr line per stage and a tqdm bar (stderr) over the denoising steps."""
+
+    def __init__(self, stream: Any = None) -> None:
+        self.stream = stream or sys.stderr
+        self._bar: Any = None
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        """Print the stage's start; drive the denoising bar during "generate"."""
+        if stage == "generate" and total > 1:
+            self._steps(done, total)
+            return
+        if done == 0:
+            number = STAGES.index(stage) + 1 if stage in STAGES else 0
+            print(f"md3d [{number}/{len(STAGES)}] {stage} ...", file=self.stream, flush=True)
+        elif self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
+    def _steps(self, done: int, total: int) -> None:
+        from tqdm.auto import tqdm
+
+        if self._bar is None:
+            self._bar = tqdm(total=total, desc="md3d denoising", unit="step", file=self.stream, leave=True)
+        self._bar.update(done - self._bar.n)
+        if done >= total:
+            self._bar.close()
+            self._bar = None
+
+
+def step_reporter(report: Reporter, stage: str = "generate") -> StepProgress:
+    """A denoising-step callback (steps_done, total) that forwards to `report` as stage `stage`."""
+    return lambda done, total: report(stage, done, total)
+
+
+@contextlib.contextmanager
+def denoising_progress(module: Any, total: int, progress: StepProgress | None) -> Iterator[None]:
+    """Call `progress(i, total)` after each denoising step of `module.generate` inside the block.
+
+    Adapter for the current backbone API (no `progress=` argument yet): one forward of the denoiser is one
+    step (classifier-free guidance batches both halves), so a forward hook on it counts the steps. When the
+    backbones take `progress=` themselves, the call in md3d.pipeline.stages.generate passes it instead."""
+    denoiser = getattr(module, str(getattr(module, "denoiser_name", "")), None)
+    if progress is None or denoiser is None or not hasattr(denoiser, "register_forward_hook"):
+        yield
+        return
+    count = {"done": 0}
+
+    def tick(*_: Any) -> None:
+        count["done"] = min(count["done"] + 1, total)
+        progress(count["done"], total)
+
+    handle = denoiser.register_forward_hook(tick)
+    try:
+        yield
+    finally:
+        handle.remove()

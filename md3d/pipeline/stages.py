@@ -1,0 +1,212 @@
+"""The sampling pipeline as five stages, each callable alone: perceive -> plan -> condition -> generate -> write.
+
+Each takes an optional `report(stage, done, total)` (md3d.pipeline.progress) and returns a plain result:
+`perceive` a SceneEstimate, `plan` a Motion, `condition` a Condition, `generate` the backbone's
+GenerationResult, `write` the folder. `md3d.pipeline.run.run_job` chains them for sample.py and the app.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.errors import InputError
+from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
+from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.progress import Reporter, denoising_progress, quiet, step_reporter
+from md3d.pipeline.settings import RunInfo
+
+
+@dataclass
+class Condition:
+    """What the backbone is asked to follow: the first frame, K, the 3D tracks, closed flags, the object
+    mask, radii, the prompt and seed; plus the painted regions and their preview video."""
+
+    image: np.ndarray  # (H0, W0, 3) uint8, the input image
+    K: np.ndarray  # (3, 3) at the input image's resolution
+    gripper_xyz: np.ndarray  # (T, 3)
+    object_xyz: np.ndarray  # (T, 3)
+    closed: np.ndarray  # (T,) bool
+    object_mask: np.ndarray  # (H0, W0) bool
+    object_radius: float
+    gripper_radius: float
+    prompt: str
+    seed: int
+    frames_shape: tuple[int, int, int]  # (T, H, W) of the video to generate
+    masks: np.ndarray  # (T, h, w) uint8 painted regions at latent resolution: 0 none, 1 object, 2 gripper
+    video: np.ndarray  # (T, H, W, 3) the masks over the first frame (condition.mp4)
+
+
+def _get(cfg: Any, key: str, default: Any = None) -> Any:
+    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
+    return default if value is None else value
+
+
+def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
+    """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
+    scene = cfg.scene
+    target = str(_get(scene, "_target_", ""))
+    if target.endswith("SyntheticSource") and inputs.scene_arrays and _get(scene, "depth") is None:
+        from omegaconf import OmegaConf
+
+        return {**OmegaConf.to_container(scene, resolve=True), **inputs.scene_arrays}  # demo: rendered once
+    if inputs.image_path is not None and target.endswith("SyntheticSource") and _get(scene, "depth") is None:
+        raise InputError(
+            f"image={inputs.image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
+            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
+        )
+    return scene
+
+
+def perceive(cfg: Any, inputs: SampleInputs, report: Reporter = quiet) -> Any:
+    """Stage 1: the image's occupancy, object mask and 3D object/target/grasp/gripper (md3d.perception)."""
+    from md3d.perception import perceive as perceive_image
+    from md3d.utils.jit import compile_notice
+
+    report("perceive", 0, 1)
+    compile_notice()
+    scene = perceive_image(inputs.image, scene_config(cfg, inputs), inputs.clicks, cfg.get("grid"),
+                           cfg.get("segmenter"))
+    report("perceive", 1, 1)
+    return scene
+
+
+def plan(cfg: Any, scene: Any, num_frames: int | None, report: Reporter = quiet) -> Motion:
+    """Stage 2: the 3D motion: the three-stage planner (keypoint/affordance control) or a trajectory file."""
+    report("plan", 0, 1)
+    if cfg.get("trajectory"):
+        motion = motion_from_trajectory(cfg.trajectory, scene.points, scene.object_centre, scene.grasp_point,
+                                        scene.place_point)
+        if num_frames is not None and motion.num_frames != num_frames:
+            raise InputError(f"trajectory: {cfg.trajectory} has {motion.num_frames} points but {num_frames} frames "
+                             f"are asked for; give one point per frame (or leave num_frames unset)")
+    else:
+        from md3d.planning import make_config, plan_pick_and_place
+
+        motion = motion_from_plan(plan_pick_and_place(
+            scene.grid,
+            start=scene.gripper_start,
+            grasp=scene.grasp_point,
+            place=scene.place_point,
+            num_frames=int(num_frames),
+            object_voxels=scene.object_voxels,
+            config=make_config(cfg.get("planner"), cfg.get("velocity")),
+            object_centre=scene.object_centre,  # differs from the grasp point under affordance control
+        ))
+    report("plan", 1, 1)
+    return motion
+
+
+def _first_frame_image(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The input image at the generated frames' resolution (what frame 0 is conditioned on)."""
+    from PIL import Image
+
+    h, w = shape
+    if image.shape[:2] == (h, w):
+        return image
+    return np.asarray(Image.fromarray(image).resize((w, h), Image.BILINEAR))
+
+
+def condition(module: Any, inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: float,
+              report: Reporter = quiet) -> Condition:
+    """Stage 3: what `module` will be told: the tracks projected as the spheres it paints into its latent
+    (md3d.latent_edit.condition_masks at the module's size), shown over the first frame."""
+    from md3d.latent_edit import condition_masks
+    from md3d.pipeline.outputs import condition_video, video_intrinsics
+
+    report("condition", 0, 1)
+    h, w = int(module.cfg["height"]), int(module.cfg["width"])
+    f = int(module.spatial_factor)
+    frames_shape = (motion.num_frames, h, w)
+    K_video = video_intrinsics(scene.K, inputs.image.shape, frames_shape)
+    masks = condition_masks(h // f, w // f, K_video, f, motion.gripper_xyz, motion.object_xyz,
+                            float(scene.object_radius), gripper_radius)
+    cond = Condition(
+        image=inputs.image, K=np.asarray(scene.K), gripper_xyz=motion.gripper_xyz, object_xyz=motion.object_xyz,
+        closed=motion.closed, object_mask=np.asarray(scene.object_mask, dtype=bool),
+        object_radius=float(scene.object_radius), gripper_radius=float(gripper_radius), prompt=inputs.prompt,
+        seed=inputs.seed, frames_shape=frames_shape, masks=masks,
+        video=condition_video(_first_frame_image(inputs.image, (h, w)), masks),
+    )
+    report("condition", 1, 1)
+    return cond
+
+
+def generate(module: Any, cond: Condition, num_inference_steps: int | None = None,
+             guidance_scale: float | None = None, report: Reporter = quiet) -> Any:
+    """Stage 4: the backbone's sampling loop on the condition (the pipeline's one call into the model)."""
+    steps = int(num_inference_steps or (module.cfg.get("sampling") or {}).get("num_inference_steps", 25))
+    report("generate", 0, steps)
+    with denoising_progress(module, steps, step_reporter(report)):
+        result = module.generate(
+            image=cond.image, K=cond.K, gripper_xyz=cond.gripper_xyz, object_xyz=cond.object_xyz,
+            closed=cond.closed, object_mask=cond.object_mask, object_radius=cond.object_radius,
+            gripper_radius=cond.gripper_radius, prompt=cond.prompt, seed=cond.seed,
+            num_inference_steps=steps, guidance_scale=guidance_scale,
+        )
+    report("generate", steps, steps)
+    return result
+
+
+def write_scene(folder: str | Path, inputs: SampleInputs, scene: Any) -> None:
+    """The perception files (occupancy.npz, scene.ply, mask.png, scene.json, overlay.png, occupancy.png)."""
+    from md3d.perception import save_scene
+
+    save_scene(scene, Path(folder), inputs.image)
+
+
+def write(folder: str | Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, cond: Condition,
+          result: Any, timer: Any, report: Reporter = quiet) -> Path:
+    """Stage 5: every output file of the job into `folder` (videos, plan, plots, report; the scene files too
+    unless `write_scene` wrote them already, as run_job does right after perception)."""
+    from md3d.pipeline.writer import write_outputs
+
+    report("write", 0, 1)
+    folder = Path(folder)
+    if not (folder / "scene.json").is_file():
+        with timer.stage("outputs/scene files"):
+            write_scene(folder, inputs, scene)
+    write_outputs(folder, info, inputs, scene, motion, cond, result, timer)
+    report("write", 1, 1)
+    return folder
+
+
+@contextlib.contextmanager
+def timed_editing(module: Any, sink: dict[str, float]) -> Iterator[None]:
+    """Time the backbone's latent editing (`condition_from_tracks`: projection, pooling, painting, temporal
+    alignment) inside generate() by wrapping that one method on this instance for the duration."""
+    original = getattr(module, "condition_from_tracks", None)
+    if original is None:
+        yield
+        return
+
+    def timed(*args: Any, **kwargs: Any) -> Any:
+        start = time.perf_counter()
+        try:
+            return original(*args, **kwargs)
+        finally:
+            sink["edit"] = sink.get("edit", 0.0) + time.perf_counter() - start
+
+    module.condition_from_tracks = timed
+    try:
+        yield
+    finally:
+        del module.condition_from_tracks
+
+
+def split_generation_time(wall: float, model_timings: dict[str, float] | None, edit: float) -> dict[str, float]:
+    """Split generate()'s wall time into 'editing' and 'generation' (the rest), keeping the model's own
+    breakdown as 'generation/<part>' rows (its 'encode' includes the editing, which is taken out of it)."""
+    parts = {k: float(v) for k, v in (model_timings or {}).items() if k != "total"}
+    editing = parts.pop("edit", edit)
+    if "encode" in parts:
+        parts["encode"] = max(parts["encode"] - editing, 0.0)
+    out = {"editing": editing, "generation": max(wall - editing, 0.0)}
+    out.update({f"generation/{k}": v for k, v in parts.items()})
+    return out

@@ -1,0 +1,82 @@
+"""numba's compiled kernels: a one-line notice before they compile on first use, and a warm-up for install.
+
+    python -m md3d.utils.jit      # compile every kernel into numba's cache (`make install` runs it)
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Iterator
+from typing import Any
+
+KERNEL_MODULES = ("md3d.perception._kernels", "md3d.planning.astar", "md3d.planning.sdf", "md3d.planning.optimize")
+_announced = False
+
+
+def dispatchers() -> Iterator[Any]:
+    """Every numba dispatcher (njit function) of md3d's kernel modules."""
+    import importlib
+
+    from numba.core.registry import CPUDispatcher
+
+    for name in KERNEL_MODULES:
+        module = importlib.import_module(name)
+        for value in vars(module).values():
+            if isinstance(value, CPUDispatcher) and value.__module__ == name:
+                yield value
+
+
+def _cached(dispatcher: Any) -> bool:
+    """True when the kernel is compiled in this process or numba's cache holds an index for it."""
+    if dispatcher.signatures:
+        return True
+    cache = getattr(dispatcher, "_cache", None)
+    index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+    if index is None:  # no file cache (cache=False or another numba layout): cannot tell, stay quiet
+        return True
+    import os
+
+    return os.path.isfile(index)
+
+
+def needs_compiling() -> list[str]:
+    """Names of the kernels numba would compile on their first call (not in its cache yet)."""
+    return [d.py_func.__name__ for d in dispatchers() if not _cached(d)]
+
+
+def compile_notice(stream: Any = None) -> bool:
+    """Print one line before kernels compile on first use (once per process); True when it printed."""
+    global _announced
+    if _announced:
+        return False
+    _announced = True
+    missing = needs_compiling()
+    if not missing:
+        return False
+    print(f"md3d: numba is compiling {len(missing)} planning/perception kernels on first use (about 20-60 s, "
+          "once; cached afterwards; `make install` compiles them ahead)", file=stream or sys.stderr, flush=True)
+    return True
+
+
+def warm() -> float:
+    """Compile (or load) every kernel by perceiving and planning the built-in demo scene; the seconds it took."""
+    import numpy as np
+
+    from md3d.perception import perceive
+    from md3d.pipeline.inputs import demo_inputs
+    from md3d.planning.planner import warmup
+    from md3d.planning.sdf import sample_sdf
+
+    t0 = time.perf_counter()
+    inputs = demo_inputs()
+    perceive(inputs.image, {"_target_": "md3d.perception.sources.SyntheticSource", **inputs.scene_arrays},
+             inputs.clicks)
+    warmup()
+    sample_sdf(np.zeros((4, 4, 4), np.float32), np.ones((1, 3)))
+    return time.perf_counter() - t0
+
+
+if __name__ == "__main__":
+    compile_notice()
+    print(f"md3d: numba kernels ready in {warm():.1f} s (missing from the cache now: {needs_compiling() or 'none'})")
