@@ -6,10 +6,13 @@ defaults:
   - override /trainer: cpu
   - override /logger: csv
 
+backbone:
+  num_frames: 7         # the three-stage planner's minimum, so `sample.py ckpt=<this export>` can plan for it
+
 data:
   train_shards: ${oc.env:MD3D_CACHE,.cache/md3d}/synthetic_smoke_32x9
   image_size: [16, 16]
-  num_frames: 5
+  num_frames: 7
   batch_size: 2
   num_workers: 0
   persistent_workers: false

@@ -28,18 +28,16 @@ class TerminalReporter:
     def __init__(self, stream: Any = None) -> None:
         self.stream = stream or sys.stderr
         self._bar: Any = None
+        self._finished = False
 
     def __call__(self, stage: str, done: int, total: int) -> None:
-        """Print the stage's start; drive the denoising bar during "generate"."""
-        if stage == "generate" and total > 1:
-            self._steps(done, total)
-            return
+        """Print a line when a stage starts; drive the denoising bar during "generate"."""
         if done == 0:
             number = STAGES.index(stage) + 1 if stage in STAGES else 0
             print(f"md3d [{number}/{len(STAGES)}] {stage} ...", file=self.stream, flush=True)
-        elif self._bar is not None:
-            self._bar.close()
-            self._bar = None
+            self._finished = False
+        elif stage == "generate" and total > 1 and not self._finished:
+            self._steps(done, total)
 
     def _steps(self, done: int, total: int) -> None:
         from tqdm.auto import tqdm
@@ -50,6 +48,7 @@ class TerminalReporter:
         if done >= total:
             self._bar.close()
             self._bar = None
+            self._finished = True
 
 
 def step_reporter(report: Reporter, stage: str = "generate") -> StepProgress:

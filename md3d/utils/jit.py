@@ -46,7 +46,8 @@ def needs_compiling() -> list[str]:
 
 
 def compile_notice(stream: Any = None) -> bool:
-    """Print one line before kernels compile on first use (once per process); True when it printed."""
+    """When kernels are missing from numba's cache: print one line, then compile them all (`warm`), so the
+    notice is printed once per cache, not once per run; True when it compiled."""
     global _announced
     if _announced:
         return False
@@ -54,8 +55,10 @@ def compile_notice(stream: Any = None) -> bool:
     missing = needs_compiling()
     if not missing:
         return False
+    out = stream or sys.stderr
     print(f"md3d: numba is compiling {len(missing)} planning/perception kernels on first use (about 20-60 s, "
-          "once; cached afterwards; `make install` compiles them ahead)", file=stream or sys.stderr, flush=True)
+          "once; cached afterwards; `make install` compiles them ahead) ...", file=out, flush=True)
+    print(f"md3d: kernels compiled in {warm():.1f} s", file=out, flush=True)
     return True
 
 

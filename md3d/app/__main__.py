@@ -1,0 +1,28 @@
+"""`python -m md3d.app`: serve the app on 127.0.0.1:7860 (GRADIO_SERVER_NAME / GRADIO_SERVER_PORT override)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Parse the options, build the page and serve it until interrupted."""
+    parser = argparse.ArgumentParser(prog="python -m md3d.app", description=__doc__)
+    parser.add_argument("--host", default=os.environ.get("GRADIO_SERVER_NAME", "127.0.0.1"),
+                        help="address to listen on (default $GRADIO_SERVER_NAME or 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=int(os.environ.get("GRADIO_SERVER_PORT", "7860")),
+                        help="port (default $GRADIO_SERVER_PORT or 7860)")
+    parser.add_argument("--out-root", default="outputs/app", help="where the run folders go (default outputs/app)")
+    args = parser.parse_args(argv)
+
+    from md3d.app.session import AppSession
+    from md3d.app.ui import build_app
+
+    session = AppSession(args.out_root)
+    build_app(session).queue().launch(server_name=args.host, server_port=args.port,
+                                      allowed_paths=[str(session.out_root)])
+
+
+if __name__ == "__main__":
+    main()

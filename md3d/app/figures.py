@@ -1,0 +1,71 @@
+"""The app's interactive figures (plotly): the occupancy with the three planned stages, and the speed profile."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+STAGE_COLORS = {"approach": "#1f77b4", "manipulate": "#ff7f0e", "return": "#2ca02c"}
+POINT_COLORS = {"start": "#d62728", "grasp": "#9467bd", "place": "#17becf"}
+
+
+def plan_figure(payload: dict[str, Any]) -> Any:
+    """3D view (rotate / zoom) of md3d.viz.report.scene_payload: occupied voxels, the object, the A* (dashed)
+    and optimised (solid) path of each stage, the per-frame gripper and object tracks, the key points."""
+    import plotly.graph_objects as go
+
+    fig = go.Figure()
+
+    def cloud(points: list, name: str, color: str, size: float) -> None:
+        if points:
+            p = np.asarray(points, dtype=float)
+            fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="markers", name=name,
+                                       marker={"size": size, "color": color, "opacity": 0.35}))
+
+    cloud(payload.get("voxels", []), "occupied", "#888888", 2)
+    cloud(payload.get("object_voxels", []), "object", "#3060ff", 3)
+    for name, pts in payload.get("paths", {}).items():
+        p = np.asarray(pts, dtype=float)
+        kind, _, stage = name.partition(" ")
+        if name in ("gripper", "object"):
+            style = {"color": "#d62728" if name == "gripper" else "#3060ff", "width": 3}
+            fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines+markers", name=f"{name} track",
+                                       line=style, marker={"size": 2}))
+        else:
+            dash = "dash" if kind == "initial" else "solid"
+            label = "A*" if kind == "initial" else "optimised"
+            fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name=f"{stage} ({label})",
+                                       line={"color": STAGE_COLORS.get(stage, "#000"), "width": 6, "dash": dash}))
+    for name, xyz in payload.get("points", {}).items():
+        fig.add_trace(go.Scatter3d(x=[xyz[0]], y=[xyz[1]], z=[xyz[2]], mode="markers+text", text=[name],
+                                   name=name, marker={"size": 6, "color": POINT_COLORS.get(name, "#000")}))
+    up = payload.get("up", [0.0, -1.0, 0.0])
+    fig.update_layout(
+        height=480, margin={"l": 0, "r": 0, "t": 30, "b": 0}, legend={"font": {"size": 10}},
+        title="occupancy and the planned stages (drag to rotate, scroll to zoom)",
+        scene={"aspectmode": "data", "xaxis_title": "x", "yaxis_title": "y", "zaxis_title": "z (depth)",
+               "camera": {"up": {"x": up[0], "y": up[1], "z": up[2]}, "eye": {"x": 0.2, "y": -1.2, "z": -1.6}}},
+    )
+    return fig
+
+
+def speed_figure(motion: Any) -> Any:
+    """Gripper speed per frame (the velocity profile after time reallocation), the three stages shaded."""
+    import plotly.graph_objects as go
+
+    from md3d.pipeline.outputs import speeds
+
+    per_frame = speeds(motion.gripper_xyz)
+    fig = go.Figure()
+    stage = np.asarray(motion.stage)
+    for k, name in enumerate(STAGE_COLORS):
+        sel = np.flatnonzero(stage == k)
+        if len(sel):
+            fig.add_vrect(x0=sel[0] - 0.5, x1=sel[-1] + 0.5, fillcolor=STAGE_COLORS[name], opacity=0.12,
+                          line_width=0, annotation_text=name, annotation_position="top left")
+    fig.add_trace(go.Scatter(x=np.arange(len(per_frame)), y=per_frame, name="gripper speed", mode="lines+markers",
+                             line={"color": "#d62728"}))
+    fig.update_layout(height=260, margin={"l": 40, "r": 10, "t": 30, "b": 30},
+                      title="gripper speed per frame (scene units / frame)", xaxis_title="frame", showlegend=False)
+    return fig

@@ -1,0 +1,266 @@
+"""The app's page (Gradio Blocks): inputs and clicks on the left, each stage's result on the right as it ends."""
+
+import json
+import queue
+import shlex
+import sys
+import threading
+import traceback
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.app.session import CLICK_ORDER, SOURCES, AppSession, Choices, demo_choices, zip_run
+
+TABLE_MODE = "table below the gripper"
+CLICK_MODES = (*CLICK_ORDER, TABLE_MODE)
+MARK_COLORS = {"object": (40, 90, 255), "target": (30, 200, 60), "gripper": (230, 40, 40), "grasp": (200, 0, 200)}
+BACKBONES = ("demo", "svd_tiny", "cogvideox_tiny", "svd", "cogvideox")
+PLANNERS = ("astar_chomp", "astar", "linear")
+VELOCITIES = ("sine", "trapezoid", "minjerk", "constant")
+OUTPUTS = ("message", "mask", "plan3d", "speed", "condition", "video", "overlay", "plan", "download", "command")
+HELP = """**md3d** — pick a point-map source, load an image (or the built-in demo scene), choose what a click sets
+and click the image: the **object**, the **target**, the **gripper** (or *the table below the gripper* plus a
+height), optionally the **grasp** point. Type the instruction and press **Generate**. Every stage's result
+appears on the right when it ends; the run folder (the same files as `sample.py`) is offered as a zip."""
+
+
+def parse_clicks(text: str) -> dict[str, Any]:
+    """The clicks box (JSON object) as a dict; a malformed box is an InputError naming it."""
+    from md3d.errors import InputError
+
+    if not str(text or "").strip():
+        return {}
+    try:
+        clicks = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError(f"clicks: not JSON ({exc.msg}); e.g. {{\"object\": [120, 80]}}") from exc
+    if not isinstance(clicks, dict):
+        raise InputError("clicks: expected a JSON object such as {\"object\": [120, 80]}")
+    return clicks
+
+
+def mark_clicks(image: np.ndarray | None, clicks: dict[str, Any]) -> np.ndarray | None:
+    """The image with a coloured dot per click (what the user has set so far)."""
+    from md3d.viz.overlay import draw_points
+
+    if image is None:
+        return None
+    points = {k: v for k, v in clicks.items() if k in MARK_COLORS and v is not None}
+    return draw_points(np.asarray(image), points, MARK_COLORS) if points else np.asarray(image)
+
+
+def add_click(clicks_text: str, mode: str, height: float, u: float, v: float) -> dict[str, Any]:
+    """The clicks after one click at (u, v) in `mode` (the table mode sets gripper + gripper_height)."""
+    clicks = parse_clicks(clicks_text)
+    if mode == TABLE_MODE:
+        clicks["gripper"] = [float(u), float(v)]
+        clicks["gripper_height"] = float(height)
+    else:
+        clicks[mode] = [float(u), float(v)]
+        if mode == "gripper":
+            clicks.pop("gripper_height", None)
+    return clicks
+
+
+def _summary(result: Any) -> dict[str, Any]:
+    motion = result.motion
+    plan = motion.plan
+    return {"num_frames": motion.num_frames, "source": motion.source, "grasp_frame": motion.grasp_frame,
+            "release_frame": motion.release_frame,
+            "frames_per_stage": [int((motion.stage == k).sum()) for k in range(3)],
+            "adjustments": list(getattr(plan, "adjustments", []) or []),
+            "gripper_xyz": np.round(motion.gripper_xyz, 4).tolist(), "out_dir": str(result.out_dir),
+            "timings": {k: round(v, 3) for k, v in result.timings.items()}}
+
+
+def run_events(session: AppSession, choices: Choices) -> Iterator[tuple[str, Any]]:
+    """Run the job in a worker thread; yield ("progress", (stage, done, total)), ("stage", (name, value)),
+    then one ("done", JobResult) or ("error", message)."""
+    from md3d.errors import Md3dError
+
+    events: queue.Queue = queue.Queue()
+
+    def work() -> None:
+        try:
+            result = session.run(choices, lambda s, d, t: events.put(("progress", (s, d, t))),
+                                 lambda name, value: events.put(("stage", (name, value))))
+            events.put(("done", result))
+        except Md3dError as exc:
+            events.put(("error", str(exc).splitlines()[0] if str(exc) else type(exc).__name__))
+        except Exception as exc:  # noqa: BLE001 - shown as one line in the page; the traceback goes to the terminal
+            traceback.print_exc(file=sys.stderr)
+            events.put(("error", f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"))
+
+    threading.Thread(target=work, name="md3d-app-run", daemon=True).start()
+    while True:
+        kind, value = events.get()
+        yield kind, value
+        if kind in ("done", "error"):
+            return
+
+
+def build_app(session: AppSession | None = None) -> Any:
+    """The Gradio Blocks of the app (not launched); `session` holds the models between runs."""
+    import gradio as gr
+
+    from md3d.io import write_video
+    from md3d.viz.occupancy import render_overlay
+
+    session = session or AppSession()
+    previews = session.out_root / ".previews"
+
+    def load_demo() -> tuple:
+        rgb, choices = demo_choices()
+        text = json.dumps(choices.clicks)
+        return "demo", rgb, mark_clicks(rgb, choices.clicks), text, choices.prompt
+
+    def load_image(path: str | None, clicks_text: str) -> tuple:
+        from md3d.io import read_image
+
+        if not path:
+            return None, None, clicks_text
+        rgb = read_image(path)
+        return rgb, mark_clicks(rgb, {}), "{}"
+
+    def on_select(base: np.ndarray | None, clicks_text: str, mode: str, height: float,
+                  evt: gr.SelectData) -> tuple:
+        if base is None:
+            return None, clicks_text
+        u, v = evt.index[0], evt.index[1]
+        clicks = add_click(clicks_text, mode, height, u, v)
+        return mark_clicks(base, clicks), json.dumps(clicks)
+
+    def redraw(base: np.ndarray | None, clicks_text: str) -> Any:
+        try:
+            return mark_clicks(base, parse_clicks(clicks_text))
+        except Exception:  # noqa: BLE001 - a half-typed box keeps the last picture
+            return gr.update()
+
+    def run(source: str, image: str | None, depth: Any, intrinsics: str, depth_scale: float, clicks_text: str,
+            prompt: str, backbone: str, ckpt: str, frames: float, steps: float, seed: float, planner: str,
+            velocity: str, extra: str, progress: gr.Progress = gr.Progress()) -> Iterator[list]:  # noqa: B008
+        from md3d.errors import Md3dError
+        from md3d.pipeline.writer import report_scene
+
+        from .figures import plan_figure, speed_figure
+
+        out: dict[str, Any] = {k: None for k in OUTPUTS}
+        warnings: list[str] = []
+        try:
+            choices = Choices(source=source, image=image, depth=getattr(depth, "name", depth),
+                              intrinsics=intrinsics or "", depth_scale=float(depth_scale or 1000.0),
+                              clicks=parse_clicks(clicks_text), prompt=prompt or "", backbone=backbone,
+                              ckpt=ckpt or "", num_frames=int(frames or 0), seed=int(seed or 0), planner=planner,
+                              velocity=velocity, steps=int(steps or 0), extra=extra or "")
+            _, args = session.config(choices, Path("DIR"))
+            out["command"] = "python sample.py " + " ".join(shlex.quote(a) for a in args
+                                                            if not a.startswith(("out_dir=", "demo_ckpt=")))
+        except Md3dError as exc:
+            out["message"] = f"**error:** {exc}"
+            yield [out[k] for k in OUTPUTS]
+            return
+        scene = motion = None
+        for kind, value in run_events(session, choices):
+            if kind == "progress":
+                stage, done, total = value
+                progress((done, total) if stage == "generate" and total > 1 else (0, 1), desc=stage)
+                continue
+            if kind == "error":
+                out["message"] = "\n\n".join([f"**error:** {value}", *[f"**warning:** {w}" for w in warnings]])
+            elif kind == "stage":
+                name, data = value
+                if name == "warnings":
+                    warnings = list(data)
+                    out["message"] = "\n\n".join(f"**warning:** {w}" for w in warnings) or "running ..."
+                elif name == "perceive":
+                    scene = data
+                    base = choices_image(choices, session)
+                    out["mask"] = render_overlay(base, scene.object_mask, scene.clicks) if base is not None else None
+                elif name == "plan":
+                    motion = data
+                    out["plan3d"] = plan_figure(report_scene(scene, motion))
+                    out["speed"] = speed_figure(motion)
+                elif name == "condition":
+                    preview = previews / f"{session.runs:03d}_condition.mp4"
+                    out["condition"] = str(write_video(preview, data.video, fps=8.0))
+                elif name == "generate":
+                    preview = previews / f"{session.runs:03d}_video.mp4"
+                    out["video"] = str(write_video(preview, np.asarray(data.frames, np.uint8), fps=8.0))
+            else:  # done
+                folder = Path(value.out_dir)
+                out.update(condition=str(folder / "condition.mp4"), video=str(folder / "video.mp4"),
+                           overlay=str(folder / "overlay.mp4"), plan=_summary(value), download=str(zip_run(folder)))
+                lines = [f"**warning:** {w}" for w in warnings]
+                out["message"] = "\n\n".join([*lines, f"finished: `{folder}`"])
+            yield [out[k] for k in OUTPUTS]
+
+    with gr.Blocks(title="md3d") as app:
+        gr.Markdown(HELP)
+        base = gr.State(None)
+        with gr.Row():
+            with gr.Column(scale=1):
+                source = gr.Radio(list(SOURCES), value="demo", label="point-map source (demo = built-in scene)")
+                demo_button = gr.Button("load the built-in demo scene")
+                image = gr.Image(type="filepath", label="image", sources=["upload"], height=200)
+                depth = gr.File(label="depth file (source=depth: .npy metres or 16-bit PNG)", type="filepath")
+                with gr.Row():
+                    intrinsics = gr.Textbox(label="intrinsics fx,fy,cx,cy", placeholder="525,525,319.5,239.5")
+                    depth_scale = gr.Number(1000.0, label="PNG depth units per metre")
+                extra = gr.Textbox(label="more settings (key=value, as on the sample.py command line)",
+                                   placeholder="scene.checkpoint=/weights/vggt")
+                with gr.Accordion("model and planner", open=True):
+                    with gr.Row():
+                        backbone = gr.Dropdown(list(BACKBONES), value="demo", label="backbone")
+                        ckpt = gr.Textbox(label="checkpoint (train.py export folder)", placeholder="assets/demo_svd")
+                    with gr.Row():
+                        frames = gr.Number(0, precision=0, label="frames (0 = the model's)")
+                        steps = gr.Number(0, precision=0, label="denoising steps (0 = the model's)")
+                        seed = gr.Number(0, precision=0, label="seed")
+                    with gr.Row():
+                        planner = gr.Dropdown(list(PLANNERS), value="astar_chomp", label="planner")
+                        velocity = gr.Dropdown(list(VELOCITIES), value="sine", label="velocity profile")
+            with gr.Column(scale=1):
+                with gr.Row():
+                    mode = gr.Radio(list(CLICK_MODES), value="object", label="a click sets")
+                    height = gr.Number(0.1, label="gripper height above the table (m)")
+                canvas = gr.Image(label="click the image", interactive=False, height=360)
+                clicks = gr.Textbox("{}", label="clicks [u, v] in image pixels (JSON, editable)")
+                prompt = gr.Textbox(label="instruction", placeholder="put the red cube on the plate")
+                run_button = gr.Button("Generate", variant="primary")
+        message = gr.Markdown()
+        with gr.Row():
+            mask = gr.Image(label="mask and clicks", interactive=False, height=260)
+            speed = gr.Plot(label="speed profile")
+        plan3d = gr.Plot(label="occupancy and plan (3D)")
+        with gr.Row():
+            condition = gr.Video(label="condition (what the model is told)", height=240)
+            video = gr.Video(label="generated video", height=240)
+            overlay = gr.Video(label="overlay (planned tracks)", height=240)
+        with gr.Row():
+            plan = gr.JSON(label="plan")
+            with gr.Column():
+                download = gr.File(label="run folder (zip)")
+                command = gr.Textbox(label="the same run on the command line", interactive=False)
+
+        demo_button.click(load_demo, None, [source, base, canvas, clicks, prompt], api_name="demo")
+        image.change(load_image, [image, clicks], [base, canvas, clicks], api_name=False)
+        canvas.select(on_select, [base, clicks, mode, height], [canvas, clicks], api_name=False)
+        clicks.input(redraw, [base, clicks], canvas, api_name=False)
+        inputs = [source, image, depth, intrinsics, depth_scale, clicks, prompt, backbone, ckpt, frames, steps, seed,
+                  planner, velocity, extra]
+        run_button.click(run, inputs, [message, mask, plan3d, speed, condition, video, overlay, plan, download,
+                                       command], api_name="run")
+        app.load(load_demo, None, [source, base, canvas, clicks, prompt], api_name=False)
+    return app
+
+
+def choices_image(choices: Choices, session: AppSession) -> np.ndarray | None:
+    """The image the run perceived (the demo scene's or the loaded file)."""
+    from md3d.io import read_image
+
+    if choices.source == "demo":
+        return demo_choices()[0]
+    return read_image(choices.image) if choices.image else None

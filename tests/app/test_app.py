@@ -1,0 +1,99 @@
+"""The app served in-process on a free localhost port and driven through gradio_client, as a browser would."""
+
+from __future__ import annotations
+
+import json
+import socket
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("gradio")
+pytest.importorskip("gradio_client")
+
+torch.set_num_threads(1)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory):
+    """(client, session): the app on 127.0.0.1 with the random tiny demo backbone (demo_ckpt=null)."""
+    from gradio_client import Client
+
+    from md3d.app.session import AppSession
+    from md3d.app.ui import build_app
+
+    session = AppSession(tmp_path_factory.mktemp("app_runs"), demo_ckpt="null")
+    app = build_app(session).queue()
+    port = _free_port()
+    app.launch(server_name="127.0.0.1", server_port=port, prevent_thread_lock=True, quiet=True,
+               allowed_paths=[str(session.out_root)])
+    try:
+        yield Client(f"http://127.0.0.1:{port}/", verbose=False), session
+    finally:
+        app.close()
+
+
+def _run(client, clicks: dict, prompt: str, seed: int = 0, frames: int = 7):
+    """The /run endpoint with the demo scene, 1 denoising step; returns the named outputs."""
+    names = ("message", "mask", "plan3d", "speed", "condition", "video", "overlay", "plan", "download", "command")
+    values = client.predict("demo", None, None, "", 1000, json.dumps(clicks), prompt, "demo", "", frames, 1, seed,
+                            "astar_chomp", "sine", "", api_name="/run")
+    return dict(zip(names, values, strict=True))
+
+
+def test_demo_scene_with_clicks_gives_video_and_plan_and_reuses_the_model(served):
+    from md3d.io import read_image, read_video
+
+    client, session = served
+    source, canvas, clicks_text, prompt = client.predict(api_name="/demo")
+    assert source == "demo" and read_image(canvas).shape[2] == 3
+    clicks = json.loads(clicks_text)
+    assert {"object", "target", "gripper"} <= set(clicks)
+
+    out = _run(client, clicks, prompt)
+    assert "finished" in out["message"] and "error" not in out["message"]
+    assert "random-initialised" in out["message"]  # no trained weights: said in the page
+    video = read_video(out["video"])
+    assert video.shape == (7, 16, 16, 3)  # the demo backbone's 16x16 frames, 7 frames asked for
+    assert read_video(out["overlay"]).shape == video.shape and read_video(out["condition"]).shape == video.shape
+    plan = out["plan"]
+    assert plan["num_frames"] == 7 and plan["source"] == "planner" and 0 < plan["grasp_frame"] < plan["release_frame"]
+    assert sum(plan["frames_per_stage"]) == 7 and np.asarray(plan["gripper_xyz"]).shape == (7, 3)
+    figure = json.loads(out["plan3d"]["plot"])
+    names = {trace.get("name") for trace in figure["data"]}
+    assert {"occupied", "approach (optimised)", "manipulate (optimised)", "return (optimised)"} <= names
+    assert out["download"].endswith(".zip") and "sample.py" in out["command"]
+    assert session.loads == 1
+
+    again = _run(client, clicks, prompt, seed=1)
+    assert "finished" in again["message"]
+    assert session.loads == 1  # the second run reused the loaded backbone
+    assert not np.array_equal(read_video(again["video"]), video)  # another seed, another video
+
+
+def test_click_on_empty_table_is_a_message_in_the_page(served):
+    client, session = served
+    _, _, clicks_text, prompt = client.predict(api_name="/demo")
+    clicks = {**json.loads(clicks_text), "object": [20.0, 240.0]}  # bare table in the demo scene
+    out = _run(client, clicks, prompt)
+    assert out["message"].startswith("**error:**") and "click" in out["message"]
+    assert "Traceback" not in out["message"] and out["video"] is None
+
+
+def test_bad_clicks_box_and_table_click_mode(served):
+    from md3d.app.ui import TABLE_MODE, add_click
+
+    client, _ = served
+    values = client.predict("demo", None, None, "", 1000, "{not json", "x", "demo", "", 7, 1, 0, "astar_chomp",
+                            "sine", "", api_name="/run")
+    assert values[0].startswith("**error:** clicks: not JSON")
+    clicks = add_click("{}", TABLE_MODE, 0.12, 10, 20)
+    assert clicks == {"gripper": [10.0, 20.0], "gripper_height": 0.12}
+    assert add_click(json.dumps(clicks), "gripper", 0.12, 5, 6) == {"gripper": [5.0, 6.0]}
