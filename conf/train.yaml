@@ -26,5 +26,8 @@ hydra:
   sweep:
     dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}
+  callbacks:
+    sweep_summary:         # multirun: <sweep dir>/summary.csv + a printed table of final metrics per point
+      _target_: md3d.utils.sweep.SweepSummary
   job:
     chdir: false

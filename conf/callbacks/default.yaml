@@ -10,3 +10,8 @@ checkpoint:
 lr_monitor:
   _target_: lightning.pytorch.callbacks.LearningRateMonitor
   logging_interval: step
+progress_bar:            # train: <step>/<trainer.max_steps> across epochs (and on resume), epoch in the label
+  _target_: md3d.utils.training_progress.StepProgressBar
+final_metrics:           # run_dir/final_metrics.json: the last logged metrics (the sweep summary reads them)
+  _target_: md3d.utils.training_progress.FinalMetrics
+  dirpath: ${run_dir}

@@ -4,6 +4,9 @@ defaults:
   - smoke_svd
   - override /backbone: cogvideox_tiny
 
+backbone:
+  num_frames: 9         # 1 + 4k for CogVideoX's VAE
+
 data:
   image_size: [32, 32]
   num_frames: 9

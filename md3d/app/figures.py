@@ -16,15 +16,17 @@ def plan_figure(payload: dict[str, Any]) -> Any:
     import plotly.graph_objects as go
 
     fig = go.Figure()
-
-    def cloud(points: list, name: str, color: str, size: float) -> None:
-        if points:
-            p = np.asarray(points, dtype=float)
-            fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="markers", name=name,
-                                       marker={"size": size, "color": color, "opacity": 0.35}))
-
-    cloud(payload.get("voxels", []), "occupied", "#888888", 2)
-    cloud(payload.get("object_voxels", []), "object", "#3060ff", 3)
+    up = np.asarray(payload.get("up", [0.0, -1.0, 0.0]), dtype=float)
+    up = up / (np.linalg.norm(up) or 1.0)
+    voxels = np.asarray(payload.get("voxels", []), dtype=float).reshape(-1, 3)
+    if len(voxels):  # coloured by height above the table, as in report.html
+        height = voxels @ up
+        fig.add_trace(go.Scatter3d(x=voxels[:, 0], y=voxels[:, 1], z=voxels[:, 2], mode="markers", name="occupied",
+                                   marker={"size": 1.6, "color": height, "colorscale": "Earth", "opacity": 0.3}))
+    obj = np.asarray(payload.get("object_voxels", []), dtype=float).reshape(-1, 3)
+    if len(obj):
+        fig.add_trace(go.Scatter3d(x=obj[:, 0], y=obj[:, 1], z=obj[:, 2], mode="markers", name="object",
+                                   marker={"size": 2.5, "color": "#3060ff", "opacity": 0.5}))
     for name, pts in payload.get("paths", {}).items():
         p = np.asarray(pts, dtype=float)
         kind, _, stage = name.partition(" ")
@@ -40,12 +42,14 @@ def plan_figure(payload: dict[str, Any]) -> Any:
     for name, xyz in payload.get("points", {}).items():
         fig.add_trace(go.Scatter3d(x=[xyz[0]], y=[xyz[1]], z=[xyz[2]], mode="markers+text", text=[name],
                                    name=name, marker={"size": 6, "color": POINT_COLORS.get(name, "#000")}))
-    up = payload.get("up", [0.0, -1.0, 0.0])
+    eye = np.array([0.0, 0.0, -1.0]) + 0.9 * up  # from behind and above the camera, looking into the scene
+    eye = 1.7 * eye / np.linalg.norm(eye)
     fig.update_layout(
         height=480, margin={"l": 0, "r": 0, "t": 30, "b": 0}, legend={"font": {"size": 10}},
         title="occupancy and the planned stages (drag to rotate, scroll to zoom)",
         scene={"aspectmode": "data", "xaxis_title": "x", "yaxis_title": "y", "zaxis_title": "z (depth)",
-               "camera": {"up": {"x": up[0], "y": up[1], "z": up[2]}, "eye": {"x": 0.2, "y": -1.2, "z": -1.6}}},
+               "camera": {"up": dict(zip("xyz", map(float, up), strict=True)),
+                          "eye": dict(zip("xyz", map(float, eye), strict=True))}},
     )
     return fig
 

@@ -72,7 +72,7 @@ def _summary(result: Any) -> dict[str, Any]:
             "release_frame": motion.release_frame,
             "frames_per_stage": [int((motion.stage == k).sum()) for k in range(3)],
             "adjustments": list(getattr(plan, "adjustments", []) or []),
-            "gripper_xyz": np.round(motion.gripper_xyz, 4).tolist(), "out_dir": str(result.out_dir),
+            "out_dir": str(result.out_dir),
             "timings": {k: round(v, 3) for k, v in result.timings.items()}}
 
 
@@ -102,8 +102,10 @@ def run_events(session: AppSession, choices: Choices) -> Iterator[tuple[str, Any
             return
 
 
-def build_app(session: AppSession | None = None) -> Any:
-    """The Gradio Blocks of the app (not launched); `session` holds the models between runs."""
+def build_app(session: AppSession | None = None, run_demo_on_load: bool = False, demo_frames: int = 0,
+              demo_steps: int = 0) -> Any:
+    """The Gradio Blocks of the app (not launched); `session` holds the models between runs. With
+    `run_demo_on_load` every page load also generates the demo scene (for screenshots)."""
     import gradio as gr
 
     from md3d.io import write_video
@@ -253,7 +255,11 @@ def build_app(session: AppSession | None = None) -> Any:
                   planner, velocity, extra]
         run_button.click(run, inputs, [message, mask, plan3d, speed, condition, video, overlay, plan, download,
                                        command], api_name="run")
-        app.load(load_demo, None, [source, base, canvas, clicks, prompt], api_name=False)
+        loaded = app.load(load_demo, None, [source, base, canvas, clicks, prompt], api_name=False)
+        if run_demo_on_load:
+            frames.value, steps.value = int(demo_frames), int(demo_steps)
+            loaded.then(run, inputs, [message, mask, plan3d, speed, condition, video, overlay, plan, download,
+                                      command], api_name=False)
     return app
 
 

@@ -65,7 +65,7 @@ def test_demo_scene_with_clicks_gives_video_and_plan_and_reuses_the_model(served
     assert read_video(out["overlay"]).shape == video.shape and read_video(out["condition"]).shape == video.shape
     plan = out["plan"]
     assert plan["num_frames"] == 7 and plan["source"] == "planner" and 0 < plan["grasp_frame"] < plan["release_frame"]
-    assert sum(plan["frames_per_stage"]) == 7 and np.asarray(plan["gripper_xyz"]).shape == (7, 3)
+    assert sum(plan["frames_per_stage"]) == 7 and {"perception", "planning", "generation"} <= set(plan["timings"])
     figure = json.loads(out["plan3d"]["plot"])
     names = {trace.get("name") for trace in figure["data"]}
     assert {"occupied", "approach (optimised)", "manipulate (optimised)", "return (optimised)"} <= names

@@ -45,7 +45,9 @@ def test_smoke_experiment_leaves_checkpoint_and_export(experiment, denoiser, cls
     import diffusers
 
     run = tmp_path / "run"
-    _train([f"experiment={experiment}", f"hydra.run.dir={run}"], env)
+    res = _train([f"experiment={experiment}", f"hydra.run.dir={run}"], env)
+    bars = res.stdout + res.stderr
+    assert "4/4" in bars and "/-2" not in bars  # the bar shows the step budget (max_steps=4)
     last = run / "checkpoints" / "last.ckpt"
     assert last.is_file() and (run / "export" / "md3d.json").is_file()
     assert list((run / "val_videos").glob("*.mp4"))
@@ -57,6 +59,38 @@ def test_smoke_experiment_leaves_checkpoint_and_export(experiment, denoiser, cls
     sd = model.state_dict()
     for k, v in trained.items():
         torch.testing.assert_close(sd[k], v)
+    _sample_and_evaluate(run / "export", env, tmp_path, evaluate=experiment == "smoke_svd")
+
+
+def _sample_and_evaluate(export: Path, env: dict, tmp_path: Path, evaluate: bool) -> None:
+    """The export is all sampling needs: `sample.py ckpt=DIR` (no backbone, frames, size or fps repeated) gives
+    the export's frame count and size; then eval.generate + evaluate.py on the held-out smoke episodes."""
+    import json
+
+    from md3d.io import read_video
+
+    meta = json.loads((export / "md3d.json").read_text())["config"]
+    res = subprocess.run([sys.executable, "sample.py", f"ckpt={export}", f"out_dir={tmp_path / 'sample'}",
+                          "num_inference_steps=1"], cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    out = Path(res.stdout.strip().splitlines()[-1])
+    video = read_video(out / "video.mp4")
+    assert video.shape == (meta["num_frames"], meta["height"], meta["width"], 3)
+    sample_meta = json.loads((out / "meta.json").read_text())
+    assert sample_meta["estimators"]["weights"] == str(export) and sample_meta["warnings"] == []
+    assert "warning:" not in res.stderr
+    if not evaluate:
+        return
+    reference = Path(env["MD3D_CACHE"]) / "synthetic_smoke_32x9"
+    gen = subprocess.run([sys.executable, "-m", "md3d.eval.generate", f"ckpt={export}", f"reference={reference}",
+                          f"out_dir={tmp_path / 'gen'}", "max_episodes=2", "num_inference_steps=1"], cwd=REPO,
+                         env=env, capture_output=True, text=True, timeout=300)
+    assert gen.returncode == 0, gen.stderr[-3000:]
+    ev = subprocess.run([sys.executable, "evaluate.py", f"generated={tmp_path / 'gen'}", f"reference={reference}",
+                         f"out_dir={tmp_path / 'eval'}", "max_episodes=2"], cwd=REPO, env=env, capture_output=True,
+                        text=True, timeout=300)
+    assert ev.returncode == 0, ev.stderr[-3000:]
+    assert (tmp_path / "eval" / "results.csv").is_file()
 
 
 def test_resume_gives_the_same_next_loss(env, tmp_path):
@@ -74,8 +108,13 @@ def test_resume_gives_the_same_next_loss(env, tmp_path):
 
 def test_multirun_runs_separate_jobs(env, tmp_path):
     sweep = tmp_path / "sweep"
-    _train(["experiment=smoke_svd", "trainer.max_steps=2", "logger=wandb", "backbone.train.lr=1e-3,2e-3",
-            f"hydra.sweep.dir={sweep}"], env, multirun=True)
+    res = _train(["experiment=smoke_svd", "trainer.max_steps=2", "logger=wandb", "backbone.train.lr=1e-3,2e-3",
+                  f"hydra.sweep.dir={sweep}"], env, multirun=True)
+    with open(sweep / "summary.csv") as fh:  # one row per sweep point with its final metrics (md3d.utils.sweep)
+        rows = list(csv.DictReader(fh))
+    assert [float(r["backbone.train.lr"]) for r in rows] == [1e-3, 2e-3]
+    assert all(r["global_step"] == "2" and float(r["train/loss"]) > 0 for r in rows)
+    assert "sweep summary" in res.stdout
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
     assert [p.name for p in jobs] == ["0", "1"]
     runs = set()
