@@ -3,6 +3,8 @@
 #   python sample.py image=IMG prompt="put the carrot on the plate" object=[u,v] target=[u,v] gripper=[u,v] \
 #     scene=depth scene.depth=D scene.intrinsics=[fx,fy,cx,cy] [grasp=[u,v]] [backbone=svd backbone.pretrained=DIR]
 #   python sample.py batch=jobs.jsonl out_dir=DIR
+#   python sample.py -m hydra/launcher=slurm_sample batch=jobs.jsonl out_dir=DIR 'slice=range(0,64)' num_slices=64
+#   python sample.py batch=jobs.jsonl out_dir=DIR merge=true
 # The perception keys (image, clicks, grid, scene/, segmenter/) come from perception.yaml, unchanged.
 defaults:
   - perception               # image, object, target, gripper, gripper_xyz, grasp, box, grid; scene/ segmenter/
@@ -20,6 +22,10 @@ grasp: null              # [u, v] where on the object the gripper closes (afford
 trajectory: null         # FILE: full-trajectory control; (N, 3) camera points or (N, 2) pixels (.npy/.npz/.json/.csv);
                          #   planning is skipped and the path is used unchanged (a plan.npz of a run works too)
 batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards
+slice: null              # with batch: run only jobs slice, slice+num_slices, ... into out_dir/slices/ (-m + SLURM)
+num_slices: 1
+merge: false             # write out_dir/manifest.json over all finished slices (after the slice jobs)
+merge_partial: false     # merge even if some slices are missing
 
 ckpt: null               # trained weights: a folder exported by train.py (md3d.json + diffusers layout)
 demo_ckpt: assets/demo_svd  # the committed demo model (scripts/train_demo_models.sh exports runs/demo/svd_edited/export; relative

@@ -6,6 +6,11 @@ gripper, grasp, gripper_xyz, box, seed, trajectory, num_frames) and optionally a
 source has no depth) or a whole `scene` mapping; `id` names the job folder. Relative paths are relative to
 the jobs file. A job's folder appears only when the job has finished (atomic rename), so a rerun skips
 exactly the finished jobs; a failing job is written to failures.jsonl with its reason and the rest go on.
+
+At scale, as curate.py: `slice=i num_slices=n` runs jobs i, i+n, i+2n, ... (one SLURM job per slice with
+`-m hydra/launcher=slurm_sample 'slice=range(0,n)' num_slices=n`) and writes that slice's shards to
+`out_dir/slices/<i>-of-<n>/`; `merge=true` then writes `out_dir/manifest.json` over all slices
+(md3d.data.curation.merge_slices, the curation's own merge).
 """
 
 from __future__ import annotations
@@ -20,7 +25,8 @@ from typing import Any
 from md3d.errors import InputError, Md3dError
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.pipeline.outputs import default_out_dir
-from md3d.pipeline.run import is_done, run_job
+from md3d.pipeline.folders import is_done
+from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, write_text_atomic
 
 JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "seed",
@@ -108,20 +114,44 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
     return job_cfg
 
 
+def batch_slice(cfg: Any) -> tuple[int, int]:
+    """(slice index, number of slices) of a batch run; (0, 1) when not sliced; InputError when out of range."""
+    num = cfg.get("num_slices") or 1
+    index = cfg.get("slice")
+    try:
+        num, index = int(num), int(0 if index is None else index)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"slice / num_slices: expected integers, got {cfg.get('slice')!r} / {num!r}") from exc
+    if num < 1 or not 0 <= index < num:
+        raise InputError(f"slice: expected 0 <= slice < num_slices={num}, got {index}")
+    return index, num
+
+
+def _slice_suffix(index: int, num: int) -> str:
+    return "" if num == 1 else f"-{index:05d}-of-{num:05d}"
+
+
 def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummary:
-    """Run every unfinished job of `cfg.batch` into `cfg.out_dir/jobs/<id>`, then write the shards."""
+    """Run every unfinished job of `cfg.batch` (of its slice, with `slice=i num_slices=n`) into
+    `cfg.out_dir/jobs/<id>`, then write the shards (`out_dir/shards`, or `out_dir/slices/<i>-of-<n>`)."""
     from omegaconf import OmegaConf
     from tqdm import tqdm
 
+    from md3d.data.curation import slice_dir
     from md3d.pipeline.timing import StageTimer
 
     jobs_file = Path(str(cfg.batch))
     jobs = read_jobs(jobs_file)
+    slice_index, num_slices = batch_slice(cfg)
+    mine = [(i, j) for i, j in enumerate(jobs) if i % num_slices == slice_index]
     out = Path(default_out_dir(cfg))
+    suffix = _slice_suffix(slice_index, num_slices)
+    failures_file, batch_file = out / f"failures{suffix}.jsonl", out / f"batch{suffix}.json"
     summary = BatchSummary(out_dir=out)
     timer = StageTimer()
     failures: list[dict[str, Any]] = []
-    bar = tqdm(list(enumerate(jobs)), desc="md3d batch", unit="job")
+    label = "md3d batch" if num_slices == 1 else f"md3d batch slice {slice_index}/{num_slices}"
+    bar = tqdm(mine, desc=label, unit="job")
     for index, job in bar:
         name = job_id(job, index)
         folder = out / "jobs" / name
@@ -137,16 +167,18 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
             reason = _one_line(exc)
             summary.failed[name] = reason
             failures.append({"id": name, "line": job["_line"], "image": job.get("image"), "reason": reason})
-            write_text_atomic(out / "failures.jsonl", "".join(json.dumps(f) + "\n" for f in failures))
+            write_text_atomic(failures_file, "".join(json.dumps(f) + "\n" for f in failures))
             bar.write(f"job {name} (line {job['_line']}) failed: {reason}")
-    if not failures and (out / "failures.jsonl").exists():
-        (out / "failures.jsonl").unlink()
+    if not failures and failures_file.exists():
+        failures_file.unlink()
+    shards = out / "shards" if num_slices == 1 else slice_dir(out, slice_index, num_slices)
     with timer.stage("shards"):
-        summary.num_episodes = write_batch_shards(out, [job_id(j, i) for i, j in enumerate(jobs)])
+        summary.num_episodes = write_batch_shards(out, [job_id(j, i) for i, j in mine], shards)
     summary.timings = dict(timer.seconds)
-    write_text_atomic(out / "batch.json", json.dumps({
-        "jobs_file": str(jobs_file), "jobs": len(jobs), "ran": summary.ran, "skipped": summary.skipped,
-        "failed": summary.failed, "episodes_in_shards": summary.num_episodes, "timings": summary.timings,
+    write_text_atomic(batch_file, json.dumps({
+        "jobs_file": str(jobs_file), "jobs": len(jobs), "slice": [slice_index, num_slices], "ran": summary.ran,
+        "skipped": summary.skipped, "failed": summary.failed, "episodes_in_shards": summary.num_episodes,
+        "shards": str(shards), "timings": summary.timings,
     }, indent=1) + "\n")
     return summary
 
@@ -159,15 +191,16 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}{place}"
 
 
-def write_batch_shards(out: Path, names: list[str]) -> int:
-    """Write every finished job (in jobs-file order) as episodes into `out/shards` (replaced as a whole)."""
+def write_batch_shards(out: Path, names: list[str], dest: Path | None = None) -> int:
+    """Write every finished job of `names` (in jobs-file order) as episodes into `dest` (default
+    `out/shards`; replaced as a whole)."""
     from md3d.data.shards import write_shards
     from md3d.pipeline.episode_io import episode_from_folder
 
     done = [out / "jobs" / n for n in names if is_done(out / "jobs" / n)]
     if not done:
         return 0
-    with atomic_dir(out / "shards") as tmp:
+    with atomic_dir(dest or out / "shards") as tmp:
         write_shards((episode_from_folder(f) for f in done), tmp, split="train",
                      generator={"tool": "sample.py batch", "jobs": len(names)})
     return len(done)

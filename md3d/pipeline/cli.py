@@ -18,6 +18,18 @@ def check_trajectory_file(cfg: Any) -> None:
         check_trajectory_shape(read_trajectory_file(cfg.trajectory)["points"])
 
 
+def merge_batch(cfg: Any) -> Path:
+    """`merge=true`: out_dir/manifest.json over the shards of every finished slice (curate.py's merge)."""
+    from md3d.data.curation import merge_slices
+
+    manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
+    total = sum(int(s.get("num_episodes", 0)) for s in manifest.get("splits", {}).values())
+    print(f"merged {total} episodes from {manifest.get('generator', {}).get('slices', {}).get('merged')} "
+          f"slices into {Path(str(cfg.out_dir)) / 'manifest.json'}", file=sys.stderr)
+    print(Path(str(cfg.out_dir)).resolve(), flush=True)
+    return Path(str(cfg.out_dir))
+
+
 def sample_main(cfg: Any) -> Path:
     """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
     from omegaconf import OmegaConf
@@ -28,10 +40,15 @@ def sample_main(cfg: Any) -> Path:
 
     cfg.out_dir = default_out_dir(cfg)
     settings = OmegaConf.to_yaml(cfg, resolve=True)
+    if cfg.get("merge"):
+        return merge_batch(cfg)
     if cfg.get("batch"):
         from md3d.pipeline.batch import read_jobs, run_batch
 
-        read_jobs(cfg.batch)  # a malformed jobs file stops here, before any model is loaded
+        from md3d.pipeline.batch import batch_slice
+
+        read_jobs(cfg.batch)  # a malformed jobs file or slice stops here, before any model is loaded
+        batch_slice(cfg)
         generators = LazyGenerator(cfg)
         generators.check()
         summary = run_batch(cfg, generators, settings)

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from md3d.errors import InputError
+from md3d.errors import DataError, InputError
 from md3d.io import read_video
 from md3d.pipeline.batch import read_jobs, run_batch
 
@@ -84,3 +84,42 @@ def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
     other = {"_target_": "md3d.perception.sources.VGGTSource", "checkpoint": "/w"}
     jc = job_config(cfg, {"image": "/abs.png", "seed": 5, "scene": other}, tmp_path, index=1)
     assert jc.image == "/abs.png" and jc.seed == 5 and dict(jc.scene) == other
+
+
+def test_batch_slices_then_merge_into_one_shard_set(user_scene, generators, tmp_path):
+    """slice=i num_slices=n runs jobs i, i+n, ... (each slice resumable), merge=true joins their shards."""
+    from md3d.data.shards import read_episodes
+    from md3d.pipeline.cli import sample_main
+
+    jobs = tmp_path / "jobs.jsonl"
+    lines = [_job(user_scene, id=f"j{k}", seed=k) for k in range(3)]
+    for line in lines:
+        line["image"] = str(user_scene["image"])
+        line["depth"] = str(user_scene["depth"])
+    jobs.write_text("".join(json.dumps(j) + "\n" for j in lines))
+    out = tmp_path / "sliced"
+    common = [f"batch={jobs}", f"out_dir={out}", "num_inference_steps=1", "num_frames=7", "num_slices=2"]
+    first = run_batch(compose_cfg(*common, "slice=0"), generators)
+    assert first.ran == ["j0", "j2"] and first.num_episodes == 2
+    assert (out / "slices" / "00000-of-00002" / "manifest.json").is_file()
+    with pytest.raises(DataError, match="not complete"):  # slice 1 is missing
+        sample_main(compose_cfg(*common, "merge=true"))
+    second = run_batch(compose_cfg(*common, "slice=1"), generators)
+    assert second.ran == ["j1"]
+    again = run_batch(compose_cfg(*common, "slice=0"), generators)  # a resubmitted slice redoes nothing
+    assert again.ran == [] and again.skipped == ["j0", "j2"]
+    sample_main(compose_cfg(*common, "merge=true"))
+    keys = sorted(ep.key for ep in read_episodes(out))
+    assert keys == ["md3d_sample-j0", "md3d_sample-j1", "md3d_sample-j2"]
+    with pytest.raises(InputError, match="slice"):
+        run_batch(compose_cfg(*common, "slice=2"), generators)
+
+
+def test_slurm_sample_launcher_composes():
+    from hydra import compose, initialize_config_dir
+
+    from .sample_helpers import REPO
+
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose("sample", overrides=["hydra/launcher=slurm_sample"], return_hydra_config=True)
+    assert cfg.hydra.launcher.gpus_per_node == 1 and "submitit" in cfg.hydra.launcher._target_
