@@ -1,31 +1,41 @@
-# md3d: `make demo` runs the demo, `make test` runs the tests; both install into .venv on first use.
-# TORCH_SPEC picks the torch build, e.g. on a CUDA machine:
+# md3d: `make demo` runs the demo, `make test` runs the tests, `make app` serves the app; all install into
+# .venv on first use. TORCH_SPEC picks the torch build, e.g. on a CUDA machine:
 #   make test TORCH_SPEC="torch==2.13.0 --index-url https://download.pytorch.org/whl/cu128"
 PYTHON ?= python3
 VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.md3d-installed
+# The stamp holds a checksum of pyproject.toml: md3d is reinstalled when its dependencies change, not when a
+# fresh clone or checkout merely gives pyproject.toml a newer timestamp than the venv.
+DEPS_SUM := $(shell cksum pyproject.toml | cut -d' ' -f1)
+INSTALLED_SUM := $(shell cat $(STAMP) 2>/dev/null)
 
-.PHONY: install demo test bench lint clean
+.PHONY: install demo test bench lint app clean
 
-install: $(STAMP)
-
-$(STAMP): pyproject.toml
+install:
+ifneq ($(DEPS_SUM),$(INSTALLED_SUM))
 	bash scripts/install.sh "$(PYTHON)" "$(VENV)" "$(TORCH_SPEC)"
-	touch $(STAMP)
+	$(PY) -m md3d.utils.jit
+	echo "$(DEPS_SUM)" > $(STAMP)
+else
+	@echo "md3d is installed in $(VENV) (pyproject.toml unchanged)"
+endif
 
-demo: $(STAMP)
+demo: install
 	$(PY) sample.py
 
-test: $(STAMP)
+app: install
+	$(PY) -m md3d.app
+
+test: install
 	$(PY) -m pytest -q
 
-bench: $(STAMP)
-	for b in benchmarks/bench_*.py; do $(PY) $$b || exit 1; done
+bench: install
+	for b in benchmarks/bench_*.py; do PYTHONUNBUFFERED=1 $(PY) $$b || exit 1; done
 
-lint: $(STAMP)
-	$(VENV)/bin/ruff check md3d tests benchmarks *.py
+lint: install
+	$(VENV)/bin/ruff check md3d tests benchmarks scripts *.py
 
 clean:
 	rm -rf $(VENV) outputs multirun

@@ -77,11 +77,17 @@ def main() -> None:
     from md3d.planning.planner import object_geometry, warmup
     from md3d.planning.polyline import path_length
 
+    print("compiling numba kernels into a fresh cache ...", flush=True)
     t0 = time.perf_counter()
     compile_s = warmup()
     cached_s = warmup()
     print(f"numba compile (fresh cache, all kernels): {compile_s:.2f} s; warm call after: {cached_s * 1e3:.1f} ms "
-          f"(total {time.perf_counter() - t0:.2f} s)")
+          f"(total {time.perf_counter() - t0:.2f} s)", flush=True)
+    print(f"each scene: md3d {args.repeats}x wall + {args.repeats}x CPU clock, then the reference "
+          f"{args.ref_repeats}x (pure Python, seconds each); rows print as each scene finishes\n", flush=True)
+    print("| scene | stage | md3d wall (ms) | md3d CPU (ms) | reference wall (ms) | reference CPU (ms) "
+          "| speed-up (wall) | speed-up (CPU) |", flush=True)
+    print("|---|---|---:|---:|---:|---:|---:|---:|", flush=True)
     cfg = PlannerConfig()
     rows = []
     for name, s in _scenes(args.quick):
@@ -96,8 +102,10 @@ def main() -> None:
                                                     cfg).timings)
         centre, radius = object_geometry(s.grid, s.object_voxels, s.grasp)
         carry = radius + float(np.linalg.norm(centre - s.grasp)) / s.grid.voxel_size
-        refs = [reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, carry)
-                for _ in range(args.ref_repeats)]
+        refs = []
+        for k in range(args.ref_repeats):
+            print(f"  ({name}: reference run {k + 1}/{args.ref_repeats} ...)", file=sys.stderr, flush=True)
+            refs.append(reference_plan(s.grid, s.start, s.grasp, s.place, 49, s.object_voxels, cfg, carry))
         ref = refs[-1]
         same = all(
             abs(path_length(a) - path_length(b)) <= 1e-6 * max(1.0, path_length(b))
@@ -107,21 +115,17 @@ def main() -> None:
             float(np.abs(a - b).max()) / s.grid.voxel_size
             for a, b in zip(plan.optimized_paths, ref["optimized_paths"], strict=True)
         )
-        rows.append(dict(name=name, occupancy=occupancy, ours=_median(ours_wall), ours_cpu=_median(ours_cpu),
-                         ref=_median([r["timings"] for r in refs]), ref_cpu=_median([r["cpu"] for r in refs]),
-                         same=same, gap=gap, notes=plan.adjustments))
-
-    print()
-    print("| scene | stage | md3d wall (ms) | md3d CPU (ms) | reference wall (ms) | reference CPU (ms) "
-          "| speed-up (wall) | speed-up (CPU) |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
-    for r in rows:
+        r = dict(name=name, occupancy=occupancy, ours=_median(ours_wall), ours_cpu=_median(ours_cpu),
+                 ref=_median([r["timings"] for r in refs]), ref_cpu=_median([r["cpu"] for r in refs]),
+                 same=same, gap=gap, notes=plan.adjustments)
+        rows.append(r)
         for k in STAGES:
             label = f"{r['name']} ({r['occupancy']:.0%} occupied)" if k == "sdf" else ""
             wall = r["ref"][k] / max(r["ours"][k], 1e-9)
             cpu = r["ref_cpu"][k] / max(r["ours_cpu"][k], 1e-9)
             print(f"| {label} | {k} | {r['ours'][k]:.1f} | {r['ours_cpu'][k]:.1f} | {r['ref'][k]:.1f} "
-                  f"| {r['ref_cpu'][k]:.1f} | {wall:.1f}x | {cpu:.1f}x |")
+                  f"| {r['ref_cpu'][k]:.1f} | {wall:.1f}x | {cpu:.1f}x |", flush=True)
+
     print()
     for r in rows:
         target = TARGETS_MS[r["name"]]

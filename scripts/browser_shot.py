@@ -35,10 +35,8 @@ def browser() -> str | None:
 class Page:
     """One DevTools websocket to a page: call(method, params) -> result."""
 
-    def __init__(self, ws_url: str) -> None:
-        from websockets.sync.client import connect
-
-        self.ws = connect(ws_url, max_size=2**28)
+    def __init__(self, ws: object) -> None:
+        self.ws = ws
         self.next_id = 0
 
     def call(self, method: str, **params: object) -> dict:
@@ -83,29 +81,35 @@ def shoot(url: str, out: Path, wait_for: str | None, timeout: float, width: int,
             if time.time() > deadline:
                 raise SystemExit("error: chromium did not start")
             time.sleep(0.3)
-        page = Page(pages[0]["webSocketDebuggerUrl"])
-        page.call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
-        page.call("Page.navigate", url=url)
-        end = time.time() + timeout
-        while wait_for and wait_for not in page.text():
-            if time.time() > end:
-                raise SystemExit(f"error: {url} did not show {wait_for!r} within {timeout:g} s")
-            time.sleep(0.5)
-        time.sleep(2.0)  # videos, plots and images finish drawing
-        metrics = page.call("Page.getLayoutMetrics")
-        size = metrics.get("cssContentSize") or metrics.get("contentSize")
-        full_h = int(min(max(height, size["height"]), 6000))
-        page.call("Emulation.setDeviceMetricsOverride", width=width, height=full_h, deviceScaleFactor=1,
-                  mobile=False)
-        time.sleep(1.0)
-        shot = page.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_bytes(base64.b64decode(shot["data"]))
-        page.ws.close()
+        from websockets.sync.client import connect
+
+        with connect(pages[0]["webSocketDebuggerUrl"], max_size=2**28) as ws:
+            _capture(Page(ws), url, out, wait_for, timeout, width, height)
     finally:
         proc.terminate()
         proc.wait(timeout=10)
         shutil.rmtree(profile, ignore_errors=True)
+
+
+def _capture(page: Page, url: str, out: Path, wait_for: str | None, timeout: float, width: int, height: int) -> None:
+    """Navigate, wait for the text, resize the viewport to the whole page and save it."""
+    page.call("Emulation.setDeviceMetricsOverride", width=width, height=height, deviceScaleFactor=1, mobile=False)
+    page.call("Page.navigate", url=url)
+    end = time.time() + timeout
+    while wait_for and wait_for not in page.text():
+        if time.time() > end:
+            raise SystemExit(f"error: {url} did not show {wait_for!r} within {timeout:g} s")
+        time.sleep(0.5)
+    time.sleep(2.0)  # videos, plots and images finish drawing
+    metrics = page.call("Page.getLayoutMetrics")
+    size = metrics.get("cssContentSize") or metrics.get("contentSize")
+    full_h = int(min(max(height, size["height"]), 6000))
+    page.call("Emulation.setDeviceMetricsOverride", width=width, height=full_h, deviceScaleFactor=1,
+              mobile=False)
+    time.sleep(1.0)
+    shot = page.call("Page.captureScreenshot", format="png", captureBeyondViewport=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_bytes(base64.b64decode(shot["data"]))
 
 
 def main(argv: list[str] | None = None) -> None:

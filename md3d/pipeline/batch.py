@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from md3d.errors import InputError, Md3dError
+from md3d.pipeline.folders import is_done
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.pipeline.outputs import default_out_dir
-from md3d.pipeline.folders import is_done
 from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, write_text_atomic
 

@@ -43,9 +43,7 @@ def sample_main(cfg: Any) -> Path:
     if cfg.get("merge"):
         return merge_batch(cfg)
     if cfg.get("batch"):
-        from md3d.pipeline.batch import read_jobs, run_batch
-
-        from md3d.pipeline.batch import batch_slice
+        from md3d.pipeline.batch import batch_slice, read_jobs, run_batch
 
         read_jobs(cfg.batch)  # a malformed jobs file or slice stops here, before any model is loaded
         batch_slice(cfg)
