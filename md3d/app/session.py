@@ -61,8 +61,9 @@ def overrides(choices: Choices, out_dir: Path) -> list[str]:
     c = choices
     if c.source not in SOURCES:
         raise InputError(f"source: expected one of {', '.join(SOURCES)}, got {c.source!r}")
-    args = [f"backbone={c.backbone}", f"planner={c.planner}", f"velocity={c.velocity}", f"seed={int(c.seed)}",
-            f"out_dir={out_dir}"]
+    args = [f"planner={c.planner}", f"velocity={c.velocity}", f"seed={int(c.seed)}", f"out_dir={out_dir}"]
+    if not c.ckpt.strip():  # an export names its own backbone
+        args.insert(0, f"backbone={c.backbone}")
     if c.source != "demo":
         if not c.image:
             raise InputError("image: load an image (or pick the built-in demo scene)")

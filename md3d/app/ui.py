@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from md3d.app.session import CLICK_ORDER, SOURCES, AppSession, Choices, demo_choices, zip_run
+from md3d.pipeline.progress import STAGES
 
 TABLE_MODE = "table below the gripper"
 CLICK_MODES = (*CLICK_ORDER, TABLE_MODE)
@@ -166,9 +167,12 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
             return
         scene = motion = None
         for kind, value in run_events(session, choices):
-            if kind == "progress":
+            if kind == "progress":  # one bar over the five stages, the denoising steps inside "generate"
                 stage, done, total = value
-                progress((done, total) if stage == "generate" and total > 1 else (0, 1), desc=stage)
+                index = STAGES.index(stage) if stage in STAGES else 0
+                within = done / total if total else 0.0
+                label = f"{stage} {done}/{total}" if stage == "generate" and total > 1 else stage
+                progress((index + within) / len(STAGES), desc=label)
                 continue
             if kind == "error":
                 out["message"] = "\n\n".join([f"**error:** {value}", *[f"**warning:** {w}" for w in warnings]])

@@ -60,16 +60,28 @@ def checkpoint(cfg: Any) -> str | None:
     return None if demo is None else str(demo)
 
 
+def backbone_overridden() -> bool:
+    """True when the command line of this sample.py run names a `backbone` key (group or value)."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        task = HydraConfig.get().overrides.task
+    except (ImportError, ValueError):  # composed without Hydra's runtime (tests, the app): nothing named
+        return False
+    return any(str(o).lstrip("+~").split("=", 1)[0].split(".", 1)[0] == "backbone" for o in task)
+
+
 def backbone_for(cfg: Any) -> Any:
-    """The backbone config to load: `cfg.backbone`, or with an export whose backbone differs from it (or the
-    demo model) just the export's name, so the export's own settings are used and nothing is repeated."""
+    """The backbone config to load. With an export (`ckpt`, or the demo model) it is the export's own: just
+    its name, so md3d.json's settings are used and nothing is repeated, unless the command line names
+    `backbone` keys (e.g. backbone.sampling.num_inference_steps=50): then they apply, and a backbone other
+    than the export's is refused by the loader."""
     ckpt = checkpoint(cfg)
     if ckpt is None:
         return cfg.backbone
-    name = export_sampling(ckpt).backbone
-    if demo_checkpoint(cfg) is not None or (cfg.get("backbone") or {}).get("name") != name:
-        return {"name": name}
-    return cfg.backbone
+    if demo_checkpoint(cfg) is None and backbone_overridden():
+        return cfg.backbone
+    return {"name": export_sampling(ckpt).backbone}
 
 
 def load_generator(cfg: Any) -> Any:

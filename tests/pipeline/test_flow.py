@@ -90,3 +90,12 @@ def test_numba_notice_once_and_cache_check(monkeypatch, capsys):
     lines = capsys.readouterr().err.strip().splitlines()
     assert lines[0].startswith("md3d: numba is compiling 1 ") and len(lines) == 2
     assert jit.compile_notice() is False  # once per process
+
+
+def test_export_brings_its_own_backbone_settings():
+    """Composed without a command line (the app, tests): the export's settings win over the default group."""
+    from md3d.pipeline.generator import backbone_for
+
+    cfg = compose_cfg(f"ckpt={REPO / 'assets' / 'demo_svd'}")  # the default backbone group is `demo` (tiny SVD)
+    assert backbone_for(cfg) == {"name": "svd"}
+    assert backbone_for(compose_cfg()) is not None and backbone_for(compose_cfg()).name == "svd"
