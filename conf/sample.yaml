@@ -54,6 +54,9 @@ hydra:
             gripper=[u,v] scene=depth scene.depth=D scene.intrinsics=[fx,fy,cx,cy] [grasp=[u,v]]
         python sample.py ... trajectory=FILE               full-trajectory control (planning skipped)
         python sample.py batch=jobs.jsonl out_dir=DIR      batch synthesis (resumable, writes shards)
+        python sample.py -m hydra/launcher=slurm_sample batch=jobs.jsonl out_dir=DIR 'slice=range(0,64)' num_slices=64
+        python sample.py batch=jobs.jsonl out_dir=DIR merge=true     one shard set over the slices
+        python sample.py ckpt=EXPORT ...                   a train.py export (its md3d.json sets backbone and frames)
       The output folder is printed last; README "Sampling" explains the outputs.
     footer: |
       Powered by Hydra (https://hydra.cc). Any key below can be overridden as key=value.

@@ -21,8 +21,12 @@ def check_trajectory_file(cfg: Any) -> None:
 def merge_batch(cfg: Any) -> Path:
     """`merge=true`: out_dir/manifest.json over the shards of every finished slice (curate.py's merge)."""
     from md3d.data.curation import merge_slices
+    from md3d.errors import DataError
 
-    manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
+    try:
+        manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
+    except DataError as exc:  # the curation's message, in sample.py's words
+        raise DataError(str(exc).replace("curate.py slice=i", "sample.py batch=JOBS slice=i")) from exc
     total = sum(int(s.get("num_episodes", 0)) for s in manifest.get("splits", {}).values())
     print(f"merged {total} episodes from {manifest.get('generator', {}).get('slices', {}).get('merged')} "
           f"slices into {Path(str(cfg.out_dir)) / 'manifest.json'}", file=sys.stderr)
