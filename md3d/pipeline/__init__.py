@@ -1,7 +1,10 @@
 """The inference pipeline (paper overview): image + instruction + clicks -> occupancy -> plan -> edited latent
 -> generated video, with every intermediate result written so a user can see and trust what happened.
 
-`md3d.pipeline.cli.main(cfg)` is what `sample.py` runs; `run_job` runs one job, `run_batch` a jobs file.
+`md3d.pipeline.cli.main(cfg)` is what `sample.py` runs; `run.run_job` chains the five stages of
+`stages` (perceive -> plan -> condition -> generate -> write, each callable alone, reporting progress through
+`progress`) into one output folder; `batch.run_batch` runs a jobs file (or one slice of it); `settings` reads
+the run's typed settings (`RunInfo`) from the Hydra config once; the app (md3d.app) calls the same stages.
 """
 
 from md3d.pipeline.control import Motion, carry_object, motion_from_plan, motion_from_trajectory
