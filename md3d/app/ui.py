@@ -120,13 +120,13 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
         text = json.dumps(choices.clicks)
         return "demo", rgb, mark_clicks(rgb, choices.clicks), text, choices.prompt
 
-    def load_image(path: str | None, clicks_text: str) -> tuple:
+    def load_image(path: str | None, clicks_text: str, current: str) -> tuple:
         from md3d.io import read_image
 
         if not path:
-            return None, None, clicks_text
-        rgb = read_image(path)
-        return rgb, mark_clicks(rgb, {}), "{}"
+            return None, None, clicks_text, current
+        rgb = read_image(path)  # a new image: its own clicks, and its 3D from a depth file unless chosen otherwise
+        return rgb, mark_clicks(rgb, {}), "{}", "depth" if current == "demo" else current
 
     def on_select(base: np.ndarray | None, clicks_text: str, mode: str, height: float,
                   evt: gr.SelectData) -> tuple:
@@ -252,7 +252,7 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
                 command = gr.Textbox(label="the same run on the command line", interactive=False)
 
         demo_button.click(load_demo, None, [source, base, canvas, clicks, prompt], api_name="demo")
-        image.change(load_image, [image, clicks], [base, canvas, clicks], api_name=False)
+        image.upload(load_image, [image, clicks, source], [base, canvas, clicks, source], api_name=False)
         canvas.select(on_select, [base, clicks, mode, height], [canvas, clicks], api_name=False)
         clicks.input(redraw, [base, clicks], canvas, api_name=False)
         inputs = [source, image, depth, intrinsics, depth_scale, clicks, prompt, backbone, ckpt, frames, steps, seed,

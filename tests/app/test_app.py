@@ -97,3 +97,20 @@ def test_bad_clicks_box_and_table_click_mode(served):
     clicks = add_click("{}", TABLE_MODE, 0.12, 10, 20)
     assert clicks == {"gripper": [10.0, 20.0], "gripper_height": 0.12}
     assert add_click(json.dumps(clicks), "gripper", 0.12, 5, 6) == {"gripper": [5.0, 6.0]}
+
+
+def test_user_image_with_depth_file_and_intrinsics(served, user_scene):
+    """An uploaded image + depth file + intrinsics (source=depth), as a user with an RGB-D frame would."""
+    from gradio_client import handle_file
+
+    from md3d.io import read_video
+
+    client, _ = served
+    fx, fy, cx, cy = user_scene["intrinsics"]
+    values = client.predict("depth", handle_file(str(user_scene["image"])), handle_file(str(user_scene["depth"])),
+                            f"{fx},{fy},{cx},{cy}", 1000, json.dumps(user_scene["clicks"]), user_scene["prompt"],
+                            "demo", "", 7, 1, 0, "astar_chomp", "sine", "", api_name="/run")
+    message, video, plan = values[0], values[5], values[7]
+    assert "finished" in message and "no trained checkpoint" in message  # a real image, random weights: warned
+    assert read_video(video).shape == (7, 16, 16, 3) and plan["num_frames"] == 7
+    assert "scene=depth" in values[9] and "scene.intrinsics=" in values[9]
