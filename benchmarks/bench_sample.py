@@ -64,9 +64,12 @@ def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object,
     inputs = inputs_from_config(cfg)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
+        print("warm-up run (numba / torch) ...", file=sys.stderr, flush=True)
         run_job(cfg, inputs, generators, Path(tmp) / "warmup", OmegaConf.to_yaml(cfg))  # numba / torch warm-up
         for i in range(repeats):
             runs.append(run_job(cfg, inputs, generators, Path(tmp) / f"run{i}", OmegaConf.to_yaml(cfg)).timings)
+            total = sum(v for k, v in runs[-1].items() if "/" not in k)
+            print(f"run {i + 1}/{repeats}: {total:.2f} s", file=sys.stderr, flush=True)
     scene = perceive(cfg, inputs)
     return runs, cfg, generators.get(), (scene, plan, inputs)
 
