@@ -3,3 +3,6 @@
 defaults:
   - smoke_svd
   - override /backbone: cogvideox_tiny
+
+backbone:
+  num_frames: 9         # 1 + 4k for CogVideoX's VAE (smoke_svd sets 7); data follows by interpolation

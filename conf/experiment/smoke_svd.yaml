@@ -6,6 +6,9 @@ defaults:
   - override /trainer: cpu
   - override /logger: csv
 
+backbone:
+  num_frames: 7         # the three-stage planner's minimum, so `sample.py ckpt=<this export>` can plan for it
+
 data:
   train_shards: ${oc.env:MD3D_CACHE,.cache/md3d}/synthetic_smoke_32x9
   image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's size and length (one source)

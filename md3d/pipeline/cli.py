@@ -18,20 +18,39 @@ def check_trajectory_file(cfg: Any) -> None:
         check_trajectory_shape(read_trajectory_file(cfg.trajectory)["points"])
 
 
+def merge_batch(cfg: Any) -> Path:
+    """`merge=true`: out_dir/manifest.json over the shards of every finished slice (curate.py's merge)."""
+    from md3d.data.curation import merge_slices
+    from md3d.errors import DataError
+
+    try:
+        manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
+    except DataError as exc:  # the curation's message, in sample.py's words
+        raise DataError(str(exc).replace("curate.py slice=i", "sample.py batch=JOBS slice=i")) from exc
+    total = sum(int(s.get("num_episodes", 0)) for s in manifest.get("splits", {}).values())
+    print(f"merged {total} episodes from {manifest.get('generator', {}).get('slices', {}).get('merged')} "
+          f"slices into {Path(str(cfg.out_dir)) / 'manifest.json'}", file=sys.stderr)
+    print(Path(str(cfg.out_dir)).resolve(), flush=True)
+    return Path(str(cfg.out_dir))
+
+
 def sample_main(cfg: Any) -> Path:
     """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
     from omegaconf import OmegaConf
 
-    from md3d.pipeline.generator import LazyGenerator, checkpoint
+    from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.outputs import default_out_dir
     from md3d.pipeline.timing import StageTimer, print_timings
 
     cfg.out_dir = default_out_dir(cfg)
     settings = OmegaConf.to_yaml(cfg, resolve=True)
+    if cfg.get("merge"):
+        return merge_batch(cfg)
     if cfg.get("batch"):
-        from md3d.pipeline.batch import read_jobs, run_batch
+        from md3d.pipeline.batch import batch_slice, read_jobs, run_batch
 
-        read_jobs(cfg.batch)  # a malformed jobs file stops here, before any model is loaded
+        read_jobs(cfg.batch)  # a malformed jobs file or slice stops here, before any model is loaded
+        batch_slice(cfg)
         generators = LazyGenerator(cfg)
         generators.check()
         summary = run_batch(cfg, generators, settings)
@@ -44,18 +63,21 @@ def sample_main(cfg: Any) -> Path:
                   file=sys.stderr)
             raise SystemExit(1)
         return summary.out_dir
+    from md3d.pipeline.progress import TerminalReporter
     from md3d.pipeline.run import run_job
+    from md3d.pipeline.settings import untrained_warning
 
     inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
-    if inputs.image_path is None and checkpoint(cfg) is None:
-        print(f"note: no trained demo model at {cfg.get('demo_ckpt')} (scripts/train_demo_models.sh makes one): "
-              "the demo backbone is random-initialised, so the video is noise; the plan, overlay and "
-              "condition show what it was asked to follow", file=sys.stderr)
     check_trajectory_file(cfg)
     generators = LazyGenerator(cfg)
     generators.check()
-    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer())
+    warning = untrained_warning(cfg, inputs.image_path)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
+    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter())
     print_timings(result.timings)
+    if warning:  # repeated after the table, where the user looks when the run ends
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
     print(result.out_dir.resolve(), flush=True)
     return result.out_dir
 
