@@ -4,18 +4,20 @@
 PYTHON ?= python3
 VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
+# Optional extras installed with md3d (pyproject.toml), e.g. EXTRAS=dev,deepspeed for the DeepSpeed tests.
+EXTRAS ?= dev
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.md3d-installed
-# The stamp holds a checksum of pyproject.toml: md3d is reinstalled when its dependencies change, not when a
-# fresh clone or checkout merely gives pyproject.toml a newer timestamp than the venv.
-DEPS_SUM := $(shell cksum pyproject.toml | cut -d' ' -f1)
+# The stamp holds a checksum of pyproject.toml, EXTRAS and TORCH_SPEC: md3d is reinstalled when its
+# dependencies change, not when a fresh clone or checkout merely gives pyproject.toml a newer timestamp.
+DEPS_SUM := $(shell (cat pyproject.toml; echo '$(EXTRAS) $(TORCH_SPEC)') | cksum | cut -d' ' -f1)
 INSTALLED_SUM := $(shell cat $(STAMP) 2>/dev/null)
 
 .PHONY: install demo test bench lint app clean
 
 install:
 ifneq ($(DEPS_SUM),$(INSTALLED_SUM))
-	bash scripts/install.sh "$(PYTHON)" "$(VENV)" "$(TORCH_SPEC)"
+	bash scripts/install.sh "$(PYTHON)" "$(VENV)" "$(TORCH_SPEC)" "$(EXTRAS)"
 	$(PY) -m md3d.utils.jit
 	echo "$(DEPS_SUM)" > $(STAMP)
 else

@@ -5,6 +5,7 @@ set -euo pipefail
 PYTHON=${1:-python3}
 VENV=${2:-.venv}
 TORCH_SPEC=${3:-torch==2.13.0}
+EXTRAS=${4:-dev}
 
 # open3d links libusb-1.0 and libgomp; PyAV and imageio-ffmpeg ship their own ffmpeg.
 need=()
@@ -27,5 +28,5 @@ fi
 "$VENV/bin/python" -m pip install -q $TORCH_SPEC
 torch_version=$("$VENV/bin/python" -W ignore -c 'import torch; print(torch.__version__.split("+")[0])')
 echo "torch==${torch_version}" > "$VENV/torch-constraint.txt"
-"$VENV/bin/python" -m pip install -q -c "$VENV/torch-constraint.txt" -e ".[dev]"
-echo "md3d installed in $VENV (torch ${torch_version})"
+"$VENV/bin/python" -m pip install -q -c "$VENV/torch-constraint.txt" -e ".[${EXTRAS}]"
+echo "md3d installed in $VENV (torch ${torch_version}, extras ${EXTRAS})"
