@@ -29,6 +29,7 @@ slice: null                # curate only slice i of num_slices into out_dir/slic
 num_slices: 1
 merge: false               # write out_dir/manifest.json over all finished slices
 merge_partial: false       # merge even if some slices are missing
+overwrite: false           # replace an existing md3d shard set in out_dir (written beside it, swapped at the end)
 
 hydra:
   run:

@@ -11,7 +11,7 @@ defaults:
   - trainer: cpu             # cpu | gpu | ddp | fsdp | deepspeed
   - logger: wandb            # wandb (offline) | csv | none
   - callbacks: default
-  - optional experiment: null
+  - experiment: null        # experiment=NAME (conf/experiment/); an unknown name is an error
   - _self_
 
 seed: 0

@@ -4,7 +4,7 @@
 defaults:
   - backbone: svd_tiny
   - _self_
-  - optional experiment: null   # e.g. demo_svd / demo_cogvideox: the training architecture and its `vae:` settings
+  - experiment: null   # e.g. demo_svd / demo_cogvideox: the training architecture and its `vae:` settings
   - override hydra/job_logging: stdout
 
 data_dir: ???

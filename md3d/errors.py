@@ -23,3 +23,7 @@ class CheckpointError(Md3dError):
 
 class DataError(Md3dError):
     """A dataset, shard or episode is missing, corrupt or violates the schema."""
+
+
+class OutputError(Md3dError):
+    """An output location md3d may not write or replace (someone else's files, a file, a read-only place)."""

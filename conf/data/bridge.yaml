@@ -19,3 +19,5 @@ epoch_size: null
 seed: ${oc.select:seed,0}
 latents_backbone: null
 generate: null
+allow_partial: false       # read a shard folder whose manifest is missing or disagrees with its shards (opt-in)
+max_skips: 1000            # stop (one line) after this many unreadable samples/shards in a row

@@ -24,3 +24,5 @@ generate:                  # md3d.data.synthetic.ensure_synthetic_shards argumen
   seed: 0
   resolution: 64
   num_frames: 14
+allow_partial: false       # read a shard folder whose manifest is missing or disagrees with its shards (opt-in)
+max_skips: 1000            # stop (one line) after this many unreadable samples/shards in a row

@@ -1,4 +1,4 @@
-_target_: lightning.pytorch.loggers.CSVLogger
+_target_: md3d.models.checkpointing.AppendingCSVLogger   # Lightning CSVLogger that appends on resume
 save_dir: ${run_dir}
 name: csv
 version: ""

@@ -10,7 +10,10 @@ import numpy as np
 import torch
 
 from md3d.data.episode import Episode
-from md3d.errors import InputError
+from md3d.errors import DataError, InputError, Md3dError
+
+# Batches Lightning's training fetcher holds ahead of the one being trained on (its prefetch_batches=1).
+LIGHTNING_PREFETCH = 1
 
 
 class EpisodeStream(torch.utils.data.IterableDataset):
@@ -34,8 +37,72 @@ class EpisodeStream(torch.utils.data.IterableDataset):
         from md3d.data.shards import episode_pipeline
 
         kwargs = dict(self.kwargs, seed=int(self.kwargs.get("seed", 0)) + 1_000_003 * self.epoch)
+        transform = kwargs.get("transform")
+        if isinstance(transform, ClipTransform):  # jitter draws depend on (pass, position), not on history
+            kwargs["transform"] = transform.for_pass(self.epoch)
         self.epoch += 1
         return iter(episode_pipeline(**kwargs))
+
+
+class ResumableLoader(torch.utils.data.DataLoader):
+    """A DataLoader with a sample cursor: Lightning's stateful-loader protocol (`state_dict`/`load_state_dict`)
+    saves the pass (epoch of the stream) and the batches consumed in it with every checkpoint, and a resumed
+    run replays the same seeded pass, dropping those batches, so training continues exactly where it stopped.
+
+    It also turns a pass that yields no batch into one DataError line (all shards unreadable) and unwraps an
+    md3d error raised in a loader worker back into one line."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._pass, self._position, self._exhausted = 0, 0, False
+        self._resume: tuple[int, int] | None = None
+
+    def state_dict(self) -> dict[str, Any]:
+        """Where the stream stands: the current pass and the batches the trainer has consumed from it."""
+        held = 0 if self._exhausted else LIGHTNING_PREFETCH
+        return {"pass": max(self._pass - 1, 0), "batches": max(self._position - held, 0), "done": self._exhausted,
+                "format": "md3d.ResumableLoader/1"}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Resume: the next pass is the saved one without its consumed batches (or the next one if it ended)."""
+        done = bool(state.get("done"))
+        self._resume = (int(state["pass"]) + (1 if done else 0), 0 if done else int(state["batches"]))
+
+    def __iter__(self) -> Any:
+        """One pass over the stream, starting at the resume cursor when one was loaded."""
+        pass_index, skip = self._resume or (self._pass, 0)
+        self._resume = None
+        self._pass, self._position, self._exhausted = pass_index + 1, 0, False
+        if hasattr(self.dataset, "epoch"):
+            self.dataset.epoch = pass_index  # reaches fresh (non-persistent or first-pass) workers
+        return self._batches(skip)
+
+    def _batches(self, skip: int) -> Any:
+        n = 0
+        try:
+            for batch in super().__iter__():
+                n += 1
+                self._position = n
+                if n > skip:
+                    yield batch
+        except Md3dError as exc:
+            raise unwrap_worker_error(exc) from None
+        self._exhausted = True
+        if n == 0:
+            counter = getattr(self.dataset, "kwargs", {}).get("counter")
+            skipped = getattr(counter, "count", 0)
+            raise DataError(f"data: the training shards yielded no readable sample in a whole pass "
+                            f"({skipped} unreadable samples/shards skipped)")
+
+
+def unwrap_worker_error(exc: Md3dError) -> Md3dError:
+    """An md3d error re-raised from a DataLoader worker (its message is a traceback) as its own one line."""
+    text = str(exc)
+    if "Original Traceback" not in text:
+        return exc
+    last = [line for line in text.splitlines() if line.strip()][-1]
+    message = last.split(": ", 1)[1] if ": " in last else last
+    return type(exc)(message)
 
 
 def frame_indices(num_available: int, num_frames: int, stride: int = 1, start: int = 0) -> tuple[np.ndarray, int]:
@@ -66,7 +133,15 @@ class ClipTransform:
                              f"{num_frames}, {stride}, {start_jitter}")
         self.num_frames, self.stride, self.start_jitter = int(num_frames), int(stride), int(start_jitter)
         self.seed, self.latents_backbone = int(seed), latents_backbone
-        self._calls = 0
+        self._calls, self._pass = 0, 0
+
+    def for_pass(self, index: int) -> ClipTransform:
+        """A copy whose jitter draws start afresh for pass `index` (so a replayed pass draws the same)."""
+        import copy
+
+        out = copy.copy(self)
+        out._calls, out._pass = 0, int(index)
+        return out
 
     def _start(self, ep: Episode, stride: int) -> int:
         if self.start_jitter == 0:
@@ -76,7 +151,7 @@ class ClipTransform:
         if limit <= 0:
             return 0
         self._calls += 1
-        rng = np.random.default_rng([self.seed, zlib.crc32(ep.key.encode()), self._calls])
+        rng = np.random.default_rng([self.seed, zlib.crc32(ep.key.encode()), self._pass, self._calls])
         return int(rng.integers(0, limit + 1))
 
     def __call__(self, ep: Episode) -> dict[str, Any]:

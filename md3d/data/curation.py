@@ -38,9 +38,11 @@ from md3d.data.shards import (
     write_manifest,
 )
 from md3d.errors import DataError, InputError
-from md3d.utils.atomic import atomic_dir
+from md3d.utils.atomic import atomic_dir, prepare_out_dir, read_marker, write_marker
 
 log = logging.getLogger(__name__)
+
+SHARDS_KIND = "shards"  # the out_dir marker kind of a shard set (curate.py, data.generate, batch shards)
 
 Stage = Callable[[Episode], "Episode | None"]
 
@@ -192,6 +194,9 @@ def curate_slice(source: Any, out_dir: str | os.PathLike, slice_index: int, num_
     """
     if not 0 <= slice_index < num_slices:
         raise InputError(f"slice: expected 0 <= slice < num_slices={num_slices}, got {slice_index}")
+    if read_marker(out_dir) is None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        write_marker(out_dir, SHARDS_KIND, sliced=True)
     final = slice_dir(out_dir, slice_index, num_slices)
     if (final / "manifest.json").is_file():
         done = read_manifest(final)
@@ -199,7 +204,7 @@ def curate_slice(source: Any, out_dir: str | os.PathLike, slice_index: int, num_
             raise DataError(f"{final}: written with other source settings; delete it to redo the slice")
         log.info("%s: slice already complete, skipped", final)
         return done
-    with atomic_dir(final) as tmp:
+    with atomic_dir(final, kind=SHARDS_KIND) as tmp:
         manifest = curate(source, tmp, slice_index=slice_index, num_slices=num_slices, **kwargs)
     return manifest
 
@@ -349,6 +354,8 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
         _print_tables(console, manifest, cfg.out_dir)
         return manifest
+    sliced = slice_index is not None
+    prepare_out_dir(cfg.out_dir, SHARDS_KIND, overwrite=bool(cfg.get("overwrite", False)), resume=sliced)
     source = _instantiate(cfg.source, "source")
     stages = [_instantiate(s, "stages") for s in (cfg.get("stages") or [])]
     shards = cfg.get("shards") or {}
@@ -364,7 +371,8 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         manifest = curate_slice(source, cfg.out_dir, int(slice_index), num_slices, **kwargs)
         _print_tables(console, manifest, slice_dir(cfg.out_dir, int(slice_index), num_slices))
         return manifest
-    manifest = curate(source, cfg.out_dir, **kwargs)
+    with atomic_dir(cfg.out_dir, kind=SHARDS_KIND) as tmp:  # a kill leaves the old set (or nothing) in place
+        manifest = curate(source, tmp, **kwargs)
     _print_tables(console, manifest, cfg.out_dir)
     return manifest
 

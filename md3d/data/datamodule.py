@@ -10,10 +10,11 @@ from typing import Any
 
 from lightning.pytorch import LightningDataModule
 
-from md3d.data.clips import ClipTransform, EpisodeStream, collate, worker_init
+from md3d.data.clips import ClipTransform, EpisodeStream, ResumableLoader, collate, worker_init
+from md3d.data.shards import DEFAULT_MAX_SKIPS
 from md3d.errors import InputError
 
-__all__ = ["ClipTransform", "EpisodeDataModule", "EpisodeStream", "collate"]
+__all__ = ["ClipTransform", "EpisodeDataModule", "EpisodeStream", "ResumableLoader", "collate"]
 
 
 class EpisodeDataModule(LightningDataModule):
@@ -24,7 +25,11 @@ class EpisodeDataModule(LightningDataModule):
     every rank yields `epoch_size / world_size` samples per epoch; otherwise ranks and workers split the
     shards. Validation is read whole, in order, by every rank. With `generate` (the arguments of
     `md3d.data.synthetic.ensure_synthetic_shards` minus out_dir), `prepare_data` creates a missing
-    synthetic shard folder at `train_shards` first.
+    synthetic shard folder at `train_shards` first (only where no folder with files exists).
+
+    A shard folder must be a complete set (manifest agreeing with its shards) unless `allow_partial`. The
+    training loader is resumable mid-epoch (Lightning's stateful-loader protocol, see ResumableLoader); a
+    run stops with one line after `max_skips` unreadable samples in a row or an epoch with no sample.
     """
 
     def __init__(self, train_shards: Any, val_shards: Any = None, image_size: int | Sequence[int] = 64,
@@ -33,10 +38,17 @@ class EpisodeDataModule(LightningDataModule):
                  shuffle_buffer: int = 64, resampled: bool | str = "auto", epoch_size: int | None = None,
                  seed: int = 0, latents_backbone: str | None = None, train_split: str = "train",
                  val_split: str = "val", val_batch_size: int | None = None, generate: dict | None = None,
-                 multiprocessing_context: str | None = "forkserver") -> None:
+                 multiprocessing_context: str | None = "forkserver", allow_partial: bool = False,
+                 max_skips: int = DEFAULT_MAX_SKIPS) -> None:
         super().__init__()
         if resampled not in (True, False, "auto"):
             raise InputError(f"resampled: expected true, false or auto, got {resampled!r}")
+        for name, value, low in (("batch_size", batch_size, 1), ("val_batch_size", val_batch_size or 1, 1),
+                                 ("num_workers", num_workers, 0), ("max_skips", max_skips, 1),
+                                 ("epoch_size", epoch_size or 1, 1), ("shuffle_buffer", shuffle_buffer, 0)):
+            if not isinstance(value, int) or isinstance(value, bool) or value < low:
+                raise InputError(f"data.{name}: expected an integer >= {low}, got {value!r}")
+        self.allow_partial, self.max_skips = bool(allow_partial), int(max_skips)
         self.train_shards, self.val_shards = train_shards, val_shards
         self.train_split, self.val_split = train_split, val_split
         self.batch_size, self.val_batch_size = int(batch_size), int(val_batch_size or batch_size)
@@ -61,9 +73,9 @@ class EpisodeDataModule(LightningDataModule):
         from md3d.data.shards import SkipCounter, resolve_shards
 
         if stage in (None, "fit"):
-            resolve_shards(self.train_shards, self.train_split)
+            resolve_shards(self.train_shards, self.train_split, self.allow_partial)
         if self.skip_counter is None:
-            self.skip_counter = SkipCounter()
+            self.skip_counter = SkipCounter(self.max_skips)
 
     @property
     def skipped(self) -> int:
@@ -88,7 +100,7 @@ class EpisodeDataModule(LightningDataModule):
             return int(read_manifest(spec)["counts"].get(self.train_split, 0))
         raise InputError("epoch_size: give the samples per epoch (needed for resampled shards without a manifest)")
 
-    def _loader(self, dataset: Any, batch_size: int) -> Any:
+    def _loader(self, dataset: Any, batch_size: int, resumable: bool = False) -> Any:
         import torch
 
         workers = self.num_workers
@@ -96,7 +108,8 @@ class EpisodeDataModule(LightningDataModule):
         if ctx == "forkserver":
             ctx = multiprocessing.get_context("forkserver")
             ctx.set_forkserver_preload(["md3d.data.clips"])  # workers fork from a server that has torch loaded
-        return torch.utils.data.DataLoader(
+        cls = ResumableLoader if resumable else torch.utils.data.DataLoader
+        return cls(
             dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate, pin_memory=self.pin_memory,
             persistent_workers=bool(self.persistent_workers and workers > 0), worker_init_fn=worker_init,
             prefetch_factor=2 if workers > 0 else None,
@@ -115,16 +128,17 @@ class EpisodeDataModule(LightningDataModule):
         ds = EpisodeStream(shards=self.train_shards, split=self.train_split, transform=self.train_transform,
                            shuffle_shards=True, shuffle_buffer=self.shuffle_buffer, resampled=resampled,
                            epoch_size=per_worker, seed=self.seed + rank, counter=self.skip_counter,
-                           rank=(rank, world))
-        return self._loader(ds, self.batch_size)
+                           rank=(rank, world), allow_partial=self.allow_partial)
+        return self._loader(ds, self.batch_size, resumable=True)
 
     def val_dataloader(self) -> Any:
         """Validation clips in order, the same on every rank; no loader without val shards."""
         from md3d.data.shards import resolve_shards
 
-        if self.val_shards is None or not resolve_shards(self.val_shards, self.val_split):
+        if self.val_shards is None or not resolve_shards(self.val_shards, self.val_split, self.allow_partial):
             return []
         self.setup()
         ds = EpisodeStream(shards=self.val_shards, split=self.val_split, transform=self.val_transform,
-                           seed=self.seed, counter=self.skip_counter, split_nodes=False)
+                           seed=self.seed, counter=self.skip_counter, split_nodes=False,
+                           allow_partial=self.allow_partial)
         return self._loader(ds, self.val_batch_size)

@@ -196,7 +196,8 @@ class ShardWriter:
         self._pending, self._pending_bytes = [], 0
 
     def close(self) -> dict[str, Any]:
-        """Flush everything, remove stale shards of this split from earlier runs, return the split summary."""
+        """Flush everything, remove this split's shards of an earlier run (those its manifest lists; nothing
+        else is touched), return the split summary."""
         if self.rng is not None:
             self.rng.shuffle(self._buffer)
         for sample in self._buffer:
@@ -204,9 +205,8 @@ class ShardWriter:
         self._buffer = []
         self._flush()
         fresh = {s["name"] for s in self.shards}
-        for old in self.out_dir.glob(f"{self.split}-[0-9][0-9][0-9][0-9][0-9][0-9].tar"):
-            if old.name not in fresh:
-                old.unlink()
+        for name in sorted(_manifest_shard_names(self.out_dir, self.split) - fresh):
+            (self.out_dir / name).unlink(missing_ok=True)  # md3d's own earlier shards (listed in its manifest)
         return {"num_episodes": len(self.keys), "shards": self.shards, "keys": self.keys}
 
     def __enter__(self) -> ShardWriter:
@@ -215,6 +215,17 @@ class ShardWriter:
     def __exit__(self, *exc: object) -> None:
         if exc[0] is None:
             self.close()
+
+
+def _manifest_shard_names(folder: Path, split: str) -> set[str]:
+    """Names of the `split` shards an existing manifest in `folder` lists (empty without one)."""
+    if not (folder / MANIFEST).is_file():
+        return set()
+    try:
+        splits = read_manifest(folder).get("splits", {})
+    except DataError:
+        return set()
+    return {sh["name"] for sh in splits.get(split, {}).get("shards", []) if "/" not in sh["name"]}
 
 
 def write_manifest(out_dir: str | os.PathLike, splits: dict[str, dict[str, Any]],
@@ -267,24 +278,23 @@ def write_shards(episodes: Iterable[Episode], out_dir: str | os.PathLike, split:
 
 
 # ----------------------------------------------------------------------------------------- reading
-def resolve_shards(spec: str | os.PathLike | Sequence[str | os.PathLike], split: str | None = None) -> list[str]:
+def resolve_shards(spec: str | os.PathLike | Sequence[str | os.PathLike], split: str | None = None,
+                   allow_partial: bool = False) -> list[str]:
     """Expand a shard spec to a sorted list of tar paths.
 
-    `spec` is a folder (its manifest's shards of `split`, or all `{split}-*.tar`), a glob, a brace pattern
-    (`train-{000000..000009}.tar`), a single tar, or a list of any of these.
+    `spec` is a folder (its manifest's shards of `split`), a glob, a brace pattern
+    (`train-{000000..000009}.tar`), a single tar, or a list of any of these. A folder must be a complete
+    shard set: its manifest present and agreeing with the shards on disk (DataError otherwise, one line);
+    `allow_partial=True` reads whatever `{split}-*.tar` it holds instead.
     """
     import braceexpand
 
     if not isinstance(spec, (str, os.PathLike)) and hasattr(spec, "__iter__"):  # list, tuple, Hydra ListConfig
-        return [p for s in spec for p in resolve_shards(s, split)]
+        return [p for s in spec for p in resolve_shards(s, split, allow_partial)]
     spec = str(spec)
     p = Path(spec)
     if p.is_dir():
-        if (p / MANIFEST).is_file():
-            splits = read_manifest(p).get("splits", {})
-            names = [s["name"] for k, v in sorted(splits.items()) if split in (None, k) for s in v["shards"]]
-            return [str(p / n) for n in names]
-        return sorted(str(x) for x in p.glob(f"{split or '*'}-*.tar"))
+        return _folder_shards(p, split, allow_partial)
     out: list[str] = []
     for pat in braceexpand.braceexpand(spec):
         out += sorted(glob.glob(pat)) if glob.has_magic(pat) else ([pat] if Path(pat).is_file() else [])
@@ -293,11 +303,52 @@ def resolve_shards(spec: str | os.PathLike | Sequence[str | os.PathLike], split:
     return out
 
 
-class SkipCounter:
-    """Counts skipped corrupt samples/shards across DataLoader worker processes (a shared integer)."""
+def _folder_shards(folder: Path, split: str | None, allow_partial: bool) -> list[str]:
+    """The shards of a shard folder, checked against its manifest (see resolve_shards)."""
+    on_disk = sorted(x for x in folder.glob(f"{split or '*'}-[0-9]*.tar") if not x.name.startswith("."))
+    hint = "pass allow_partial=true (data.allow_partial=true) to read it anyway"
+    if not (folder / MANIFEST).is_file():
+        if allow_partial:
+            return [str(x) for x in on_disk]
+        if not on_disk:
+            raise DataError(f"shards: {folder} holds no shards and no manifest.json (an empty shard folder)")
+        raise DataError(f"shards: {folder} has {len(on_disk)} shards but no manifest.json, so the set is "
+                        f"incomplete (an interrupted curation?); {hint}")
+    splits = read_manifest(folder).get("splits", {})
+    listed = [sh for k, v in sorted(splits.items()) if split in (None, k) for sh in v.get("shards", [])]
+    if allow_partial:
+        return [str(folder / sh["name"]) for sh in listed if (folder / sh["name"]).is_file()]
+    problems = [f"{sh['name']} missing" for sh in listed if not (folder / sh["name"]).is_file()]
+    problems += [f"{sh['name']} has {(folder / sh['name']).stat().st_size} bytes, manifest says {sh['bytes']}"
+                 for sh in listed if (folder / sh["name"]).is_file() and "bytes" in sh
+                 and (folder / sh["name"]).stat().st_size != int(sh["bytes"])]
+    names = {sh["name"] for sh in listed}
+    problems += [f"{x.name} not in the manifest" for x in on_disk if x.name not in names]
+    if problems:
+        raise DataError(f"shards: {folder}: manifest.json disagrees with the shards ({'; '.join(problems[:3])}"
+                        f"{'; ...' if len(problems) > 3 else ''}); {hint}")
+    return [str(folder / sh["name"]) for sh in listed]
 
-    def __init__(self) -> None:
-        self._value = multiprocessing.get_context("spawn").Value("l", 0)
+
+DEFAULT_MAX_SKIPS = 1000
+MAX_SKIP_WARNINGS = 10
+
+
+class SkipCounter:
+    """Counts skipped corrupt samples/shards across DataLoader worker processes (shared integers), and stops
+    the run (DataError) after `max_skips` skips in a row with no readable sample in between.
+
+    Only the first MAX_SKIP_WARNINGS skips of a process are logged; the rest are counted (the total is
+    reported at the end of a run)."""
+
+    def __init__(self, max_skips: int = DEFAULT_MAX_SKIPS) -> None:
+        if int(max_skips) < 1:
+            raise InputError(f"max_skips: expected >= 1, got {max_skips}")
+        ctx = multiprocessing.get_context("spawn")
+        self.max_skips = int(max_skips)
+        self._value = ctx.Value("l", 0)
+        self._run = ctx.Value("l", 0)  # skips since the last readable sample
+        self._warned = 0
 
     @property
     def count(self) -> int:
@@ -305,18 +356,33 @@ class SkipCounter:
         return int(self._value.value)
 
     def reset(self) -> None:
-        """Set the count back to zero."""
+        """Set the counts back to zero."""
         with self._value.get_lock():
             self._value.value = 0
+            self._run.value = 0
+
+    def ok(self) -> None:
+        """A sample was read: the run of consecutive skips ends."""
+        if self._run.value:
+            with self._value.get_lock():
+                self._run.value = 0
 
     def __call__(self, exc: BaseException) -> bool:
-        """WebDataset handler: warn, count, continue."""
+        """WebDataset handler: count, warn (the first few), continue; DataError after max_skips in a row."""
         with self._value.get_lock():
             self._value.value += 1
-        log.warning("skipping corrupt sample: %s", exc)
-        import warnings
+            self._run.value += 1
+            run = int(self._run.value)
+        if run >= self.max_skips:
+            raise DataError(f"data: {run} samples/shards in a row were unreadable, stopping (limit "
+                            f"data.max_skips={self.max_skips}); last: {str(exc).splitlines()[0]}")
+        self._warned += 1
+        if self._warned <= MAX_SKIP_WARNINGS:
+            more = "; further skips are counted, not shown" if self._warned == MAX_SKIP_WARNINGS else ""
+            log.warning("skipping corrupt sample: %s%s", exc, more)
+            import warnings
 
-        warnings.warn(f"md3d.data: skipping corrupt sample ({exc})", stacklevel=2)
+            warnings.warn(f"md3d.data: skipping corrupt sample ({exc}){more}", stacklevel=2)
         return True
 
 
@@ -330,9 +396,12 @@ class _DecodeStage:
         for sample in src:
             try:
                 ep = sample_to_episode(sample, self.decode_frames)
-                yield ep if self.transform is None else self.transform(ep)
+                out = ep if self.transform is None else self.transform(ep)
             except (DataError, ValueError, KeyError, OSError) as exc:
                 self.counter(DataError(f"{sample.get('__key__', '?')} from {sample.get('__url__', '?')}: {exc}"))
+                continue
+            self.counter.ok()
+            yield out
 
 
 class NodeSplit:
@@ -363,18 +432,20 @@ def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = N
                      transform: Callable[[Episode], Any] | None = None, shuffle_shards: bool = False,
                      shuffle_buffer: int = 0, resampled: bool = False, epoch_size: int | None = None,
                      seed: int = 0, counter: SkipCounter | None = None, decode_frames: bool = True,
-                     split_nodes: bool = True, rank: tuple[int, int] | None = None):  # noqa: ANN201
+                     split_nodes: bool = True, rank: tuple[int, int] | None = None,
+                     allow_partial: bool = False):  # noqa: ANN201
     """A WebDataset pipeline yielding decoded episodes (or `transform(episode)`), split by node and worker.
 
     Corrupt or incomplete samples (and unreadable shards) are skipped with a warning and counted in
     `counter`. `resampled=True` draws shards with replacement (use it under DDP so every rank gets data)
     and then needs `epoch_size`, the samples each worker yields per epoch. `split_nodes=False` gives every
     rank all shards (validation). `rank=(rank, world_size)` fixes the node split (default: this process's,
-    read now, so the pipeline can be shipped to spawned loader workers).
+    read now, so the pipeline can be shipped to spawned loader workers). A shard folder must be complete
+    (see resolve_shards) unless `allow_partial`.
     """
     import webdataset as wds
 
-    urls = resolve_shards(shards, split)
+    urls = resolve_shards(shards, split, allow_partial)
     if not urls:
         raise DataError(f"shards: {shards} has no {split or 'any'} shards")
     counter = counter or SkipCounter()
@@ -396,6 +467,8 @@ def episode_pipeline(shards: str | os.PathLike | Sequence, split: str | None = N
 
 
 def read_episodes(spec: str | os.PathLike | Sequence, split: str | None = None,
-                  counter: SkipCounter | None = None, decode_frames: bool = True) -> Iterator[Episode]:
+                  counter: SkipCounter | None = None, decode_frames: bool = True,
+                  allow_partial: bool = False) -> Iterator[Episode]:
     """Iterate the episodes of shards in order (no shuffling), skipping and counting corrupt samples."""
-    yield from episode_pipeline(spec, split, counter=counter, decode_frames=decode_frames)
+    yield from episode_pipeline(spec, split, counter=counter, decode_frames=decode_frames,
+                                allow_partial=allow_partial)

@@ -405,13 +405,16 @@ def ensure_synthetic_shards(out_dir: str | os.PathLike, num_episodes: int = 32, 
                             val_fraction: float = 0.125, max_count: int = 8, progress: bool = False) -> Path:
     """Generate a small synthetic shard set in out_dir unless its manifest exists; return out_dir.
 
+    Only where no folder (or an empty one) exists: a folder with files but no manifest is refused (DataError).
+
     The folder appears atomically (built under a temporary name, then renamed), so concurrent callers and
     interrupted runs never leave a half-written dataset. An existing manifest with other settings is kept
     (with a warning): delete the folder to regenerate.
     """
-    from md3d.data.curation import curate
+    from md3d.data.curation import SHARDS_KIND, curate
     from md3d.data.shards import read_manifest
-    from md3d.utils.atomic import atomic_dir
+    from md3d.errors import DataError
+    from md3d.utils.atomic import MARKER, atomic_dir
 
     out = Path(out_dir)
     source = SyntheticSource(num_episodes, seed, {"image_size": resolution, "num_frames": num_frames})
@@ -420,6 +423,10 @@ def ensure_synthetic_shards(out_dir: str | os.PathLike, num_episodes: int = 32, 
         if have != _plain(source.describe()):
             log.warning("%s: keeping existing synthetic shards made with other settings", out)
         return out
-    with atomic_dir(out) as tmp:
+    if out.is_dir() and any(e.name != MARKER for e in out.iterdir()):
+        raise DataError(f"data.generate: {out} already holds files but no manifest.json (an interrupted "
+                        "curation?); md3d generates synthetic shards only where no folder exists and never "
+                        "touches one with files: point data.train_shards elsewhere or finish/remove it yourself")
+    with atomic_dir(out, kind=SHARDS_KIND) as tmp:
         curate(source, tmp, val_fraction=val_fraction, max_count=max_count, shuffle_seed=seed, progress=progress)
     return out

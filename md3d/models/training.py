@@ -63,18 +63,29 @@ def run_training(cfg: Any) -> dict[str, Any]:
 
     from md3d.models import load_backbone
 
+    from md3d.models.checkpointing import TRAIN_KIND, check_checkpoint, checkpoint_plugins, write_skip_report
+    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+
     ckpt_path = cfg.get("ckpt_path")
-    if ckpt_path and ckpt_path != "last" and not Path(ckpt_path).is_file():
-        raise InputError(f"ckpt_path: no checkpoint file {ckpt_path}")
+    if ckpt_path and ckpt_path != "last":
+        check_checkpoint(ckpt_path)
     run_dir = Path(cfg.run_dir)
+    prepare_out_dir(run_dir, TRAIN_KIND, resume=bool(ckpt_path), what="run folder (hydra.run.dir)",
+                    foreign=(".hydra", "train.log"))
+    if ckpt_path is None and read_marker(run_dir) is not None:
+        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; resume it with "
+                         f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'} or choose a new hydra.run.dir")
     run_dir.mkdir(parents=True, exist_ok=True)
+    if read_marker(run_dir) is None:
+        write_marker(run_dir, TRAIN_KIND)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
     module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"))
     datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
+    plugins = checkpoint_plugins(cfg.trainer)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,
-                          callbacks=build_callbacks(cfg))
+                          callbacks=build_callbacks(cfg), **({"plugins": plugins} if plugins else {}))
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         export_dir = None
@@ -82,6 +93,8 @@ def run_training(cfg: Any) -> dict[str, Any]:
             export_dir = module.export(run_dir / "export")
     finally:
         finish_loggers(logger)
+        if trainer.is_global_zero and hasattr(datamodule, "skipped"):
+            write_skip_report(run_dir, datamodule.skipped)
     ckpt_cb = getattr(trainer, "checkpoint_callback", None)
     last = Path(ckpt_cb.last_model_path) if ckpt_cb is not None and ckpt_cb.last_model_path else None
     return {"run_dir": run_dir, "export": export_dir, "last_ckpt": last, "is_global_zero": trainer.is_global_zero}

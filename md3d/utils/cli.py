@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable
@@ -12,6 +13,9 @@ from md3d.errors import Md3dError
 F = TypeVar("F", bound=Callable[..., Any])
 
 EXIT_BAD_INPUT = 2
+# OSErrors that mean "this place cannot be written" (the user's to fix): one line, exit 2.
+UNWRITABLE = {errno.EACCES: "permission denied", errno.EPERM: "not permitted", errno.EROFS: "read-only filesystem",
+              errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded"}
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -33,6 +37,10 @@ def reports_errors(fn: F) -> F:
             fail(str(exc))
         except FileNotFoundError as exc:
             fail(f"file not found: {exc.filename or exc}")
+        except OSError as exc:
+            if exc.errno not in UNWRITABLE:
+                raise
+            fail(os_error_line(exc))
         except OmegaConfBaseException as exc:
             fail(f"config: {str(exc).splitlines()[0]}")
         except KeyboardInterrupt:
@@ -40,6 +48,12 @@ def reports_errors(fn: F) -> F:
         return None
 
     return wrapper  # type: ignore[return-value]
+
+
+def os_error_line(exc: OSError) -> str:
+    """An unwritable-location OSError as one line: the path and why."""
+    where = exc.filename or ""
+    return f"cannot write {where}: {UNWRITABLE.get(exc.errno or 0, exc.strerror)}".replace("write :", "write:")
 
 
 def one_line_config_error(message: str) -> str:
@@ -81,4 +95,8 @@ def run_hydra(main: Callable[[], Any]) -> Any:
         if isinstance(exc.__cause__, OmegaConfBaseException):
             message += "\n" + str(exc.__cause__)
         fail(f"config: {one_line_config_error(message)}")
+    except OSError as exc:  # e.g. Hydra cannot create its run folder on a read-only filesystem
+        if exc.errno not in UNWRITABLE or user_wants_full:
+            raise
+        fail(os_error_line(exc))
     return None

@@ -119,9 +119,11 @@ def test_truncated_shard_is_skipped(tmp_path, small_episodes):
     write_shards(small_episodes, tmp_path, max_count=3, shuffle_seed=None)
     tar = tmp_path / "train-000001.tar"
     tar.write_bytes(tar.read_bytes()[: tar.stat().st_size // 2])
+    with pytest.raises(DataError, match="disagrees"):  # the manifest no longer matches: refused up front
+        list(read_episodes(tmp_path))
     counter = SkipCounter()
     with pytest.warns(UserWarning):
-        keys = [e.key for e in read_episodes(tmp_path, counter=counter)]
+        keys = [e.key for e in read_episodes(tmp_path, counter=counter, allow_partial=True)]
     assert set(keys) >= {e.key for e in small_episodes[:3]} and len(keys) < 6
     assert counter.count >= 1
 
