@@ -20,6 +20,9 @@ fvd:
   device: cpu
   batch_size: 4
 out_dir: outputs/eval/${now:%Y-%m-%d_%H-%M-%S}
+overwrite: false            # replace an earlier md3d evaluation in out_dir (never a folder with other files)
+allow_partial: false        # read a reference shard folder whose manifest is missing or disagrees with its shards
+min_frames: 2               # a generated video with fewer frames is refused (reported as incomplete, not scored)
 
 hydra:
   run:

@@ -16,6 +16,11 @@ gripper_xyz: null       # [x, y, z] gripper start in camera coordinates (metres 
 grasp: null             # [u, v] optional affordance click (default: the object's centre)
 box: null               # [u0, v0, u1, v1] optional box around the object
 out_dir: outputs/perception
+overwrite: false        # replace an earlier md3d output in out_dir (a folder with other files is never replaced)
+limits:                 # inputs that cannot fit in memory are refused up front; raise a limit here
+  max_grid_cells: 16777216    # grid.shape product (256^3)
+  max_image_pixels: 16777216  # image width x height (4096 x 4096)
+  max_frames: 1024            # frames to generate / rows of a trajectory file (sample.py)
 
 grid:                   # md3d.perception.GridConfig; lengths in voxels
   shape: [64, 64, 64]

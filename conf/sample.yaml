@@ -37,6 +37,7 @@ cpu_offload: false       # keep weights on the CPU and move each part to the GPU
 
 out_dir: null             # null: outputs/sample/<date>_<time> (a run), outputs/batch/<jobs file name> (a batch,
                          #   so rerunning the same command resumes it)
+overwrite: false         # replace an earlier md3d sample output in out_dir (never a folder with other files)
 
 hydra:
   help:

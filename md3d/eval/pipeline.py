@@ -58,6 +58,7 @@ class MethodResult:
     fvd: float | None = None
     fvd_note: str = ""
     missing: list[str] = field(default_factory=list)
+    incomplete: dict[str, str] = field(default_factory=dict)  # key -> why the video was not scored
 
     def summary(self) -> dict[str, Any]:
         """One table row: the mean of each metric over the matched episodes."""
@@ -70,18 +71,21 @@ class MethodResult:
             vals = [e.traj_error[part] for e in self.episodes if part in e.traj_error]
             row[f"traj_error_{part}"] = float(np.mean(vals)) if vals else None
         row["missing"] = len(self.missing)
+        row["incomplete"] = len(self.incomplete)
         row["source"] = self.source
         return row
 
 
-def load_references(path: str | os.PathLike, max_episodes: int | None = None) -> dict[str, Episode]:
-    """Reference episodes from shards (a folder or a pattern), keyed by episode key."""
+def load_references(path: str | os.PathLike, max_episodes: int | None = None,
+                    allow_partial: bool = False) -> dict[str, Episode]:
+    """Reference episodes from shards (a folder, which must be a complete shard set unless `allow_partial`,
+    or a pattern), keyed by episode key."""
     from md3d.data.shards import read_episodes, resolve_shards
 
-    if not resolve_shards(str(path)):
+    if not resolve_shards(str(path), allow_partial=allow_partial):
         raise DataError(f"reference: no episode shards (*.tar) in {path}")
     refs: dict[str, Episode] = {}
-    for ep in read_episodes(str(path)):
+    for ep in read_episodes(str(path), allow_partial=allow_partial):
         refs[ep.key] = ep
         if max_episodes is not None and len(refs) >= max_episodes:
             break
@@ -248,8 +252,10 @@ def match_key(key: str, references: Mapping[str, Any]) -> str:
 def evaluate_method(method: str, generated: Mapping[str, Generated], references: Mapping[str, Episode],
                     tracker: Tracker, fvd_features: metrics.I3DFeatures | None = None, against: str = "reference",
                     source: str = "", psnr_cap_db: float = metrics.PSNR_CAP_DB,
-                    progress: bool = True) -> MethodResult:
-    """Evaluate one method's generated videos against the reference episodes with the same keys."""
+                    progress: bool = True, min_frames: int = 2) -> MethodResult:
+    """Evaluate one method's generated videos against the reference episodes with the same keys; a video
+    with fewer than `min_frames` frames is not scored but listed as incomplete (a 1-frame video would
+    otherwise score TrajError 0: frame 0 is where the tracker is told the parts are)."""
     from tqdm.auto import tqdm
 
     generated = {match_key(k, references): g for k, g in generated.items()}
@@ -260,11 +266,18 @@ def evaluate_method(method: str, generated: Mapping[str, Generated], references:
             f"{method}: no generated video matches a reference key (generated e.g. {sorted(generated)[:3]}, "
             f"reference e.g. {sorted(references)[:3]})"
         )
+    incomplete = {k: f"{len(generated[k].frames)} frame(s), fewer than min_frames={min_frames}"
+                  for k in keys if len(generated[k].frames) < min_frames}
+    keys = [k for k in keys if k not in incomplete]
+    if not keys:
+        first = next(iter(incomplete.items()))
+        raise InputError(f"{method}: no complete generated video to score ({len(incomplete)} incomplete, e.g. "
+                         f"{first[0]}: {first[1]})")
     results = []
     for key in tqdm(keys, desc=f"eval {method}", disable=not progress):
         gen = generated[key]
         results.append(evaluate_episode(gen.frames, references[key], tracker, against, gen, psnr_cap_db))
-    res = MethodResult(method=method, source=source, episodes=results, missing=missing)
+    res = MethodResult(method=method, source=source, episodes=results, missing=missing, incomplete=incomplete)
     if fvd_features is None:
         res.fvd_note = "FVD skipped: no I3D network given (fvd.i3d=PATH)"
     elif len(keys) < 2:

@@ -14,11 +14,13 @@ import numpy as np
 from md3d.eval.pipeline import PARTS, MethodResult
 from md3d.utils.atomic import atomic_path, write_text_atomic
 
-COLUMNS = ("method", "episodes", "psnr", "ssim", "fvd", "traj_error_robot", "traj_error_object", "missing")
+COLUMNS = ("method", "episodes", "psnr", "ssim", "fvd", "traj_error_robot", "traj_error_object", "missing",
+           "incomplete")
 HEADERS = {
     "method": "Method", "episodes": "Episodes", "psnr": "PSNR ↑", "ssim": "SSIM ↑", "fvd": "FVD ↓",
     "traj_error_robot": "TrajError robot (px) ↓", "traj_error_object": "TrajError object (px) ↓",
     "missing": "Missing",
+    "incomplete": "Incomplete",
 }
 
 
@@ -100,6 +102,8 @@ def write_report(results: Sequence[MethodResult], out_dir: str | Path, extra: di
     rows = [r.summary() for r in results]
     notes = [f"{r.method}: {r.fvd_note}" for r in results if r.fvd_note]
     notes += [f"{r.method}: {len(r.missing)} reference episodes have no generated video" for r in results if r.missing]
+    notes += [f"{r.method}: {len(r.incomplete)} generated videos not scored (incomplete: "
+              f"{'; '.join(f'{k}: {v}' for k, v in sorted(r.incomplete.items())[:3])})" for r in results if r.incomplete]
     md = "# Evaluation\n\n" + markdown_table(rows)
     if notes:
         md += "\n" + "\n".join(f"- {n}" for n in notes) + "\n"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -11,8 +12,9 @@ from md3d.errors import InputError
 from md3d.utils.atomic import atomic_path
 
 
-def read_image(path: str | os.PathLike) -> np.ndarray:
-    """Read an image file as uint8 (H, W, 3) RGB; raises InputError if missing or unreadable."""
+def read_image(path: str | os.PathLike, limits: Any = None) -> np.ndarray:
+    """Read an image file as uint8 (H, W, 3) RGB; raises InputError if missing, unreadable, or (with
+    `limits`, an md3d.utils.limits.Limits) larger than limits.max_image_pixels, checked before decoding."""
     from PIL import Image, UnidentifiedImageError
 
     p = Path(path)
@@ -20,8 +22,11 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise InputError(f"image: no such file {p}")
     try:
         with Image.open(p) as im:
+            if limits is not None:
+                w, h = im.size
+                limits.check("max_image_pixels", w * h, f"image: {p.name} is {w}x{h} pixels")
             return np.asarray(im.convert("RGB"), dtype=np.uint8).copy()
-    except (UnidentifiedImageError, OSError) as exc:
+    except (UnidentifiedImageError, OSError, Image.DecompressionBombError) as exc:
         raise InputError(f"image: cannot read {p} ({exc})") from exc
 
 

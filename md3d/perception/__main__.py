@@ -7,6 +7,8 @@ from omegaconf import DictConfig
 
 from md3d.utils.cli import reports_errors, run_hydra
 
+PERCEPTION_KIND = "perception"  # out_dir marker kind (md3d.utils.atomic's shared out_dir policy)
+
 
 @reports_errors
 def run(cfg: DictConfig) -> None:
@@ -14,11 +16,15 @@ def run(cfg: DictConfig) -> None:
     from md3d.io import read_image
     from md3d.perception import save_scene
     from md3d.perception.config import perceive_from_config
-    from md3d.utils.atomic import atomic_dir
+    from md3d.utils.atomic import atomic_dir, prepare_out_dir
+    from md3d.utils.limits import Limits, check_grid_shape
 
-    image = read_image(cfg.image)
+    prepare_out_dir(cfg.out_dir, PERCEPTION_KIND, overwrite=bool(cfg.get("overwrite", False)))
+    limits = Limits.from_config(cfg)
+    check_grid_shape(cfg, limits)
+    image = read_image(cfg.image, limits)
     scene = perceive_from_config(cfg, image)
-    with atomic_dir(cfg.out_dir) as tmp:
+    with atomic_dir(cfg.out_dir, kind=PERCEPTION_KIND) as tmp:
         save_scene(scene, tmp, image)
     unit = "m" if scene.metric else "(up to scale)"
     print(f"object centre {scene.object_centre.round(3).tolist()} {unit}, radius {scene.object_radius:.3f}")

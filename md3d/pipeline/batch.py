@@ -4,12 +4,15 @@ Each line of the jobs file is one JSON object with the single-run keys (image, p
 gripper, grasp, gripper_xyz, box, seed, trajectory, num_frames) and optionally a per-job point-map source:
 `depth`, `intrinsics`, `depth_scale` (merged into `scene`, switching to scene=depth when the configured
 source has no depth) or a whole `scene` mapping; `id` names the job folder. Relative paths are relative to
-the jobs file. A job's folder appears only when the job has finished (atomic rename), so a rerun skips
-exactly the finished jobs; a failing job is written to failures.jsonl with its reason and the rest go on.
+the jobs file. A job's folder appears only when the job has finished (atomic rename), and its done.json
+records a hash of its job line, so a rerun skips exactly the finished jobs whose line is unchanged (an
+edited line is redone); temp folders of jobs killed mid-way are removed at the start of the next run. A
+failing job is written to failures.jsonl with its reason and the rest go on.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import re
 import traceback
@@ -19,9 +22,9 @@ from typing import Any
 
 from md3d.errors import InputError, Md3dError
 from md3d.pipeline.inputs import inputs_from_config
-from md3d.pipeline.outputs import default_out_dir
-from md3d.pipeline.run import is_done, run_job
-from md3d.utils.atomic import atomic_dir, write_text_atomic
+from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
+from md3d.pipeline.run import DONE_MARKER, is_done, run_job
+from md3d.utils.atomic import atomic_dir, clean_stale, read_marker, write_marker, write_text_atomic
 
 JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "seed",
             "trajectory", "num_frames")
@@ -39,6 +42,7 @@ class BatchSummary:
     ran: list[str] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
     failed: dict[str, str] = field(default_factory=dict)
+    cleaned: list[str] = field(default_factory=list)
     num_episodes: int = 0
     timings: dict[str, float] = field(default_factory=dict)
 
@@ -77,6 +81,30 @@ def job_id(job: dict[str, Any], index: int) -> str:
     """The job's folder name: its `id` (letters, digits, '-', '_'), else its position, zero-padded."""
     raw = job.get("id")
     return f"{index:05d}" if raw is None else re.sub(r"[^A-Za-z0-9_-]", "_", str(raw))
+
+
+def job_hash(job: dict[str, Any]) -> str:
+    """SHA-256 of the job line's content (key order and the line number do not count)."""
+    text = json.dumps({k: v for k, v in job.items() if k != "_line"}, sort_keys=True, default=str)
+    return hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+def finished_with(folder: Path, digest: str) -> bool:
+    """True when `folder` holds a finished job whose done.json records this job hash."""
+    if not is_done(folder):
+        return False
+    try:
+        return json.loads((folder / DONE_MARKER).read_text()).get("job_hash") == digest
+    except (OSError, ValueError, AttributeError):
+        return False
+
+
+def record_job_hash(folder: Path, digest: str) -> None:
+    """Add the job hash to a finished job's done.json (atomically; a kill before it just redoes the job)."""
+    path = folder / DONE_MARKER
+    done = json.loads(path.read_text())
+    done["job_hash"] = digest
+    write_text_atomic(path, json.dumps(done, indent=1) + "\n")
 
 
 def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) -> Any:
@@ -119,19 +147,25 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
     jobs = read_jobs(jobs_file)
     out = Path(default_out_dir(cfg))
     summary = BatchSummary(out_dir=out)
+    out.mkdir(parents=True, exist_ok=True)
+    if read_marker(out) is None:
+        write_marker(out, BATCH_KIND, jobs_file=str(jobs_file))
+    summary.cleaned = [p.name for p in clean_stale(out / "jobs")]  # temp folders of jobs killed mid-way
     timer = StageTimer()
     failures: list[dict[str, Any]] = []
     bar = tqdm(list(enumerate(jobs)), desc="md3d batch", unit="job")
     for index, job in bar:
         name = job_id(job, index)
         folder = out / "jobs" / name
-        if is_done(folder):
+        digest = job_hash(job)
+        if finished_with(folder, digest):
             summary.skipped.append(name)
             continue
         bar.set_postfix_str(name)
         try:
             job_cfg = job_config(cfg, job, jobs_file.parent, index)
             run_job(job_cfg, inputs_from_config(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
+            record_job_hash(folder, digest)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept
             reason = _one_line(exc)
@@ -142,11 +176,13 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
     if not failures and (out / "failures.jsonl").exists():
         (out / "failures.jsonl").unlink()
     with timer.stage("shards"):
-        summary.num_episodes = write_batch_shards(out, [job_id(j, i) for i, j in enumerate(jobs)])
+        names = [job_id(j, i) for i, j in enumerate(jobs)]
+        summary.num_episodes = write_batch_shards(out, names, {n: job_hash(j) for n, j in zip(names, jobs)})
     summary.timings = dict(timer.seconds)
     write_text_atomic(out / "batch.json", json.dumps({
         "jobs_file": str(jobs_file), "jobs": len(jobs), "ran": summary.ran, "skipped": summary.skipped,
-        "failed": summary.failed, "episodes_in_shards": summary.num_episodes, "timings": summary.timings,
+        "failed": summary.failed, "cleaned_stale_temps": summary.cleaned, "episodes_in_shards": summary.num_episodes,
+        "timings": summary.timings,
     }, indent=1) + "\n")
     return summary
 
@@ -159,15 +195,22 @@ def _one_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}{place}"
 
 
-def write_batch_shards(out: Path, names: list[str]) -> int:
-    """Write every finished job (in jobs-file order) as episodes into `out/shards` (replaced as a whole)."""
+def write_batch_shards(out: Path, names: list[str], digests: dict[str, str] | None = None) -> int:
+    """Write every finished job (in jobs-file order) as episodes into `out/shards` (replaced as a whole);
+    with `digests` (id -> job hash) only jobs finished with their current job line."""
     from md3d.data.shards import write_shards
     from md3d.pipeline.episode_io import episode_from_folder
 
-    done = [out / "jobs" / n for n in names if is_done(out / "jobs" / n)]
+    def current(n: str) -> bool:
+        folder = out / "jobs" / n
+        return finished_with(folder, digests[n]) if digests is not None else is_done(folder)
+
+    done = [out / "jobs" / n for n in names if current(n)]
     if not done:
         return 0
-    with atomic_dir(out / "shards") as tmp:
+    from md3d.data.curation import SHARDS_KIND
+
+    with atomic_dir(out / "shards", kind=SHARDS_KIND) as tmp:
         write_shards((episode_from_folder(f) for f in done), tmp, split="train",
                      generator={"tool": "sample.py batch", "jobs": len(names)})
     return len(done)

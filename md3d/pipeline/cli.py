@@ -23,10 +23,10 @@ def sample_main(cfg: Any) -> Path:
     from omegaconf import OmegaConf
 
     from md3d.pipeline.generator import LazyGenerator, checkpoint
-    from md3d.pipeline.outputs import default_out_dir
+    from md3d.pipeline.outputs import checked_out_dir
     from md3d.pipeline.timing import StageTimer, print_timings
 
-    cfg.out_dir = default_out_dir(cfg)
+    cfg.out_dir = checked_out_dir(cfg)
     settings = OmegaConf.to_yaml(cfg, resolve=True)
     if cfg.get("batch"):
         from md3d.pipeline.batch import read_jobs, run_batch

@@ -133,13 +133,27 @@ def read_trajectory_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
     key = next((k for k in ("gripper_xyz", "gripper", "points", "uv", "pixels") if k in data), None)
     if key is None:
         raise InputError(f"trajectory: {p.name} has none of gripper_xyz, gripper, points, uv")
-    out = {"points": np.asarray(data[key], dtype=np.float64)}
-    optional = (("closed", ("gripper_closed", "closed")), ("object", ("object_xyz", "object")), ("stage", ("stage",)))
-    for name, keys in optional:
+    out = {"points": _numbers(data[key], key, p, np.float64)}
+    optional = (("closed", ("gripper_closed", "closed"), np.float64), ("object", ("object_xyz", "object"), np.float64),
+                ("stage", ("stage",), np.int64))
+    for name, keys, dtype in optional:
         k = next((k for k in keys if k in data), None)
         if k is not None:
-            out[name] = np.asarray(data[k])
+            out[name] = _numbers(data[k], k, p, dtype)
+    if "closed" in out:
+        if not np.isin(out["closed"], (0.0, 1.0)).all():
+            raise InputError(f"trajectory: {p.name}: closed flags must be 0/1 or true/false")
+        out["closed"] = out["closed"].astype(bool)
     return out
+
+
+def _numbers(value: Any, key: str, path: Path, dtype: Any) -> np.ndarray:
+    """A trajectory file entry as a numeric array; InputError naming the key for text or ragged rows."""
+    try:
+        return np.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as exc:
+        shown = repr(value)[:60]
+        raise InputError(f"trajectory: {path.name}: '{key}' must hold numbers, got {shown} ({exc})") from None
 
 
 def check_trajectory_shape(points: np.ndarray) -> np.ndarray:

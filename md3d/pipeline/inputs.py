@@ -48,12 +48,50 @@ def make_inputs(
     return SampleInputs(img, str(prompt).strip(), Clicks.from_any(given, img.shape), seed, image_path)
 
 
-def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, Any], seed: Any = 0) -> SampleInputs:
-    """Read the image (InputError if missing or unreadable) and validate the job."""
+def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, Any], seed: Any = 0,
+                limits: Any = None) -> SampleInputs:
+    """Read the image (InputError if missing, unreadable or over `limits`) and validate the job."""
     from md3d.io import read_image
 
     path = Path(image_path)
-    return make_inputs(read_image(path), prompt, clicks, seed, image_path=str(path))
+    return make_inputs(read_image(path, limits), prompt, clicks, seed, image_path=str(path))
+
+
+def _optional_int(cfg: Any, key: str, low: int) -> int | None:
+    """`cfg[key]` as an integer >= low, or None when unset; InputError otherwise (0 is not 'unset')."""
+    value = cfg.get(key)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise InputError(f"{key}: expected an integer >= {low} (or null for the default), got {value!r}")
+    return int(value)
+
+
+def check_sample_settings(cfg: Any) -> Any:
+    """Validate the run settings once, before any work (num_frames, num_inference_steps, guidance_scale, fps,
+    grid size, `limits`); return the md3d.utils.limits.Limits in force."""
+    from md3d.utils.limits import Limits, check_grid_shape
+
+    limits = Limits.from_config(cfg)
+    check_grid_shape(cfg, limits)
+    frames = _optional_int(cfg, "num_frames", 2)
+    if frames is not None:
+        limits.check("max_frames", frames, f"num_frames={frames}")
+    _optional_int(cfg, "num_inference_steps", 1)
+    if cfg.get("trajectory"):
+        from md3d.pipeline.control import read_trajectory_file
+
+        rows = len(read_trajectory_file(cfg.trajectory)["points"])
+        limits.check("max_frames", rows, f"trajectory: {Path(str(cfg.trajectory)).name} has {rows} frames")
+    for key in ("guidance_scale", "fps"):
+        value = cfg.get(key)
+        if value is None:
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0 \
+                or (key == "fps" and value == 0):
+            raise InputError(f"{key}: expected a {'positive' if key == 'fps' else 'non-negative'} number "
+                             f"(or null for the default), got {value!r}")
+    return limits
 
 
 def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:
@@ -69,11 +107,13 @@ def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None
 
 
 def inputs_from_config(cfg: Any) -> SampleInputs:
-    """The job described by the config: `image=...` with its prompt and clicks, or the demo scene."""
+    """The job described by the config (its settings validated first): `image=...` with its prompt and
+    clicks, or the demo scene."""
     from md3d.perception.config import clicks_from_config
 
+    limits = check_sample_settings(cfg)
     clicks = clicks_from_config(cfg)
     seed = cfg.get("seed", 0)
     if cfg.get("image") is None:
         return demo_inputs(cfg.get("prompt"), seed, clicks)
-    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed)
+    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed, limits)

@@ -29,6 +29,23 @@ def default_out_dir(cfg: Any) -> str:
     return str(Path("outputs") / "sample" / f"{datetime.datetime.now():%Y-%m-%d_%H-%M-%S}")
 
 
+SAMPLE_KIND = "sample"  # out_dir marker kinds (md3d.utils.atomic): one run / batch job folder, a batch folder
+BATCH_KIND = "batch"
+
+
+def checked_out_dir(cfg: Any) -> str:
+    """`default_out_dir(cfg)` after the shared out_dir policy's boundary check (md3d.utils.atomic.prepare_out_dir):
+    a run refuses someone else's folder, a file, or its own earlier output without `overwrite=true`; a batch
+    folder is continued (resumed)."""
+    from md3d.utils.atomic import prepare_out_dir
+
+    out = default_out_dir(cfg)
+    batch = bool(cfg.get("batch"))
+    prepare_out_dir(out, BATCH_KIND if batch else SAMPLE_KIND, overwrite=bool(cfg.get("overwrite", False)),
+                    resume=batch)
+    return out
+
+
 def video_intrinsics(K: np.ndarray, image_shape: tuple[int, ...], frames_shape: tuple[int, ...]) -> np.ndarray:
     """K for the generated frames' resolution, from K at the input image's resolution."""
     (h, w), (fh, fw) = image_shape[:2], frames_shape[1:3]

@@ -19,6 +19,7 @@ from md3d.errors import InputError
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
 from md3d.pipeline.generator import LazyGenerator, checkpoint
 from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.outputs import SAMPLE_KIND
 from md3d.pipeline.timing import StageTimer
 from md3d.utils.atomic import atomic_dir
 from md3d.utils.seed import seed_everything
@@ -181,7 +182,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     timer = timer or StageTimer()
     out_dir = Path(out_dir)
     seed_everything(inputs.seed)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp:
         with timer.stage("perception"):
             scene = perceive_scene(cfg, inputs)
         with timer.stage("outputs"), timer.stage("outputs/scene files"):

@@ -44,7 +44,7 @@ def test_curate_cli_end_to_end(tmp_path):
 
 
 def test_curate_cli_reports_bad_input(tmp_path):
-    res = subprocess.run([sys.executable, "curate.py", "num_episodes=0", f"out_dir={tmp_path}",
+    res = subprocess.run([sys.executable, "curate.py", "num_episodes=0", f"out_dir={tmp_path / 'shards'}",
                           f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=ROOT, capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 2 and "num_episodes" in res.stderr and "Traceback" not in res.stderr

@@ -35,7 +35,7 @@ def test_cli_writes_every_output(files, box_scene):
              f"scene.intrinsics={files / 'K.npy'}", f"object=[{u},{v}]", f"target=[{tu},{tv}]",
              "gripper_xyz=[0.1,-0.3,0.9]", "grid.shape=[32,32,32]", f"out_dir={out}")
     assert r.returncode == 0, r.stderr
-    names = {p.name for p in out.iterdir()}
+    names = {p.name for p in out.iterdir() if p.name != ".md3d-output.json"}  # the md3d output marker
     assert names == {"occupancy.npz", "scene.ply", "mask.png", "scene.json", "overlay.png", "occupancy.png"}
     meta = json.loads((out / "scene.json").read_text())
     assert meta["grid_shape"] == [32, 32, 32] and meta["gripper_start"] == [0.1, -0.3, 0.9]
