@@ -62,7 +62,6 @@ def run_training(cfg: Any) -> dict[str, Any]:
     from hydra.utils import instantiate
 
     from md3d.models import load_backbone
-
     from md3d.models.checkpointing import TRAIN_KIND, check_checkpoint, checkpoint_plugins, write_skip_report
     from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
 

@@ -177,7 +177,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
         (out / "failures.jsonl").unlink()
     with timer.stage("shards"):
         names = [job_id(j, i) for i, j in enumerate(jobs)]
-        summary.num_episodes = write_batch_shards(out, names, {n: job_hash(j) for n, j in zip(names, jobs)})
+        summary.num_episodes = write_batch_shards(out, names, {n: job_hash(j) for n, j in zip(names, jobs, strict=True)})
     summary.timings = dict(timer.seconds)
     write_text_atomic(out / "batch.json", json.dumps({
         "jobs_file": str(jobs_file), "jobs": len(jobs), "ran": summary.ran, "skipped": summary.skipped,
