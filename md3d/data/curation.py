@@ -39,6 +39,7 @@ from md3d.data.shards import (
 )
 from md3d.errors import DataError, InputError
 from md3d.utils.atomic import atomic_dir, prepare_out_dir, read_marker, write_marker
+from md3d.utils.cli import instantiate_checked
 
 log = logging.getLogger(__name__)
 
@@ -321,22 +322,6 @@ def labelling_table(manifest: dict[str, Any]) -> Any:
     return table
 
 
-def _instantiate(node: Any, what: str) -> Any:
-    """Hydra instantiate, re-raising an md3d error from the constructor as itself (one-line CLI message)."""
-    from hydra.errors import InstantiationException
-    from hydra.utils import instantiate
-
-    from md3d.errors import Md3dError
-
-    try:
-        return instantiate(node)
-    except InstantiationException as exc:
-        cause = exc.__cause__
-        if isinstance(cause, Md3dError):
-            raise type(cause)(f"{what}: {cause}") from cause
-        raise
-
-
 def run_curation(cfg: Any) -> dict[str, Any]:
     """Hydra entry: instantiate `cfg.source` (and `cfg.stages`), curate into `cfg.out_dir`, print a summary."""
     from omegaconf import OmegaConf
@@ -346,7 +331,7 @@ def run_curation(cfg: Any) -> dict[str, Any]:
     num_slices = int(cfg.get("num_slices") or 1)
     slice_index = cfg.get("slice")
     if cfg.get("dry_run"):
-        source = _instantiate(cfg.source, "source")
+        source = instantiate_checked(cfg.source, "source")
         return dry_run(source, int(slice_index or 0), num_slices)
     if cfg.get("out_dir") in (None, "", "???"):
         raise InputError("out_dir: give the folder for the shards, e.g. out_dir=data/synthetic")
@@ -356,8 +341,8 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         return manifest
     sliced = slice_index is not None
     prepare_out_dir(cfg.out_dir, SHARDS_KIND, overwrite=bool(cfg.get("overwrite", False)), resume=sliced)
-    source = _instantiate(cfg.source, "source")
-    stages = [_instantiate(s, "stages") for s in (cfg.get("stages") or [])]
+    source = instantiate_checked(cfg.source, "source")
+    stages = [instantiate_checked(s, "stages") for s in (cfg.get("stages") or [])]
     shards = cfg.get("shards") or {}
     kwargs = dict(
         val_fraction=float(cfg.get("val_fraction", 0.1)),

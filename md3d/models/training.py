@@ -64,6 +64,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
     from md3d.models import load_backbone
     from md3d.models.checkpointing import TRAIN_KIND, check_checkpoint, checkpoint_plugins, write_skip_report
     from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+    from md3d.utils.cli import instantiate_checked
 
     ckpt_path = cfg.get("ckpt_path")
     if ckpt_path and ckpt_path != "last":
@@ -79,8 +80,8 @@ def run_training(cfg: Any) -> dict[str, Any]:
         write_marker(run_dir, TRAIN_KIND)
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
+    datamodule = instantiate_checked(cfg.data, "data")  # bad data settings fail before the model is built
     module = load_backbone(cfg.backbone, ckpt_dir=cfg.get("init_from"))
-    datamodule = instantiate(cfg.data)
     logger = build_logger(cfg, run_dir)
     plugins = checkpoint_plugins(cfg.trainer)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,

@@ -50,6 +50,20 @@ def reports_errors(fn: F) -> F:
     return wrapper  # type: ignore[return-value]
 
 
+def instantiate_checked(node: Any, what: str) -> Any:
+    """Hydra instantiate, re-raising an md3d error from the constructor as itself (one-line CLI message)."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(node)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, Md3dError):
+            raise type(cause)(f"{what}: {cause}") from cause
+        raise
+
+
 def os_error_line(exc: OSError) -> str:
     """An unwritable-location OSError as one line: the path and why."""
     where = exc.filename or ""
