@@ -2,7 +2,9 @@
 
 import hydra
 
-from md3d.utils.cli import reports_errors, run_hydra
+from md3d.utils.cli import register_resolvers, reports_errors, run_hydra
+
+register_resolvers()  # conf/train.yaml's hydra.run.dir resumes into the checkpoint's own run folder
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")

@@ -21,8 +21,8 @@ init_from: null            # an md3d export folder (train.py's export/) to start
 export: true               # write run_dir/export (diffusers save_pretrained layout + md3d.json) at the end
 
 hydra:
-  run:
-    dir: outputs/train/${now:%Y-%m-%d_%H-%M-%S}
+  run:   # a new folder per run; resuming (ckpt_path=R/checkpoints/X.ckpt) continues in R itself
+    dir: ${md3d_resume_dir:${ckpt_path},'outputs/train/${now:%Y-%m-%d_%H-%M-%S}'}
   sweep:
     dir: multirun/train/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${hydra.job.num}

@@ -17,6 +17,7 @@ import csv
 import json
 import os
 import pickle
+import random
 import shutil
 import signal
 import subprocess
@@ -330,8 +331,9 @@ def _empty_shards(work: Path, env: dict) -> tuple[str, bool]:
 @case("train on shards that are all unreadable", "stops with one line; bounded log; skips reported", slow=True)
 def _unreadable(work: Path, env: dict) -> tuple[str, bool]:
     bad = copy_tree(smoke_shards(work), work / "bad")
+    noise = random.Random(0)
     for tar in bad.glob("*.tar"):  # same size (the manifest still agrees), unreadable content
-        tar.write_bytes(b"\0" * tar.stat().st_size)
+        tar.write_bytes(noise.randbytes(tar.stat().st_size))
     res = cli(["train.py", *TRAIN, "trainer.max_steps=50", f"data.train_shards={bad}",
                f"hydra.run.dir={work / 'run'}"], env)
     obs, ok = one_line_error(res, "no readable sample")
@@ -402,9 +404,10 @@ def _ckpt_kill(work: Path, env: dict) -> tuple[str, bool]:
 
         killed, _ = kill_when(args, slow, mid_save)
         temps = [p.name for p in ckpts.iterdir() if p.name.startswith(".")]
-        finals = sorted(p.name for p in ckpts.glob("*.ckpt"))
+        finals = sorted(p.name for p in ckpts.glob("*.ckpt") if not p.name.startswith("."))
         loadable = all(zipfile.is_zipfile(ckpts / n) for n in finals)
-        in_tmpdir = [p.name for p in Path(env["TMPDIR"]).iterdir()]
+        in_tmpdir = [p.name for p in Path(env["TMPDIR"]).iterdir()  # torch's own compile cache is not ours
+                     if not p.name.startswith("torchinductor")]
         res = cli([*args, f"ckpt_path={ckpts / 'step0000002.ckpt'}"], env)
         left = [p.name for p in ckpts.iterdir() if p.name.startswith(".")]
         ok = killed and bool(temps) and loadable and not in_tmpdir and res.returncode == 0 and not left
@@ -428,8 +431,8 @@ def _ckpt_truncated(work: Path, env: dict) -> tuple[str, bool]:
                                f"hydra.run.dir={run}"], env), "ckpt_path")
 
 
-@case("train resumed mid-epoch into the same run folder", "losses equal the uninterrupted run; CSV rows kept",
-      slow=True)
+@case("train resumed mid-epoch into the same run folder", "continues in its run folder; losses equal the "
+      "uninterrupted run; CSV rows kept", slow=True)
 def _resume_mid_epoch(work: Path, env: dict) -> tuple[str, bool]:
     smoke_shards(work)
     common = [*TRAIN, "data.batch_size=1", "callbacks.checkpoint.every_n_train_steps=2"]  # 4 batches an epoch
@@ -437,15 +440,16 @@ def _resume_mid_epoch(work: Path, env: dict) -> tuple[str, bool]:
     a = cli(["train.py", *common, "trainer.max_steps=4", f"hydra.run.dir={full}"], env)
     b = cli(["train.py", *common, f"hydra.run.dir={part}"], env)
     rows_before = sorted(losses(part)) if b.returncode == 0 else []
-    c = cli(["train.py", *common, "trainer.max_steps=4", f"hydra.run.dir={part}",
+    c = cli(["train.py", *common, "trainer.max_steps=4",  # no hydra.run.dir: it continues in the ckpt's run
              f"ckpt_path={part / 'checkpoints' / 'last.ckpt'}"], env)
     if a.returncode or b.returncode or c.returncode:
         return f"exits {a.returncode}, {b.returncode}, {c.returncode}: {last_line(c.stderr or b.stderr)}", False
     la, lb = losses(full), losses(part)
     same = all(abs(la[s] - lb.get(s, float("nan"))) <= 1e-6 * max(1.0, abs(la[s])) for s in (2, 3))
     kept = rows_before == [0, 1] and {0, 1, 2, 3} <= set(lb)
+    here = f"run folder: {part}" in c.stdout
     return (f"steps 2,3: full {[round(la[s], 6) for s in (2, 3)]} resumed {[round(lb[s], 6) for s in (2, 3)]}; "
-            f"rows before crash kept={kept}"), same and kept
+            f"rows before crash kept={kept}; same run folder={here}"), same and kept and here
 
 
 # ------------------------------------------------------------------------------------------ sample inputs

@@ -90,6 +90,29 @@ def one_line_config_error(message: str) -> str:
     return text
 
 
+def resume_run_dir(ckpt_path: Any, default: str) -> str:
+    """Hydra resolver `md3d_resume_dir`: the run folder R of `ckpt_path=R/checkpoints/X.ckpt` when R is an md3d
+    training run (its marker), so a resumed run continues in its own folder; else `default`."""
+    from pathlib import Path
+
+    from md3d.utils.atomic import read_marker
+
+    if ckpt_path in (None, "", "last"):
+        return default
+    ckpt = Path(str(ckpt_path)).expanduser()
+    run = ckpt.parent.parent
+    marker = read_marker(run) if ckpt.parent.name == "checkpoints" else None
+    return str(run) if marker is not None and marker.get("kind") == "train" else default
+
+
+def register_resolvers() -> None:
+    """Register md3d's OmegaConf resolvers (idempotent); entry points call it before Hydra composes."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("md3d_resume_dir"):
+        OmegaConf.register_new_resolver("md3d_resume_dir", resume_run_dir)
+
+
 def run_hydra(main: Callable[[], Any]) -> Any:
     """Run a `@hydra.main` function so a config typo (unknown key, missing group option, bad override)
     prints one `error: config: ...` line and exits 2 instead of Hydra's multi-line report."""
