@@ -452,6 +452,17 @@ def _resume_mid_epoch(work: Path, env: dict) -> tuple[str, bool]:
             f"rows before crash kept={kept}; same run folder={here}"), same and kept and here
 
 
+@case("sample ckpt= export with a truncated weight file", "exit 2, one line")
+def _export_truncated(work: Path, env: dict) -> tuple[str, bool]:
+    demo = REPO / "assets" / "demo_svd"
+    if not (demo / "md3d.json").is_file():
+        return "no committed demo export (assets/demo_svd) to damage", False
+    export = copy_tree(demo, work / "export")
+    weights = max(export.rglob("*.safetensors"), key=lambda p: p.stat().st_size)
+    weights.write_bytes(weights.read_bytes()[: weights.stat().st_size // 3])
+    return one_line_error(cli(["sample.py", f"ckpt={export}", f"out_dir={work / 'out'}"], env), "export")
+
+
 # ------------------------------------------------------------------------------------------ sample inputs
 @case("sample trajectory={\"gripper\": \"abc\"}", "exit 2, one line")
 def _traj_abc(work: Path, env: dict) -> tuple[str, bool]:

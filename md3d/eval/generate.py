@@ -119,6 +119,9 @@ def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) ->
     return to_uint8(video)
 
 
+GENERATED_KIND = "generated"  # out_dir marker kind of a generation run (md3d.utils.atomic's out_dir policy)
+
+
 def write_job(folder: Path, frames: np.ndarray, ep: Episode, tracks: Tracks, info: dict[str, Any],
               fps: float) -> Path:
     """One job folder as sample.py writes it: video.mp4, plan.npz (tracks, K, K_video), job.json."""
@@ -128,7 +131,7 @@ def write_job(folder: Path, frames: np.ndarray, ep: Episode, tracks: Tracks, inf
 
     h0, w0 = ep.frames.shape[1:3]
     h, w = frames.shape[1:3]
-    with atomic_dir(folder) as tmp:
+    with atomic_dir(folder, kind="sample") as tmp:  # laid out like a sample.py job folder
         write_video(tmp / "video.mp4", frames, fps=fps)
         write_npz_atomic(tmp / "plan.npz", gripper_xyz=tracks.gripper, object_xyz=tracks.object,
                          gripper_closed=tracks.closed, K=ep.K,
@@ -183,8 +186,9 @@ def run(cfg: Any) -> Path:
 
     from md3d.eval.pipeline import load_references
     from md3d.models import load_backbone
-    from md3d.utils.atomic import write_text_atomic
+    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker, write_text_atomic
 
+    out = prepare_out_dir(cfg.out_dir, GENERATED_KIND, resume=True)  # continued: finished videos are kept
     if cfg.get("threads"):
         import torch
 
@@ -192,6 +196,9 @@ def run(cfg: Any) -> Path:
     module = load_backbone(OmegaConf.to_container(cfg.backbone, resolve=True) if cfg.get("backbone") else None,
                            ckpt_dir=cfg.ckpt)
     refs = load_references(cfg.reference, cfg.get("max_episodes"))
+    out.mkdir(parents=True, exist_ok=True)
+    if read_marker(out) is None:
+        write_marker(out, GENERATED_KIND)
     plain = (lambda c: None if c is None else OmegaConf.to_container(c, resolve=True))  # noqa: E731
     summary = generate_for_references(
         module, refs.values(), cfg.out_dir, cfg.trajectory, plain(cfg.get("planner")), plain(cfg.get("velocity")),

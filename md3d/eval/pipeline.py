@@ -127,6 +127,11 @@ def _job_key(folder: Path) -> str:
     return folder.name
 
 
+def _visible(paths: Iterable[Path], root: Path) -> list[Path]:
+    """Sorted paths without a hidden component below `root` (md3d's temps of unfinished or killed writes)."""
+    return sorted(p for p in paths if not any(part.startswith(".") for part in p.relative_to(root).parts))
+
+
 def load_generated(path: str | os.PathLike, fmt: str = "auto") -> dict[str, Generated]:
     """Generated videos from `<key>.mp4` files, `<key>/video.mp4` job folders, or episode shards.
 
@@ -141,16 +146,16 @@ def load_generated(path: str | os.PathLike, fmt: str = "auto") -> dict[str, Gene
         raise InputError(f"generated_format: expected auto, videos or shards, got {fmt!r}")
     out: dict[str, Generated] = {}
     if fmt in ("auto", "videos"):
-        for f in sorted(root.glob("*.mp4")):
+        for f in _visible(root.glob("*.mp4"), root):
             out[f.stem] = Generated(key=f.stem, frames=read_video(f))
         # `sample.py batch=... out_dir=DIR` writes DIR/jobs/<id>/video.mp4; single runs DIR/<id>/video.mp4.
-        for f in sorted(root.glob("*/video.mp4")) + sorted(root.glob("jobs/*/video.mp4")):
+        for f in _visible(root.glob("*/video.mp4"), root) + _visible(root.glob("jobs/*/video.mp4"), root):
             key = _job_key(f.parent)
             plan = _plan_from_dir(f.parent)
             out[key] = Generated(key=key, frames=read_video(f), gripper=plan.get("gripper"),
                                  object=plan.get("object"), K=plan.get("K"))
     if not out and fmt in ("auto", "shards"):
-        tars = sorted(str(p) for p in root.rglob("*.tar"))
+        tars = [str(p) for p in _visible(root.rglob("*.tar"), root)]
         if not tars:
             raise InputError(f"generated: {root} holds no <key>.mp4, <key>/video.mp4 or *.tar shards")
         from md3d.data.shards import read_episodes

@@ -28,7 +28,12 @@ def read_export_meta(ckpt_dir: str | Path) -> dict:
     meta_path = Path(ckpt_dir) / EXPORT_META
     if not meta_path.is_file():
         raise CheckpointError(f"{ckpt_dir} is not an md3d export (no {EXPORT_META}); run train.py to make one")
-    meta = json.loads(meta_path.read_text())
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (ValueError, OSError) as exc:
+        raise CheckpointError(f"{meta_path}: unreadable ({exc})") from None
+    if not isinstance(meta, dict):
+        raise CheckpointError(f"{meta_path}: expected a JSON object")
     if meta.get("format") != EXPORT_FORMAT:
         raise CheckpointError(f"{meta_path}: format {meta.get('format')!r} is not {EXPORT_FORMAT!r}")
     return meta

@@ -7,20 +7,24 @@ folder already shows (marked below); `python scripts/fault_matrix.py` runs them 
 from __future__ import annotations
 
 import importlib.util
+import sys
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[2]
 _spec = importlib.util.spec_from_file_location("fault_matrix", REPO / "scripts" / "fault_matrix.py")
-fault_matrix = importlib.util.module_from_spec(_spec)
+fault_matrix = sys.modules.setdefault("fault_matrix", importlib.util.module_from_spec(_spec))
 _spec.loader.exec_module(fault_matrix)
 
-# Slow cases shown elsewhere: the overwrite rule (test_out_dir_policy), stale-temp removal of a killed
-# process (test_out_dir_policy; the batch kill below it is the same helper), a truncated checkpoint
-# (test_checkpoint_safety), the malicious pickle (test_checkpoint_safety, in-process).
+# Cases that only repeat, more slowly, what a faster case or a unit test here already shows: the overwrite
+# rule and an edited batch line (test_out_dir_policy), stale-temp removal of a killed batch job (the same
+# clean_stale as the curate kill below), a truncated or malicious checkpoint and an empty shard folder
+# (test_checkpoint_safety, test_data_safety), a damaged export (loaded by the same code as the demo).
 NOT_IN_CI = {"sample rerun into its own output", "batch: job killed mid-way leaves a .partial",
-             "train resume from a half-written checkpoint", "train ckpt_path=malicious pickle"}
+             "batch: edited job line (same id) is redone", "train resume from a half-written checkpoint",
+             "train ckpt_path=malicious pickle", "train on an empty shard folder",
+             "sample ckpt= export with a truncated weight file"}
 CASES = [c for c in fault_matrix.CASES if c.name not in NOT_IN_CI]
 
 

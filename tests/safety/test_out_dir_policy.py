@@ -126,3 +126,18 @@ def test_out_dir_under_a_file_is_one_output_error(tmp_path):
     with pytest.raises(OutputError, match="is a file"):
         prepare_out_dir(tmp_path / "f" / "out", "sample")
     assert (tmp_path / "f").read_text() == "x"
+
+
+def test_batch_job_hash_marks_an_edited_line_as_not_done(tmp_path):
+    from md3d.pipeline.batch import finished_with, job_hash, record_job_hash
+
+    job = {"id": "a", "image": "x.png", "prompt": "put it there", "_line": 1}
+    folder = tmp_path / "a"
+    folder.mkdir()
+    (folder / "done.json").write_text(json.dumps({"seed": 0}))
+    assert not finished_with(folder, job_hash(job))  # finished before hashes were recorded: redone once
+    record_job_hash(folder, job_hash(job))
+    assert finished_with(folder, job_hash({**job, "_line": 7}))  # moving the line does not matter
+    assert finished_with(folder, job_hash(dict(reversed(list(job.items())))))  # nor key order
+    assert not finished_with(folder, job_hash({**job, "prompt": "lift it"}))
+    assert json.loads((folder / "done.json").read_text())["seed"] == 0
