@@ -97,12 +97,9 @@ class ResumableLoader(torch.utils.data.DataLoader):
 
 def unwrap_worker_error(exc: Md3dError) -> Md3dError:
     """An md3d error re-raised from a DataLoader worker (its message is a traceback) as its own one line."""
-    text = str(exc)
-    if "Original Traceback" not in text:
-        return exc
-    last = [line for line in text.splitlines() if line.strip()][-1]
-    message = last.split(": ", 1)[1] if ": " in last else last
-    return type(exc)(message)
+    from md3d.utils.cli import md3d_error_line
+
+    return exc if "Original Traceback" not in str(exc) else type(exc)(md3d_error_line(exc))
 
 
 def frame_indices(num_available: int, num_frames: int, stride: int = 1, start: int = 0) -> tuple[np.ndarray, int]:

@@ -34,7 +34,7 @@ def reports_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except Md3dError as exc:
-            fail(str(exc))
+            fail(md3d_error_line(exc))
         except FileNotFoundError as exc:
             fail(f"file not found: {exc.filename or exc}")
         except OSError as exc:
@@ -48,6 +48,16 @@ def reports_errors(fn: F) -> F:
         return None
 
     return wrapper  # type: ignore[return-value]
+
+
+def md3d_error_line(exc: BaseException) -> str:
+    """The one-line message of an md3d error; one re-raised from a DataLoader worker carries the worker's
+    traceback in its message, of which the last line is the original message."""
+    text = str(exc)
+    if "Original Traceback" not in text:
+        return text
+    last = [line for line in text.splitlines() if line.strip()][-1]
+    return last.split(": ", 1)[1] if ": " in last else last
 
 
 def instantiate_checked(node: Any, what: str) -> Any:
