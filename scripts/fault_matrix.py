@@ -609,6 +609,7 @@ def main(argv: list[str] | None = None) -> int:
         for c in chosen:
             start = time.monotonic()
             observed, ok = run_case(c, root)
+            observed = observed.replace(str(root), "$W")  # the work folder, to keep rows short
             failed += not ok
             print(f"| {c.name} | {c.expected} | {observed.replace('|', '/')} ({time.monotonic() - start:.0f} s) | "
                   f"{'PASS' if ok else 'FAIL'} |", flush=True)
