@@ -43,7 +43,7 @@ def test_atomic_dir_replaces_on_success(tmp_path):
     assert (final / "a.txt").read_text() == "1"
     with atomic_dir(final) as tmp:
         (tmp / "b.txt").write_text("2")
-    assert sorted(p.name for p in final.iterdir()) == ["b.txt"]
+    assert sorted(p.name for p in final.iterdir()) == [".md3d-output.json", "b.txt"]  # + the md3d marker
     assert [p.name for p in tmp_path.iterdir()] == ["run"]
 
 
