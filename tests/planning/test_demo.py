@@ -15,7 +15,7 @@ def test_demo_writes_figures_and_plan(tmp_path, capsys):
     out = tmp_path / "demo"
     main(["--out", str(out), "--grid", "24", "--seed", "1", "--frames", "25"])
     assert capsys.readouterr().out.strip().splitlines()[-1] == str(out)
-    assert sorted(p.name for p in out.iterdir()) == ["plan.npz", "plan_3d.png", "velocity.png"]
+    assert sorted(p.name for p in out.iterdir()) == [".md3d-output.json", "plan.npz", "plan_3d.png", "velocity.png"]
     plan = Plan.load(out / "plan.npz")
     assert plan.gripper_xyz.shape == (25, 3)
     for name in ("plan_3d.png", "velocity.png"):
