@@ -38,9 +38,12 @@ from md3d.data.shards import (
     write_manifest,
 )
 from md3d.errors import DataError, InputError
-from md3d.utils.atomic import atomic_dir
+from md3d.utils.atomic import atomic_dir, prepare_out_dir, read_marker, write_marker
+from md3d.utils.cli import instantiate_checked
 
 log = logging.getLogger(__name__)
+
+SHARDS_KIND = "shards"  # the out_dir marker kind of a shard set (curate.py, data.generate, batch shards)
 
 Stage = Callable[[Episode], "Episode | None"]
 
@@ -192,6 +195,9 @@ def curate_slice(source: Any, out_dir: str | os.PathLike, slice_index: int, num_
     """
     if not 0 <= slice_index < num_slices:
         raise InputError(f"slice: expected 0 <= slice < num_slices={num_slices}, got {slice_index}")
+    if read_marker(out_dir) is None:
+        Path(out_dir).mkdir(parents=True, exist_ok=True)
+        write_marker(out_dir, SHARDS_KIND, sliced=True)
     final = slice_dir(out_dir, slice_index, num_slices)
     if (final / "manifest.json").is_file():
         done = read_manifest(final)
@@ -199,7 +205,7 @@ def curate_slice(source: Any, out_dir: str | os.PathLike, slice_index: int, num_
             raise DataError(f"{final}: written with other source settings; delete it to redo the slice")
         log.info("%s: slice already complete, skipped", final)
         return done
-    with atomic_dir(final) as tmp:
+    with atomic_dir(final, kind=SHARDS_KIND) as tmp:
         manifest = curate(source, tmp, slice_index=slice_index, num_slices=num_slices, **kwargs)
     return manifest
 
@@ -316,22 +322,6 @@ def labelling_table(manifest: dict[str, Any]) -> Any:
     return table
 
 
-def _instantiate(node: Any, what: str) -> Any:
-    """Hydra instantiate, re-raising an md3d error from the constructor as itself (one-line CLI message)."""
-    from hydra.errors import InstantiationException
-    from hydra.utils import instantiate
-
-    from md3d.errors import Md3dError
-
-    try:
-        return instantiate(node)
-    except InstantiationException as exc:
-        cause = exc.__cause__
-        if isinstance(cause, Md3dError):
-            raise type(cause)(f"{what}: {cause}") from cause
-        raise
-
-
 def run_curation(cfg: Any) -> dict[str, Any]:
     """Hydra entry: instantiate `cfg.source` (and `cfg.stages`), curate into `cfg.out_dir`, print a summary."""
     from omegaconf import OmegaConf
@@ -341,7 +331,7 @@ def run_curation(cfg: Any) -> dict[str, Any]:
     num_slices = int(cfg.get("num_slices") or 1)
     slice_index = cfg.get("slice")
     if cfg.get("dry_run"):
-        source = _instantiate(cfg.source, "source")
+        source = instantiate_checked(cfg.source, "source")
         return dry_run(source, int(slice_index or 0), num_slices)
     if cfg.get("out_dir") in (None, "", "???"):
         raise InputError("out_dir: give the folder for the shards, e.g. out_dir=data/synthetic")
@@ -349,8 +339,10 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
         _print_tables(console, manifest, cfg.out_dir)
         return manifest
-    source = _instantiate(cfg.source, "source")
-    stages = [_instantiate(s, "stages") for s in (cfg.get("stages") or [])]
+    sliced = slice_index is not None
+    prepare_out_dir(cfg.out_dir, SHARDS_KIND, overwrite=bool(cfg.get("overwrite", False)), resume=sliced)
+    source = instantiate_checked(cfg.source, "source")
+    stages = [instantiate_checked(s, "stages") for s in (cfg.get("stages") or [])]
     shards = cfg.get("shards") or {}
     kwargs = dict(
         val_fraction=float(cfg.get("val_fraction", 0.1)),
@@ -364,7 +356,8 @@ def run_curation(cfg: Any) -> dict[str, Any]:
         manifest = curate_slice(source, cfg.out_dir, int(slice_index), num_slices, **kwargs)
         _print_tables(console, manifest, slice_dir(cfg.out_dir, int(slice_index), num_slices))
         return manifest
-    manifest = curate(source, cfg.out_dir, **kwargs)
+    with atomic_dir(cfg.out_dir, kind=SHARDS_KIND) as tmp:  # a kill leaves the old set (or nothing) in place
+        manifest = curate(source, tmp, **kwargs)
     _print_tables(console, manifest, cfg.out_dir)
     return manifest
 

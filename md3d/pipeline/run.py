@@ -17,6 +17,7 @@ from md3d.pipeline.control import Motion
 from md3d.pipeline.folders import DONE_MARKER, first_frame_mask, is_done
 from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.outputs import SAMPLE_KIND
 from md3d.pipeline.progress import Reporter, quiet
 from md3d.pipeline.settings import RunInfo, gripper_radius, num_frames, run_info
 from md3d.pipeline.timing import StageTimer
@@ -56,7 +57,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     timer = timer or StageTimer()
     out_dir = Path(out_dir)
     seed_everything(inputs.seed)
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp:
         with timer.stage("perception"):
             scene = stages.perceive(cfg, inputs, report)
         with timer.stage("outputs"), timer.stage("outputs/scene files"):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import functools
 import sys
 from collections.abc import Callable
@@ -12,6 +13,9 @@ from md3d.errors import Md3dError
 F = TypeVar("F", bound=Callable[..., Any])
 
 EXIT_BAD_INPUT = 2
+# OSErrors that mean "this place cannot be written" (the user's to fix): one line, exit 2.
+UNWRITABLE = {errno.EACCES: "permission denied", errno.EPERM: "not permitted", errno.EROFS: "read-only filesystem",
+              errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded"}
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -30,9 +34,13 @@ def reports_errors(fn: F) -> F:
         try:
             return fn(*args, **kwargs)
         except Md3dError as exc:
-            fail(str(exc))
+            fail(md3d_error_line(exc))
         except FileNotFoundError as exc:
             fail(f"file not found: {exc.filename or exc}")
+        except OSError as exc:
+            if exc.errno not in UNWRITABLE:
+                raise
+            fail(os_error_line(exc))
         except OmegaConfBaseException as exc:
             fail(f"config: {str(exc).splitlines()[0]}")
         except KeyboardInterrupt:
@@ -40,6 +48,36 @@ def reports_errors(fn: F) -> F:
         return None
 
     return wrapper  # type: ignore[return-value]
+
+
+def md3d_error_line(exc: BaseException) -> str:
+    """The one-line message of an md3d error; one re-raised from a DataLoader worker carries the worker's
+    traceback in its message, of which the last line is the original message."""
+    text = str(exc)
+    if "Original Traceback" not in text:
+        return text
+    last = [line for line in text.splitlines() if line.strip()][-1]
+    return last.split(": ", 1)[1] if ": " in last else last
+
+
+def instantiate_checked(node: Any, what: str) -> Any:
+    """Hydra instantiate, re-raising an md3d error from the constructor as itself (one-line CLI message)."""
+    from hydra.errors import InstantiationException
+    from hydra.utils import instantiate
+
+    try:
+        return instantiate(node)
+    except InstantiationException as exc:
+        cause = exc.__cause__
+        if isinstance(cause, Md3dError):
+            raise type(cause)(f"{what}: {cause}") from cause
+        raise
+
+
+def os_error_line(exc: OSError) -> str:
+    """An unwritable-location OSError as one line: the path and why."""
+    where = exc.filename or ""
+    return f"cannot write {where}: {UNWRITABLE.get(exc.errno or 0, exc.strerror)}".replace("write :", "write:")
 
 
 def one_line_config_error(message: str) -> str:
@@ -62,6 +100,29 @@ def one_line_config_error(message: str) -> str:
     return text
 
 
+def resume_run_dir(ckpt_path: Any, default: str) -> str:
+    """Hydra resolver `md3d_resume_dir`: the run folder R of `ckpt_path=R/checkpoints/X.ckpt` when R is an md3d
+    training run (its marker), so a resumed run continues in its own folder; else `default`."""
+    from pathlib import Path
+
+    from md3d.utils.atomic import read_marker
+
+    if ckpt_path in (None, "", "last"):
+        return default
+    ckpt = Path(str(ckpt_path)).expanduser()
+    run = ckpt.parent.parent
+    marker = read_marker(run) if ckpt.parent.name == "checkpoints" else None
+    return str(run) if marker is not None and marker.get("kind") == "train" else default
+
+
+def register_resolvers() -> None:
+    """Register md3d's OmegaConf resolvers (idempotent); entry points call it before Hydra composes."""
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("md3d_resume_dir"):
+        OmegaConf.register_new_resolver("md3d_resume_dir", resume_run_dir)
+
+
 def run_hydra(main: Callable[[], Any]) -> Any:
     """Run a `@hydra.main` function so a config typo (unknown key, missing group option, bad override)
     prints one `error: config: ...` line and exits 2 instead of Hydra's multi-line report."""
@@ -81,4 +142,8 @@ def run_hydra(main: Callable[[], Any]) -> Any:
         if isinstance(exc.__cause__, OmegaConfBaseException):
             message += "\n" + str(exc.__cause__)
         fail(f"config: {one_line_config_error(message)}")
+    except OSError as exc:  # e.g. Hydra cannot create its run folder on a read-only filesystem
+        if exc.errno not in UNWRITABLE or user_wants_full:
+            raise
+        fail(os_error_line(exc))
     return None
