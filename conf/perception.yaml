@@ -3,7 +3,7 @@
 #     scene.intrinsics=[fx,fy,cx,cy] object=[u,v] target=[u,v] gripper=[u,v] out_dir=DIR
 defaults:
   - scene: depth          # depth | vggt | depth_model | synthetic  (where the point map comes from)
-  - segmenter: geometric  # geometric | sam
+  - segmenter: convexity  # convexity | geometric (old: height-only 3D components) | sam
   - override hydra/job_logging: none
   - override hydra/hydra_logging: none
   - _self_
@@ -13,24 +13,34 @@ object: ???             # [u, v] click on the object to move
 target: ???             # [u, v] click where it should be placed
 gripper: null           # [u, v] click on the gripper, or
 gripper_xyz: null       # [x, y, z] gripper start in camera coordinates (metres if the source is metric)
+gripper_height: null    # with gripper=[u,v] a click on the TABLE below the gripper: start = that point + this
+                        # height along the table normal (metres; scene units for up-to-scale sources)
 grasp: null             # [u, v] optional affordance click (default: the object's centre)
 box: null               # [u0, v0, u1, v1] optional box around the object
 out_dir: outputs/perception
 
 grid:                   # md3d.perception.GridConfig; lengths in voxels
   shape: [64, 64, 64]
-  bounds: null          # [[xmin, ymin, zmin], [xmax, ymax, zmax]] camera metres; null = robust box of the points
-  margin: 0.1           # fraction of the robust extent added on every side
+  bounds: null          # [[xmin, ymin, zmin], [xmax, ymax, zmax]] camera metres; null = fitted (see fit)
+  fit: workspace        # workspace: around the clicks on the support plane | scene: robust box of all points
+  margin: 0.1           # fit=scene: fraction of the robust extent added on every side
+  workspace_margin: 0.3 # fit=workspace: fraction of the clicks' span added on every side,
+  workspace_min_margin: 2.0   # and at least this many object radii
   percentile: [1.0, 99.0]
-  densify: extrude      # extrude | poisson | none
+  densify: extrude      # extrude | column (solid down to the support plane) | poisson | none
   extrude: 4            # voxels filled behind every surface voxel along its camera ray
   edge_threshold: 0.03  # flying pixels: relative depth range in a 3x3 window above this
   min_confidence: 0.0
-  plane_distance: 0.5   # support-plane RANSAC inlier distance
-  plane_iterations: 500
-  num_planes: 3
-  up_hint: [0.0, -1.0, 0.0]   # rough "up" in the camera frame; the table normal lies within max_tilt_deg of it
-  max_tilt_deg: 60.0
+  plane_band: 0.01      # support-plane inlier band, fraction of the depth
+  plane_samples: 40000  # pixels (strided) the plane search looks at
+  plane_iterations: 300 # orientation hypotheses for "up" (the scene's most common surface normal)
+  normal_tolerance_deg: 20.0  # surfaces this close to "up" may be the support
+  num_planes: 4         # parallel planes considered (table, floor, shelf, ...)
+  min_plane_share: 0.05 # smallest plane kept, relative to the largest
+  local_radius: 0.2     # the support under the click has the most inliers within this x image diagonal
+  background_share: 0.5 # walls/panels (planes across "up") this large relative to the support are background
+  up_hint: [0.0, -1.0, 0.0]   # tie-breaker only: when two orientations are about as common
+  up_tie_ratio: 0.6
   clear_gripper: true   # with a gripper click: its connected component (gripper + arm) is not an obstacle
   poisson_depth: 8
   poisson_density_quantile: 0.05

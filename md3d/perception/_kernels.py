@@ -86,3 +86,186 @@ def extrude_rays(surface: np.ndarray, origin: np.ndarray, voxel: float, steps: i
                     if fi >= 0 and fj >= 0 and fk >= 0 and fi < nx and fj < ny and fk < nz:
                         out[int(fi), int(fj), int(fk)] = True
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump: float) -> np.ndarray:
+    """Unit normals (H, W, 3) of an organised point map from central differences `step` px apart, turned
+    towards the camera; one-sided where a neighbour is missing or across a relative depth jump above
+    `max_jump` per pixel; zero where no tangent pair exists."""
+    h, w = valid.shape
+    out = np.zeros((h, w, 3), dtype=np.float32)
+    for v in range(h):
+        for u in range(w):
+            if not valid[v, u]:
+                continue
+            z = points[v, u, 2]
+            lim = max_jump * z * step
+            ua, ub, va, vb = u, u, v, v
+            if u - step >= 0 and valid[v, u - step] and abs(points[v, u - step, 2] - z) <= lim:
+                ua = u - step
+            if u + step < w and valid[v, u + step] and abs(points[v, u + step, 2] - z) <= lim:
+                ub = u + step
+            if v - step >= 0 and valid[v - step, u] and abs(points[v - step, u, 2] - z) <= lim:
+                va = v - step
+            if v + step < h and valid[v + step, u] and abs(points[v + step, u, 2] - z) <= lim:
+                vb = v + step
+            if ua == ub or va == vb:
+                continue
+            ax = points[v, ub, 0] - points[v, ua, 0]
+            ay = points[v, ub, 1] - points[v, ua, 1]
+            az = points[v, ub, 2] - points[v, ua, 2]
+            bx = points[vb, u, 0] - points[va, u, 0]
+            by = points[vb, u, 1] - points[va, u, 1]
+            bz = points[vb, u, 2] - points[va, u, 2]
+            nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+            if norm < 1e-12:
+                continue
+            if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * z > 0:  # face the camera
+                norm = -norm
+            out[v, u, 0], out[v, u, 1], out[v, u, 2] = nx / norm, ny / norm, nz / norm
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def boundary_pixels(
+    points: np.ndarray,
+    normals: np.ndarray,
+    fg: np.ndarray,
+    max_jump: float,
+    fold_step: int,
+    cos_fold: float,
+    concavity: float,
+) -> np.ndarray:
+    """Foreground pixels on an object boundary: a relative depth jump above `max_jump` to a 4-neighbour, or
+    a concave fold, where the normal `fold_step` px away turns by more than acos(`cos_fold`) towards it
+    (the normals converge by more than `concavity` per unit distance along the line between the points)."""
+    h, w = fg.shape
+    out = np.zeros((h, w), dtype=np.bool_)
+    du = (1, -1, 0, 0)
+    dv = (0, 0, 1, -1)
+    for v in range(h):
+        for u in range(w):
+            if not fg[v, u]:
+                continue
+            z = points[v, u, 2]
+            for d in range(4):  # depth discontinuities to the direct neighbours
+                qu, qv = u + du[d], v + dv[d]
+                if 0 <= qu < w and 0 <= qv < h and points[qv, qu, 2] > 0:
+                    if abs(points[qv, qu, 2] - z) > max_jump * min(z, points[qv, qu, 2]):
+                        out[v, u] = True
+            if out[v, u]:
+                continue
+            px, py, pz = normals[v, u, 0], normals[v, u, 1], normals[v, u, 2]
+            if px == 0.0 and py == 0.0 and pz == 0.0:
+                continue
+            for d in range(4):  # concave folds of the surface (valleys between touching objects)
+                qu, qv = u + fold_step * du[d], v + fold_step * dv[d]
+                if not (0 <= qu < w and 0 <= qv < h):
+                    continue
+                qx, qy, qz = normals[qv, qu, 0], normals[qv, qu, 1], normals[qv, qu, 2]
+                if qx == 0.0 and qy == 0.0 and qz == 0.0:
+                    continue
+                if px * qx + py * qy + pz * qz >= cos_fold:
+                    continue
+                if abs(points[qv, qu, 2] - z) > max_jump * fold_step * z:
+                    continue
+                ex = points[v, u, 0] - points[qv, qu, 0]
+                ey = points[v, u, 1] - points[qv, qu, 1]
+                ez = points[v, u, 2] - points[qv, qu, 2]
+                dist = np.sqrt(ex * ex + ey * ey + ez * ez)
+                if (px - qx) * ex + (py - qy) * ey + (pz - qz) * ez < -concavity * dist:  # converging: concave
+                    out[v, u] = True
+                    break
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def grow_labels(labels: np.ndarray, fg: np.ndarray, depth: np.ndarray, max_jump: float) -> np.ndarray:
+    """Labels (H, W) int32 grown breadth-first from every labelled pixel into unlabelled foreground pixels
+    across 4-neighbours without a relative depth jump above `max_jump`: each goes to its nearest component."""
+    h, w = labels.shape
+    out = labels.copy()
+    queue = np.empty(h * w, dtype=np.int64)
+    head, tail = 0, 0
+    for v in range(h):
+        for u in range(w):
+            if out[v, u] > 0:
+                queue[tail] = v * w + u
+                tail += 1
+    du = (1, -1, 0, 0)
+    dv = (0, 0, 1, -1)
+    while head < tail:
+        p = queue[head]
+        head += 1
+        v, u = p // w, p % w
+        z = depth[v, u]
+        for d in range(4):
+            qu, qv = u + du[d], v + dv[d]
+            if 0 <= qu < w and 0 <= qv < h and fg[qv, qu] and out[qv, qu] == 0:
+                if abs(depth[qv, qu] - z) <= max_jump * min(z, depth[qv, qu]):
+                    out[qv, qu] = out[v, u]
+                    queue[tail] = qv * w + qu
+                    tail += 1
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def fill_columns(
+    points: np.ndarray, heights: np.ndarray, normal: np.ndarray, origin: np.ndarray, voxel: float,
+    nx: int, ny: int, nz: int,
+) -> np.ndarray:
+    """Voxels on the segment from each point (N, 3) down to the plane along -`normal` (`heights` (N,) above it),
+    in half-voxel steps: the solid under every visible surface of an object resting on the plane."""
+    grid = np.zeros((nx, ny, nz), dtype=np.bool_)
+    half = 0.5 * voxel
+    for n in range(points.shape[0]):
+        hgt = heights[n]
+        if hgt <= 0:
+            continue
+        steps = int(hgt / half) + 1
+        for t in range(steps + 1):
+            s = min(t * half, hgt)
+            fi = (points[n, 0] - normal[0] * s - origin[0]) / voxel
+            fj = (points[n, 1] - normal[1] * s - origin[1]) / voxel
+            fk = (points[n, 2] - normal[2] * s - origin[2]) / voxel
+            if fi >= 0 and fj >= 0 and fk >= 0 and fi < nx and fj < ny and fk < nz:
+                grid[int(fi), int(fj), int(fk)] = True
+    return grid
+
+
+@numba.njit(cache=True, nogil=True)
+def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float) -> np.ndarray:
+    """Edge-aware separable box filter of an organised point map: each valid point becomes the mean of the
+    valid points within `radius` px (rows, then columns) whose depth is within `max_jump` x px x depth of it."""
+    h, w = valid.shape
+    tmp = points.copy()
+    out = points.copy()
+    for v in range(h):
+        for u in range(w):
+            if not valid[v, u]:
+                continue
+            z = points[v, u, 2]
+            sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+            for k in range(max(0, u - radius), min(w, u + radius + 1)):
+                if valid[v, k] and abs(points[v, k, 2] - z) <= max_jump * z * (abs(k - u) + 1):
+                    sx += points[v, k, 0]
+                    sy += points[v, k, 1]
+                    sz += points[v, k, 2]
+                    n += 1
+            tmp[v, u, 0], tmp[v, u, 1], tmp[v, u, 2] = sx / n, sy / n, sz / n
+    for v in range(h):
+        for u in range(w):
+            if not valid[v, u]:
+                continue
+            z = tmp[v, u, 2]
+            sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+            for k in range(max(0, v - radius), min(h, v + radius + 1)):
+                if valid[k, u] and abs(tmp[k, u, 2] - z) <= max_jump * z * (abs(k - v) + 1):
+                    sx += tmp[k, u, 0]
+                    sy += tmp[k, u, 1]
+                    sz += tmp[k, u, 2]
+                    n += 1
+            out[v, u, 0], out[v, u, 1], out[v, u, 2] = sx / n, sy / n, sz / n
+    return out

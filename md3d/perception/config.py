@@ -6,13 +6,14 @@ from typing import Any
 
 import numpy as np
 
+from md3d.perception.objects import CLICK_FIELDS
 from md3d.perception.scene import SceneEstimate, perceive
 
-CLICK_KEYS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box")
+CLICK_KEYS = CLICK_FIELDS
 
 
 def clicks_from_config(cfg: Any) -> dict[str, Any]:
-    """The click entries (object, target, gripper, grasp, gripper_xyz, box) of a config as plain lists."""
+    """The click entries (object, target, gripper, grasp, gripper_xyz, box, gripper_height) of a config."""
     from omegaconf import DictConfig, ListConfig, OmegaConf
 
     out: dict[str, Any] = {}

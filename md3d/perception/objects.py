@@ -24,6 +24,9 @@ class Clicks:
     grasp: Pixel | None = None
     gripper_xyz: tuple[float, float, float] | None = None
     box: tuple[float, float, float, float] | None = None  # optional object box [u0, v0, u1, v1]
+    # With `gripper_height`, `gripper` is a click on the table below the gripper and the start is that
+    # surface point raised this far along the support-plane normal (metres, or scene units up to scale).
+    gripper_height: float | None = None
 
     @classmethod
     def from_any(cls, clicks: Clicks | Mapping[str, Any], image_shape: Sequence[int]) -> Clicks:
@@ -35,7 +38,7 @@ class Clicks:
         else:
             raise InputError(f"clicks: expected a mapping of object/target/gripper/grasp, got {type(clicks).__name__}")
         h, w = int(image_shape[0]), int(image_shape[1])
-        unknown = sorted(set(data) - {"object", "target", "gripper", "grasp", "gripper_xyz", "box"})
+        unknown = sorted(set(data) - set(CLICK_FIELDS))
         if unknown:
             raise InputError(f"clicks: unknown keys {unknown}")
         for name in ("object", "target"):
@@ -51,11 +54,24 @@ class Clicks:
             box = tuple(_numbers(box, "box", 4))
             if not (box[0] < box[2] and box[1] < box[3]):
                 raise InputError(f"box: expected [u0, v0, u1, v1] with u0 < u1 and v0 < v1, got {list(box)}")
-        return cls(box=box, gripper_xyz=xyz, **pix)  # type: ignore[arg-type]
+        lift = data.get("gripper_height")
+        if lift is not None:
+            (lift,) = _numbers([lift] if np.isscalar(lift) else lift, "gripper_height", 1)
+            if data.get("gripper") is None:
+                raise InputError("gripper_height: needs gripper=[u,v], a click on the table below the gripper")
+            if data.get("gripper_xyz") is not None:
+                raise InputError("gripper_height: give either gripper_xyz or gripper=[u,v] with gripper_height")
+        return cls(box=box, gripper_xyz=xyz, gripper_height=lift, **pix)  # type: ignore[arg-type]
 
-    def as_dict(self) -> dict[str, list[float] | None]:
+    def as_dict(self) -> dict[str, list[float] | float | None]:
         """JSON-friendly form."""
-        return {k: (None if v is None else [float(x) for x in v]) for k, v in self.__dict__.items()}
+        return {
+            k: (None if v is None else float(v) if np.isscalar(v) else [float(x) for x in v])
+            for k, v in self.__dict__.items()
+        }
+
+
+CLICK_FIELDS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box", "gripper_height")
 
 
 def _numbers(value: Any, name: str, n: int) -> list[float]:
@@ -94,7 +110,7 @@ class ObjectBox:
     """The object's box in the support plane's frame, and the quantities the planner and latent editor need."""
 
     centre: np.ndarray  # (3,) camera frame
-    sides: np.ndarray  # (3,) across the view, along the view (both horizontal), height
+    sides: np.ndarray  # (3,) along the footprint's long axis, across it (both horizontal), height
     axes: np.ndarray  # (3, 3) rows: the box axes in the camera frame
 
     @property
@@ -107,32 +123,34 @@ class ObjectBox:
         """Height above the support plane."""
         return float(self.sides[2])
 
+    def corners(self) -> np.ndarray:
+        """The eight corners (8, 3) in the camera frame."""
+        signs = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64)
+        return self.centre + (signs * self.sides / 2) @ self.axes
 
-def object_box(points: np.ndarray, plane: Plane, percentile: float = 2.0) -> ObjectBox:
-    """Box of an object's visible points standing on `plane`, completed behind what the camera sees.
 
-    One view shows only the object's front, so the depth of the box along the viewing direction is taken as
-    at least its width across it (objects are assumed about as deep as they are wide), extending away from
-    the camera; the bottom is on the plane.
-    """
+def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0) -> ObjectBox:
+    """Amodal box of an object resting on `plane` from its visible points: every visible point stands on a
+    solid column down to the plane, so the footprint is the points' projection onto the plane (oriented by
+    its principal axes) and the box spans it from the plane to the top; no guess of the hidden depth."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 3:
         raise PerceptionError("object: fewer than 3 points with depth inside the object mask")
     up = plane.normal
-    view = pts.mean(axis=0)
-    view = view - (view @ up) * up  # horizontal viewing direction
-    if np.linalg.norm(view) < 1e-9:  # camera looking straight down: any horizontal axis
-        view = np.cross(up, [1.0, 0.0, 0.0] if abs(up[0]) < 0.9 else [0.0, 1.0, 0.0])
-    along = view / np.linalg.norm(view)
-    across = np.cross(up, along)
-    a, b, c = pts @ across, pts @ along, plane.distance(pts)
+    e1, e2 = plane.basis()
+    foot = plane.project(pts)
+    ab = np.stack([foot @ e1, foot @ e2], axis=1)
+    centred = ab - ab.mean(axis=0)
+    evals, evecs = np.linalg.eigh(centred.T @ centred)
+    major = evecs[:, int(np.argmax(evals))]
+    axis_a = major[0] * e1 + major[1] * e2
+    axis_b = np.cross(up, axis_a)
+    a, b, c = pts @ axis_a, pts @ axis_b, plane.distance(pts)
     lo_a, hi_a = np.percentile(a, [percentile, 100 - percentile])
     lo_b, hi_b = np.percentile(b, [percentile, 100 - percentile])
     top = max(float(np.percentile(c, 100 - percentile)), 1e-6)
-    width = hi_a - lo_a
-    hi_b = max(hi_b, lo_b + width)
-    mid = np.array([(lo_a + hi_a) / 2, (lo_b + hi_b) / 2])
-    # Coordinates along `across`/`along` are plane-parallel offsets; rebuild the 3D centre on the plane.
-    foot = plane.project(np.zeros(3))  # plane point nearest the camera, origin of the in-plane coordinates
-    centre = foot + (mid[0] - foot @ across) * across + (mid[1] - foot @ along) * along + (top / 2) * up
-    return ObjectBox(centre=centre, sides=np.array([width, hi_b - lo_b, top]), axes=np.stack([across, along, up]))
+    origin = plane.project(np.zeros(3))  # plane point nearest the camera: in-plane coordinates start here
+    centre = (origin + ((lo_a + hi_a) / 2 - origin @ axis_a) * axis_a + ((lo_b + hi_b) / 2 - origin @ axis_b) * axis_b
+              + (top / 2) * up)
+    return ObjectBox(centre=centre, sides=np.array([hi_a - lo_a, hi_b - lo_b, top]),
+                     axes=np.stack([axis_a, axis_b, up]))

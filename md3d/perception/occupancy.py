@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError, PerceptionError
+from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
 
 
@@ -18,17 +19,25 @@ class GridConfig:
 
     shape: tuple[int, int, int] = (64, 64, 64)
     bounds: Sequence[Sequence[float]] | None = None  # [[xmin, ymin, zmin], [xmax, ymax, zmax]], camera metres
-    margin: float = 0.1  # fraction of the robust extent added on each side
+    fit: str = "workspace"  # workspace: around the clicks on the support plane | scene: every point's box
+    margin: float = 0.1  # scene fit: fraction of the robust extent added on each side
+    workspace_margin: float = 0.3  # workspace fit: fraction of the clicks' span added on each side ...
+    workspace_min_margin: float = 2.0  # ... and at least this many object radii
     percentile: tuple[float, float] = (1.0, 99.0)
-    densify: str = "extrude"  # extrude | poisson | none
+    densify: str = "extrude"  # extrude | column | poisson | none
     extrude: int = 4  # voxels filled behind each surface voxel along its camera ray
     edge_threshold: float | None = 0.03  # flying-pixel test: relative depth jump in a 3x3 window
     min_confidence: float = 0.0
-    plane_distance: float = 0.5  # RANSAC inlier distance
-    plane_iterations: int = 500
-    num_planes: int = 3
-    up_hint: tuple[float, float, float] = (0.0, -1.0, 0.0)
-    max_tilt_deg: float = 60.0
+    plane_band: float = 0.01  # support-plane inlier band, as a fraction of the depth
+    plane_samples: int = 40000  # pixels (strided) the plane search looks at
+    plane_iterations: int = 300  # orientation hypotheses for "up"
+    normal_tolerance_deg: float = 20.0  # surfaces whose normal is this close to "up" can be the support
+    num_planes: int = 4  # parallel planes considered (table, floor, shelves)
+    min_plane_share: float = 0.05  # smallest plane kept, relative to the largest parallel one
+    local_radius: float = 0.2  # the support is judged by its inliers this far (x image diagonal) from the click
+    background_share: float = 0.5  # planes across "up" (walls) this large relative to the support are background
+    up_hint: tuple[float, float, float] = (0.0, -1.0, 0.0)  # tie-breaker between two common orientations
+    up_tie_ratio: float = 0.6  # ... when the runner-up has at least this share of the most common one
     clear_gripper: bool = True  # remove the clicked gripper's (and arm's) voxels from the obstacles
     poisson_depth: int = 8
     poisson_density_quantile: float = 0.05
@@ -55,8 +64,12 @@ class GridConfig:
         out.shape = tuple(int(s) for s in out.shape)  # type: ignore[assignment]
         if len(out.shape) != 3 or min(out.shape) < 2:
             raise InputError(f"grid.shape: expected three sizes >= 2, got {out.shape}")
-        if out.densify not in ("extrude", "poisson", "none"):
-            raise InputError(f"grid.densify: expected extrude, poisson or none, got {out.densify!r}")
+        if out.densify not in ("extrude", "column", "poisson", "none"):
+            raise InputError(f"grid.densify: expected extrude, column, poisson or none, got {out.densify!r}")
+        if out.fit not in ("workspace", "scene"):
+            raise InputError(f"grid.fit: expected workspace or scene, got {out.fit!r}")
+        if not 0 < out.plane_band < 1:
+            raise InputError(f"grid.plane_band: expected a fraction of the depth in (0, 1), got {out.plane_band}")
         if out.extrude < 0:
             raise InputError(f"grid.extrude: expected >= 0 voxels, got {out.extrude}")
         return out
@@ -88,6 +101,29 @@ def grid_frame(
         raise PerceptionError("occupancy: the scene's points have no extent (all at one spot)")
     origin = (lo + hi) / 2 - voxel_size * shape_arr / 2
     return origin, voxel_size
+
+
+def workspace_frame(
+    points: np.ndarray, plane: Plane, object_radius: float, cfg: GridConfig
+) -> tuple[np.ndarray, float]:
+    """Grid origin and voxel size around the workspace: the box, in the support plane's frame, of `points`
+    (the clicked object's box, target, grasp and gripper start) plus a margin, from just under the plane up
+    past the highest of them; so a desk gets ~1 cm voxels however large the room behind it is."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    e1, e2 = plane.basis()
+    frame = np.stack([e1, e2, plane.normal])
+    local = np.stack([pts @ e1, pts @ e2, plane.distance(pts)], axis=1)
+    lo, hi = local.min(axis=0), local.max(axis=0)
+    span = float(np.max(hi[:2] - lo[:2]))
+    pad = max(cfg.workspace_margin * span, cfg.workspace_min_margin * float(object_radius))
+    if not np.isfinite(pad) or pad <= 0:
+        raise PerceptionError("occupancy: the clicked points have no extent to fit a workspace grid around")
+    lo = np.array([lo[0] - pad, lo[1] - pad, min(lo[2], 0.0) - 0.25 * pad])
+    hi = np.array([hi[0] + pad, hi[1] + pad, max(hi[2], 0.0) + pad])
+    corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
+    # local (a, b, height) -> camera: the plane's point nearest the camera plus the in-plane/normal offsets
+    cam = corners @ frame - plane.offset * plane.normal
+    return grid_frame(cam, cfg.shape, bounds=[cam.min(axis=0).tolist(), cam.max(axis=0).tolist()])
 
 
 def voxelise(
@@ -198,17 +234,51 @@ class Occupancy:
     voxel_size: float
 
 
-def occupancy_from_pointmap(pm: PointMap, valid: np.ndarray, cfg: GridConfig) -> Occupancy:
-    """Grid bounds, occupied voxels densified as `cfg.densify` says, and the unknown space behind surfaces."""
+def scene_frame(pm: PointMap, valid: np.ndarray, cfg: GridConfig) -> tuple[np.ndarray, float]:
+    """Grid origin and voxel size from `cfg.bounds`, else the robust box of every valid point plus a margin."""
     flat = pm.points.reshape(-1, 3)
     idx = np.flatnonzero(valid)
     if len(idx) < 10:
         raise PerceptionError(f"occupancy: only {len(idx)} valid points after filtering; check the depth input")
     step = max(1, len(idx) // 20000)  # percentiles of a strided subsample are as robust and much cheaper
-    origin, vs = grid_frame(flat[idx[::step]], cfg.shape, cfg.bounds, cfg.margin, cfg.percentile)
+    return grid_frame(flat[idx[::step]], cfg.shape, cfg.bounds, cfg.margin, cfg.percentile)
+
+
+def complete_to_plane(points: np.ndarray, plane: Plane, origin: np.ndarray, voxel_size: float,
+                      shape: Sequence[int]) -> np.ndarray:
+    """Voxels of the solid columns from each point (N, 3) above `plane` down to it along its normal."""
+    from md3d.perception._kernels import fill_columns
+
+    pts = np.ascontiguousarray(np.asarray(points, dtype=np.float64).reshape(-1, 3))
+    nx, ny, nz = (int(s) for s in shape)
+    return fill_columns(pts, plane.distance(pts), np.ascontiguousarray(plane.normal, dtype=np.float64),
+                        np.asarray(origin, dtype=np.float64), float(voxel_size), nx, ny, nz)
+
+
+def voxel_centres(grid: np.ndarray, origin: np.ndarray, voxel_size: float) -> np.ndarray:
+    """Camera-frame centres (N, 3) of the set voxels of `grid`."""
+    return np.asarray(origin) + (np.argwhere(grid) + 0.5) * voxel_size
+
+
+def occupancy_from_pointmap(
+    pm: PointMap,
+    valid: np.ndarray,
+    cfg: GridConfig,
+    frame: tuple[np.ndarray, float] | None = None,
+    plane: Plane | None = None,
+) -> Occupancy:
+    """Occupied voxels densified as `cfg.densify` says, and the unknown space behind surfaces, on the grid
+    `frame` (origin, voxel size; default `scene_frame`). `densify=column` needs the support `plane`."""
+    flat = pm.points.reshape(-1, 3)
+    idx = np.flatnonzero(valid)
+    origin, vs = scene_frame(pm, valid, cfg) if frame is None else frame
     occupied = voxelise(pm.points, origin, vs, cfg.shape, valid)
     if cfg.densify == "extrude":
         occupied = extrude(occupied, origin, vs, cfg.extrude)
+    elif cfg.densify == "column":
+        if plane is None:
+            raise InputError("grid.densify=column: needs the support plane")
+        occupied |= complete_to_plane(voxel_centres(occupied, origin, vs), plane, origin, vs, cfg.shape)
     elif cfg.densify == "poisson":
         resampled = poisson_points(flat[idx], vs, cfg.poisson_depth, cfg.poisson_density_quantile, seed=cfg.seed)
         occupied |= voxelise(resampled, origin, vs, cfg.shape)

@@ -15,7 +15,15 @@ import numpy as np
 from md3d.errors import InputError, PerceptionError
 from md3d.perception.filtering import filter_pointmap
 from md3d.perception.objects import Clicks, object_box, surface_point
-from md3d.perception.occupancy import GridConfig, extrude, occupancy_from_pointmap, voxelise
+from md3d.perception.occupancy import (
+    GridConfig,
+    complete_to_plane,
+    extrude,
+    occupancy_from_pointmap,
+    scene_frame,
+    voxelise,
+    workspace_frame,
+)
 from md3d.perception.plane import Plane, support_plane
 from md3d.perception.pointmap import PointMap, build
 from md3d.utils.atomic import atomic_path, write_text_atomic
@@ -23,7 +31,7 @@ from md3d.utils.atomic import atomic_path, write_text_atomic
 if TYPE_CHECKING:
     from md3d.planning import OccupancyGrid
 
-DEFAULT_SEGMENTER = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
+DEFAULT_SEGMENTER = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
 
 
 @dataclass
@@ -86,45 +94,68 @@ def perceive(
     pm.check_image(image)
     t["pointmap"] = time.perf_counter() - t0
 
-    t0 = time.perf_counter()
     valid = filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence)
-    occ = occupancy_from_pointmap(pm, valid, cfg)
-    origin, vs, occupied = occ.origin, occ.voxel_size, occ.occupied
-    t["occupancy"] = time.perf_counter() - t0
-
     object_pt = surface_point(pm.points, valid, clicks.object, "object")
+    target_pt = surface_point(pm.points, valid, clicks.target, "target")
+    gripper_pt = None if clicks.gripper is None else surface_point(pm.points, valid, clicks.gripper, "gripper")
     t0 = time.perf_counter()
-    plane, planes = support_plane(pm, valid, cfg, vs, above=object_pt)
+    plane, planes = support_plane(pm, valid, cfg, above=object_pt, click=clicks.object)
     t["plane"] = time.perf_counter() - t0
+
+    if clicks.gripper_xyz is not None:
+        gripper = np.asarray(clicks.gripper_xyz, dtype=np.float64)
+    elif clicks.gripper_height is not None:  # a click on the table below the gripper, raised along "up"
+        gripper = gripper_pt + clicks.gripper_height * plane.normal  # type: ignore[operator]
+    else:
+        gripper = gripper_pt  # type: ignore[assignment]
+    fixed = [object_pt, target_pt, gripper] + ([] if clicks.grasp is None else
+                                                [surface_point(pm.points, valid, clicks.grasp, "grasp")])
+    workspace = cfg.bounds is None and cfg.fit == "workspace"
+    # The segmenter's scale (the old geometric one sizes its cells by it) from a grid around the clicks.
+    _, vs0 = workspace_frame(np.stack(fixed), plane, 0.0, cfg) if workspace else scene_frame(pm, valid, cfg)
 
     t0 = time.perf_counter()
     segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
     mask = np.asarray(
-        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs, box=clicks.box,
+        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs0, box=clicks.box,
                   planes=planes),
         dtype=bool,
     )
     if mask.shape != valid.shape:
         raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {valid.shape} image")
-    on_object = mask & valid & (plane.distance(pm.points) > cfg.plane_distance * vs)
+    # Every point of the mask the sensor measured, edge pixels included (a top seen at a grazing angle is
+    # all "flying" to the 3x3 filter, yet the segmenter found it continuous with the object).
+    on_object = mask & pm.valid & (plane.distance(pm.points) > cfg.plane_band * pm.points[..., 2] / 2)
     if on_object.sum() < 3:
         raise PerceptionError(
             f"object: the click ({clicks.object[0]:g}, {clicks.object[1]:g}) segments nothing standing on the table"
         )
-    obj_pts = pm.points[on_object]
-    box = object_box(obj_pts, plane)
-    object_voxels = extrude(voxelise(obj_pts, origin, vs, cfg.shape), origin, vs, cfg.extrude) & occupied
     t["segment"] = time.perf_counter() - t0
 
-    place = surface_point(pm.points, valid, clicks.target, "target") + plane.normal * box.height / 2
-    grasp = box.centre if clicks.grasp is None else surface_point(pm.points, valid, clicks.grasp, "grasp")
-    if clicks.gripper_xyz is not None:
-        gripper = np.asarray(clicks.gripper_xyz, dtype=np.float64)
+    t0 = time.perf_counter()
+    obj_pts = pm.points[on_object].astype(np.float64)
+    box = object_box(obj_pts, plane)
+    t["completion"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if workspace:
+        frame = workspace_frame(np.concatenate([np.stack(fixed), box.corners()]), plane, box.radius, cfg)
     else:
-        gripper = surface_point(pm.points, valid, clicks.gripper, "gripper")  # type: ignore[arg-type]
+        frame = scene_frame(pm, valid, cfg)
+    occ = occupancy_from_pointmap(pm, valid, cfg, frame, plane)
+    origin, vs = occ.origin, occ.voxel_size
+    # The object is solid down to the table (amodal completion), not just its visible skin.
+    object_voxels = complete_to_plane(obj_pts, plane, origin, vs, cfg.shape) | voxelise(obj_pts, origin, vs,
+                                                                                           cfg.shape)
+    occupied = occ.occupied | object_voxels
+    unknown = occ.unknown & ~object_voxels
+    t["occupancy"] = time.perf_counter() - t0
+
+    place = target_pt + plane.normal * box.height / 2
+    grasp = box.centre if clicks.grasp is None else fixed[3]
 
     gripper_voxels = np.zeros_like(occupied)
-    if cfg.clear_gripper and clicks.gripper is not None:
+    if cfg.clear_gripper and clicks.gripper is not None and clicks.gripper_height is None:
         # The robot seen in the image moves with the trajectory: it is not an obstacle to its own path.
         try:
             gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs,
@@ -144,9 +175,9 @@ def perceive(
         valid=valid,
         grid=OccupancyGrid(
             occupied, origin, vs,
-            extras={"object_voxels": object_voxels, "unknown": occ.unknown, "gripper_voxels": gripper_voxels},
+            extras={"object_voxels": object_voxels, "unknown": unknown, "gripper_voxels": gripper_voxels},
         ),
-        unknown=occ.unknown,
+        unknown=unknown,
         plane=plane,
         object_mask=mask,
         object_voxels=object_voxels,

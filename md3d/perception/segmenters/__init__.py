@@ -8,9 +8,10 @@ import numpy as np
 
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
+from md3d.perception.segmenters.convexity import ConvexitySegmenter
 from md3d.perception.segmenters.geometric import GeometricSegmenter
 
-__all__ = ["Segmenter", "GeometricSegmenter", "SamSegmenter"]
+__all__ = ["Segmenter", "ConvexitySegmenter", "GeometricSegmenter", "SamSegmenter"]
 
 
 @runtime_checkable

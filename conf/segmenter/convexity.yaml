@@ -1,0 +1,13 @@
+# Weight-free (default): depth jumps + concave folds of the surface separate touching objects; the clicked
+# component of the frame's label map (cached: a second click on the same frame reuses it).
+_target_: md3d.perception.segmenters.ConvexitySegmenter
+min_height: 0.006       # foreground: points this far above the support plane, as a fraction of their depth
+max_jump: 0.02          # boundary: relative depth jump between neighbouring pixels
+fold_deg: 45.0          # boundary: normals fold_step px apart turning towards each other by more than this
+normal_step: 2.0        # pixels (at 640 px width) between the points a normal is taken from
+fold_step: 3.0          # pixels (at 640 px width) between the normals compared
+colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
+min_component: 0.0002   # components smaller than this fraction of the image are boundary pixels
+click_radius: 4.0       # pixels (at 640 px width) searched around the click
+fill_holes: true        # pixels without depth enclosed by the mask belong to it
+container_merge: true   # a low component inside another (a cup's inner bottom) is that container

@@ -1,0 +1,256 @@
+"""Weight-free segmentation that separates touching objects: depth jumps and concave folds of the surface.
+
+On the organised point map, foreground is every point a few mm (relative to depth) above the support plane;
+boundaries are pixels at a relative depth jump or at a concave fold, where surface normals a few pixels
+apart turn towards each other by more than `fold_deg` (the valley between two objects in contact, or
+between an object and one it stands on; convex edges of one object are no boundary). Objects are the
+connected components of foreground minus boundaries; boundary pixels then join the nearest component they
+are continuous with. The whole label map is computed once per frame and cached, so further clicks on the
+same frame only look it up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from md3d.errors import PerceptionError
+from md3d.perception.plane import Plane
+from md3d.perception.pointmap import PointMap
+
+
+class ConvexitySegmenter:
+    """`segmenter=convexity` (the default): the clicked component of the depth-jump + concave-fold label map.
+
+    Heights and jumps are fractions of each pixel's depth and pixel distances are at 640 px image width, so
+    the segmenter behaves the same at any scene scale (metric or up to scale) and resolution.
+    """
+
+    def __init__(
+        self,
+        min_height: float = 0.006,
+        max_jump: float = 0.02,
+        fold_deg: float = 45.0,
+        normal_step: float = 2.0,
+        smooth: float = 2.0,
+        fold_step: float = 3.0,
+        concavity: float = 0.2,
+        colour_edge: float | None = None,
+        min_component: float = 2e-4,
+        click_radius: float = 4.0,
+        fill_holes: bool = True,
+        container_merge: bool = True,
+        noise_sigmas: float = 4.0,
+        wall_band: float = 0.015,
+    ) -> None:
+        self.min_height = float(min_height)
+        self.max_jump = float(max_jump)
+        self.fold_deg = float(fold_deg)
+        self.normal_step = float(normal_step)
+        self.smooth = float(smooth)
+        self.concavity = float(concavity)
+        self.fold_step = float(fold_step)
+        self.colour_edge = None if colour_edge is None else float(colour_edge)
+        self.min_component = float(min_component)
+        self.click_radius = float(click_radius)
+        self.fill_holes = bool(fill_holes)
+        self.container_merge = bool(container_merge)
+        self.noise_sigmas = float(noise_sigmas)
+        self.wall_band = float(wall_band)
+
+    def params(self) -> tuple:
+        """The settings the label map depends on (part of its cache key)."""
+        return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
+                self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band)
+
+    def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
+                  walls: list[Plane] | None = None) -> np.ndarray:
+        """Object labels (H, W) int32 of the whole frame (0 = table, walls, background or no depth), cached by
+        content: the point map, the support plane and the `walls` (background planes)."""
+        from md3d.perception.surface import array_key, cached
+
+        key = array_key(pointmap.points, pointmap.confidence, valid)
+        img_key = array_key(image) if self.colour_edge is not None else None
+        walls = list(walls or [])
+        plane_key = tuple((tuple(np.round(p.normal, 9)), round(float(p.offset), 9), round(p.noise, 12))
+                          for p in [plane, *walls])
+        return cached(("labels", key, img_key, plane_key, self.params()),
+                      lambda: self._labels(image, pointmap, valid, plane, walls, key))
+
+    def _labels(self, image: np.ndarray, pm: PointMap, valid: np.ndarray, plane: Plane, walls: list[Plane],
+                key: str) -> np.ndarray:
+        from scipy.ndimage import label
+
+        from md3d.perception._kernels import boundary_pixels, grow_labels
+        from md3d.perception.surface import pixel_step, surface_normals
+
+        h, w = valid.shape
+        pts = np.ascontiguousarray(pm.points, dtype=np.float32)
+        depth = np.where(pm.valid, pts[..., 2], 0.0).astype(np.float32)
+        above = (pts.reshape(-1, 3) @ plane.normal.astype(np.float32) + np.float32(plane.offset)).reshape(h, w)
+        # Foreground: above the plane by a fraction of the depth, and clear of the measured sensor noise.
+        fg_all = pm.valid & (above > np.maximum(self.min_height * depth, self.noise_sigmas * plane.noise * depth**2))
+        flat = pts.reshape(-1, 3)
+        for wall in walls:
+            near = np.abs(flat @ wall.normal.astype(np.float32) + np.float32(wall.offset)).reshape(h, w)
+            fg_all &= near > self.wall_band * depth
+        fg = fg_all & valid
+        normals = surface_normals(pts, valid, pixel_step(w, self.normal_step), pixel_step(w, self.smooth),
+                                  self.max_jump, key=key)
+        edges = boundary_pixels(np.where(pm.valid[..., None], pts, 0.0).astype(np.float32), normals, fg,
+                                self.max_jump, pixel_step(w, self.fold_step), float(np.cos(np.deg2rad(self.fold_deg))),
+                                self.concavity)
+        if self.colour_edge is not None:
+            edges |= fg & colour_edges(image, self.colour_edge)
+        four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+        labels, n = label(fg & ~edges, structure=four)
+        if n:
+            sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
+            small = sizes < max(4, self.min_component * h * w)
+            small[0] = False
+            if small.any():  # speckles between boundaries: boundary pixels too, joined to a neighbour below
+                keep = np.cumsum(~small) - 1
+                keep[small] = 0
+                labels = keep[labels].astype(np.int32)
+        labels = grow_labels(labels.astype(np.int32), fg_all, depth, self.max_jump)
+        rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
+        if m:  # foreground the growth could not reach (isolated speckles): components of their own
+            offset = int(labels.max())
+            labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
+        return labels
+
+    def __call__(
+        self,
+        image: np.ndarray,
+        click: tuple[float, float],
+        *,
+        pointmap: PointMap,
+        valid: np.ndarray,
+        plane: Plane,
+        voxel_size: float | None = None,
+        box: tuple[float, float, float, float] | None = None,
+        planes: list[Plane] | None = None,
+    ) -> np.ndarray:
+        """Mask (H, W) of the object under `click`; PerceptionError if the click is on the table."""
+        labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
+        return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
+                           self.container_merge, plane.distance(pointmap.points) if self.container_merge else None)
+
+
+def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
+    """The walls among `planes`: across the support (normals over 60 deg apart) and at least `share` as large."""
+    return [p for p in planes or () if abs(float(p.normal @ support.normal)) < 0.5 and p.inliers >= share * support.inliers]
+
+
+def pixel_radius(width: int, radius: float) -> int:
+    """`radius` pixels at 640 px width, at an image `width` px wide."""
+    from md3d.perception.surface import pixel_step
+
+    return pixel_step(width, radius)
+
+
+def object_mask(
+    labels: np.ndarray,
+    click: tuple[float, float],
+    radius: int,
+    box: tuple[float, float, float, float] | None = None,
+    fill_holes: bool = True,
+    container_merge: bool = True,
+    heights: np.ndarray | None = None,
+) -> np.ndarray:
+    """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
+    object whose outline encloses the click (inside a cup); a low component inside another one (a container's
+    inner bottom) is that container."""
+    from md3d.perception.segmenters.geometric import _box_mask
+
+    h, w = labels.shape
+    u, v = int(round(click[0])), int(round(click[1]))
+    lab = int(labels[v, u])
+    if lab == 0:
+        v0, v1, u0, u1 = max(v - radius, 0), min(v + radius + 1, h), max(u - radius, 0), min(u + radius + 1, w)
+        vv, uu = np.nonzero(labels[v0:v1, u0:u1])
+        if len(vv):
+            i = int(np.argmin((vv + v0 - v) ** 2 + (uu + u0 - u) ** 2))
+            lab = int(labels[vv[i] + v0, uu[i] + u0])
+    if lab == 0:
+        lab = _enclosing(labels, (u, v))
+    if lab == 0:
+        raise PerceptionError(
+            f"segmenter: nothing above the support plane at click ({click[0]:g}, {click[1]:g}); "
+            "click on an object standing on the table"
+        )
+    mask = labels == lab
+    if container_merge and heights is not None:
+        outer = _container_of(labels, mask, heights)
+        if outer:
+            mask |= labels == outer
+    if box is not None:
+        mask &= _box_mask(box, mask.shape)
+    if fill_holes and mask.any():
+        mask |= _holes(mask) & (labels == 0)
+    return mask
+
+
+def _bbox(mask: np.ndarray, pad: int = 1) -> tuple[slice, slice]:
+    vv, uu = np.nonzero(mask)
+    h, w = mask.shape
+    return (slice(max(vv.min() - pad, 0), min(vv.max() + pad + 1, h)),
+            slice(max(uu.min() - pad, 0), min(uu.max() + pad + 1, w)))
+
+
+def _holes(mask: np.ndarray) -> np.ndarray:
+    """Pixels enclosed by `mask` (its holes), computed on its bounding box."""
+    from scipy.ndimage import binary_fill_holes
+
+    out = np.zeros_like(mask)
+    sl = _bbox(mask)
+    out[sl] = binary_fill_holes(mask[sl]) & ~mask[sl]
+    return out
+
+
+def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
+    """The smallest object whose outline encloses pixel `uv` (a click on a container's inside), or 0."""
+    u, v = uv
+    row, col = labels[v], labels[:, u]
+    firsts = set()
+    for line in (row[:u][::-1], row[u + 1:], col[:v][::-1], col[v + 1:]):
+        nz = line[line > 0]
+        if len(nz) == 0:
+            return 0  # open on one side: not enclosed by anything
+        firsts.add(int(nz[0]))
+    best, best_area = 0, np.inf
+    for lab in firsts:
+        m = labels == lab
+        if _holes(m)[v, u] and m.sum() < best_area:
+            best, best_area = lab, m.sum()
+    return best
+
+
+def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray) -> int:
+    """The object that encloses `mask` in the image and stands higher than all of it (its container), or 0."""
+    from scipy.ndimage import binary_dilation
+
+    ring = binary_dilation(mask, iterations=2) & ~mask
+    top = float(np.percentile(heights[mask], 95))
+    for lab in np.unique(labels[ring]):
+        if lab == 0:
+            continue
+        other = labels == lab
+        if float(np.median(heights[other])) <= top:
+            continue
+        filled = _holes(other)
+        if (filled & mask).sum() >= 0.95 * mask.sum():
+            return int(lab)
+    return 0
+
+
+def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
+    """Pixels whose colour differs from a 4-neighbour by more than `threshold` (0..255, largest channel)."""
+    img = np.asarray(image, dtype=np.int16)
+    out = np.zeros(img.shape[:2], dtype=bool)
+    dx = np.abs(img[:, 1:] - img[:, :-1]).max(axis=2) > threshold
+    dy = np.abs(img[1:] - img[:-1]).max(axis=2) > threshold
+    out[:, 1:] |= dx
+    out[:, :-1] |= dx
+    out[1:] |= dy
+    out[:-1] |= dy
+    return out
