@@ -5,9 +5,14 @@ min_height: 0.006       # foreground: points this far above the support plane, a
 max_jump: 0.02          # boundary: relative depth jump between neighbouring pixels
 fold_deg: 45.0          # boundary: normals fold_step px apart turning towards each other by more than this
 normal_step: 2.0        # pixels (at 640 px width) between the points a normal is taken from
-fold_step: 3.0          # pixels (at 640 px width) between the normals compared
+smooth: 1.0             # pixels (at 640 px width) of edge-aware smoothing of the points before (sensor noise)
+fold_step: 6.0          # pixels (at 640 px width) between the normals compared
+concavity: 0.2          # how strongly the normals must converge across the fold (per unit distance)
+grazing_deg: 75.0       # boundary: surfaces seen at more than this incidence (a sensor's ramp across an edge)
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
 min_component: 0.0002   # components smaller than this fraction of the image are boundary pixels
 click_radius: 4.0       # pixels (at 640 px width) searched around the click
 fill_holes: true        # pixels without depth enclosed by the mask belong to it
 container_merge: true   # a low component inside another (a cup's inner bottom) is that container
+noise_sigmas: 4.0       # foreground also clears this many times the support plane's measured noise
+wall_band: 0.015        # points this close to a wall/panel plane (fraction of depth) are background

@@ -137,10 +137,13 @@ def boundary_pixels(
     fold_step: int,
     cos_fold: float,
     concavity: float,
+    cos_grazing: float,
 ) -> np.ndarray:
     """Foreground pixels on an object boundary: a relative depth jump above `max_jump` to a 4-neighbour, or
     a concave fold, where the normal `fold_step` px away turns by more than acos(`cos_fold`) towards it
-    (the normals converge by more than `concavity` per unit distance along the line between the points)."""
+    (the normals converge by more than `concavity` per unit distance along the line between the points), or
+    a surface seen at grazing incidence (|cos| below `cos_grazing`: the ramp a sensor smears across an
+    occluding edge)."""
     h, w = fg.shape
     out = np.zeros((h, w), dtype=np.bool_)
     du = (1, -1, 0, 0)
@@ -159,6 +162,10 @@ def boundary_pixels(
                 continue
             px, py, pz = normals[v, u, 0], normals[v, u, 1], normals[v, u, 2]
             if px == 0.0 and py == 0.0 and pz == 0.0:
+                continue
+            r = np.sqrt(points[v, u, 0] ** 2 + points[v, u, 1] ** 2 + z * z)
+            if abs(px * points[v, u, 0] + py * points[v, u, 1] + pz * z) < cos_grazing * r:
+                out[v, u] = True
                 continue
             for d in range(4):  # concave folds of the surface (valleys between touching objects)
                 qu, qv = u + fold_step * du[d], v + fold_step * dv[d]

@@ -129,10 +129,11 @@ class ObjectBox:
         return self.centre + (signs * self.sides / 2) @ self.axes
 
 
-def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0) -> ObjectBox:
+def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0, bottom: float = 0.0) -> ObjectBox:
     """Amodal box of an object resting on `plane` from its visible points: every visible point stands on a
-    solid column down to the plane, so the footprint is the points' projection onto the plane (oriented by
-    its principal axes) and the box spans it from the plane to the top; no guess of the hidden depth."""
+    solid column down to the plane (or to `bottom` above it, for an object stacked on another), so the
+    footprint is the points' projection onto the plane (oriented by its principal axes) and the box spans it
+    from the bottom to the top; no guess of the hidden depth."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 3:
         raise PerceptionError("object: fewer than 3 points with depth inside the object mask")
@@ -148,9 +149,41 @@ def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0) -> Obj
     a, b, c = pts @ axis_a, pts @ axis_b, plane.distance(pts)
     lo_a, hi_a = np.percentile(a, [percentile, 100 - percentile])
     lo_b, hi_b = np.percentile(b, [percentile, 100 - percentile])
-    top = max(float(np.percentile(c, 100 - percentile)), 1e-6)
+    top = max(float(np.percentile(c, 100 - percentile)), bottom + 1e-6)
     origin = plane.project(np.zeros(3))  # plane point nearest the camera: in-plane coordinates start here
     centre = (origin + ((lo_a + hi_a) / 2 - origin @ axis_a) * axis_a + ((lo_b + hi_b) / 2 - origin @ axis_b) * axis_b
-              + (top / 2) * up)
-    return ObjectBox(centre=centre, sides=np.array([hi_a - lo_a, hi_b - lo_b, top]),
+              + ((top + bottom) / 2) * up)
+    return ObjectBox(centre=centre, sides=np.array([hi_a - lo_a, hi_b - lo_b, top - bottom]),
                      axes=np.stack([axis_a, axis_b, up]))
+
+
+def resting_height(
+    points: np.ndarray, others: np.ndarray, plane: Plane, tolerance: float, sectors: int = 8, min_sectors: int = 4
+) -> float:
+    """Height above `plane` of what the object (visible `points`) rests on: the table (0), or the top of
+    another object it is stacked on. Stacked means its lowest visible points are well above the table and
+    other surfaces (`others`, points of other objects) at that height surround its footprint on at least
+    `min_sectors` of `sectors` sides, within `tolerance` in height (a box in front of a taller one covers
+    only the front)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    oth = np.asarray(others, dtype=np.float64).reshape(-1, 3)
+    h = plane.distance(pts)
+    low = float(np.percentile(h, 3))
+    if low < 2 * tolerance or len(oth) < sectors:
+        return 0.0
+    oh = plane.distance(oth)
+    ring = oth[np.abs(oh - low) < tolerance]
+    if len(ring) < sectors:
+        return 0.0
+    e1, e2 = plane.basis()
+    ab = np.stack([pts @ e1, pts @ e2], axis=1)
+    centre = (ab.min(axis=0) + ab.max(axis=0)) / 2
+    reach = 0.5 * float(np.max(ab.max(axis=0) - ab.min(axis=0)))
+    rel = np.stack([ring @ e1, ring @ e2], axis=1) - centre
+    dist = np.hypot(rel[:, 0], rel[:, 1])
+    near = dist < 1.5 * reach + tolerance
+    if near.sum() < sectors:
+        return 0.0
+    angle = np.arctan2(rel[near, 1], rel[near, 0])
+    covered = np.unique(((angle + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors)
+    return low if len(covered) >= min_sectors else 0.0

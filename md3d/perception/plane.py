@@ -257,11 +257,12 @@ def support_plane(
     planes along it are the histogram peaks of their offsets with an inlier band of `cfg.plane_band` x
     depth; the support is the one the click's point `above` rests on (`pick_support`).
     """
-    from md3d.perception.surface import pixel_step, surface_normals
+    from md3d.perception.surface import NORMAL_SMOOTH, NORMAL_STEP, array_key, pixel_step, surface_normals
 
     h, w = valid.shape
     if normals is None:
-        normals = surface_normals(pm.points, valid, pixel_step(w, 2), pixel_step(w, 2))
+        normals = surface_normals(pm.points, valid, pixel_step(w, NORMAL_STEP), pixel_step(w, NORMAL_SMOOTH),
+                                  key=array_key(pm.points, pm.confidence, valid))
     flat_n = normals.reshape(-1, 3)
     idx = np.flatnonzero(valid.reshape(-1) & (np.abs(flat_n).sum(axis=1) > 0))
     if len(idx) < 10:

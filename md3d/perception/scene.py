@@ -14,7 +14,7 @@ import numpy as np
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception.filtering import filter_pointmap
-from md3d.perception.objects import Clicks, object_box, surface_point
+from md3d.perception.objects import Clicks, object_box, resting_height, surface_point
 from md3d.perception.occupancy import (
     GridConfig,
     complete_to_plane,
@@ -134,7 +134,10 @@ def perceive(
 
     t0 = time.perf_counter()
     obj_pts = pm.points[on_object].astype(np.float64)
-    box = object_box(obj_pts, plane)
+    bottom = resting_height(obj_pts, _surroundings(pm, valid, mask, plane, cfg.plane_band), plane,
+                            cfg.plane_band * float(np.median(obj_pts[:, 2])))
+    box = object_box(obj_pts, plane, bottom=bottom)
+    rest = Plane(plane.normal, plane.offset - bottom)  # the object is solid down to what it stands on
     t["completion"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
@@ -145,8 +148,7 @@ def perceive(
     occ = occupancy_from_pointmap(pm, valid, cfg, frame, plane)
     origin, vs = occ.origin, occ.voxel_size
     # The object is solid down to the table (amodal completion), not just its visible skin.
-    object_voxels = complete_to_plane(obj_pts, plane, origin, vs, cfg.shape) | voxelise(obj_pts, origin, vs,
-                                                                                           cfg.shape)
+    object_voxels = complete_to_plane(obj_pts, rest, origin, vs, cfg.shape) | voxelise(obj_pts, origin, vs, cfg.shape)
     occupied = occ.occupied | object_voxels
     unknown = occ.unknown & ~object_voxels
     t["occupancy"] = time.perf_counter() - t0
@@ -192,6 +194,22 @@ def perceive(
         metric=pm.metric,
         timings=t,
     )
+
+
+def _surroundings(pm: PointMap, valid: np.ndarray, mask: np.ndarray, plane: Plane, band: float) -> np.ndarray:
+    """Upward-facing points above the table outside the object's mask (the tops of other objects), in the
+    image box around it (twice its size)."""
+    from md3d.perception.surface import NORMAL_SMOOTH, NORMAL_STEP, array_key, pixel_step, surface_normals
+
+    vv, uu = np.nonzero(mask)
+    h, w = mask.shape
+    dv, du = int(vv.max() - vv.min()) // 2 + 2, int(uu.max() - uu.min()) // 2 + 2
+    sl = (slice(max(vv.min() - dv, 0), min(vv.max() + dv + 1, h)), slice(max(uu.min() - du, 0), min(uu.max() + du + 1, w)))
+    normals = surface_normals(pm.points, valid, pixel_step(w, NORMAL_STEP), pixel_step(w, NORMAL_SMOOTH),
+                              key=array_key(pm.points, pm.confidence, valid))[sl]
+    pts = pm.points[sl].astype(np.float64)
+    keep = valid[sl] & ~mask[sl] & (plane.distance(pts) > band * pts[..., 2]) & (normals @ plane.normal > 0.85)
+    return pts[keep]
 
 
 def _as_image(image: np.ndarray) -> np.ndarray:

@@ -12,6 +12,8 @@ import numpy as np
 
 _CACHE: OrderedDict[Hashable, Any] = OrderedDict()
 CACHE_SIZE = 8
+NORMAL_STEP = 2.0  # px at 640 px width between the points a normal is taken from
+NORMAL_SMOOTH = 1.0  # px at 640 px width of the edge-aware smoothing before
 
 
 def array_key(*arrays: np.ndarray) -> str:

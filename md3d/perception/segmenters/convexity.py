@@ -31,8 +31,8 @@ class ConvexitySegmenter:
         max_jump: float = 0.02,
         fold_deg: float = 45.0,
         normal_step: float = 2.0,
-        smooth: float = 2.0,
-        fold_step: float = 3.0,
+        smooth: float = 1.0,
+        fold_step: float = 6.0,
         concavity: float = 0.2,
         colour_edge: float | None = None,
         min_component: float = 2e-4,
@@ -41,6 +41,7 @@ class ConvexitySegmenter:
         container_merge: bool = True,
         noise_sigmas: float = 4.0,
         wall_band: float = 0.015,
+        grazing_deg: float = 75.0,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -56,11 +57,13 @@ class ConvexitySegmenter:
         self.container_merge = bool(container_merge)
         self.noise_sigmas = float(noise_sigmas)
         self.wall_band = float(wall_band)
+        self.grazing_deg = float(grazing_deg)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
-                self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band)
+                self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
+                self.grazing_deg)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -98,7 +101,7 @@ class ConvexitySegmenter:
                                   self.max_jump, key=key)
         edges = boundary_pixels(np.where(pm.valid[..., None], pts, 0.0).astype(np.float32), normals, fg,
                                 self.max_jump, pixel_step(w, self.fold_step), float(np.cos(np.deg2rad(self.fold_deg))),
-                                self.concavity)
+                                self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
         if self.colour_edge is not None:
             edges |= fg & colour_edges(image, self.colour_edge)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)

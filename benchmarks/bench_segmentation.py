@@ -1,0 +1,228 @@
+"""Segmentation benchmark on cluttered synthetic tables with exact instance ids (md3d.perception.benchmark_scenes):
+per-object mask IoU and centre error, old perception vs new, and per-stage timings at 1280x720 on one thread.
+
+    python benchmarks/bench_segmentation.py [--seeds 2] [--size 720 1280] [--repeats 5] [--exact-depth]
+
+Rows, all in this run on the same scenes and clicks (a click at each object's most interior visible pixel):
+  old        the previous default: RANSAC plane picked by up_hint, height-only geometric segmenter, a box
+             as deep as it is wide, the grid over the whole scene
+  geometric  the old segmenter on the new plane, amodal box and workspace grid
+  convexity  the new default: depth-jump + concave-fold label map
+  +colour    the new segmenter with the optional colour-edge cue
+Depth is sensor-like (blurred across edges, noise ~ z^2, mm steps) unless --exact-depth. Goal (issue 13):
+IoU >= 0.8 and centre error <= 1.5 cm for >= 90% of objects.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ[_var] = "1"
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+ELEVATIONS = (30.0, 45.0, 60.0, 75.0, 85.0)
+GEOMETRIC = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
+CONVEXITY = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
+COLOUR = {**CONVEXITY, "colour_edge": 40.0}
+
+
+def legacy_box_centre(points: np.ndarray, plane) -> np.ndarray:  # noqa: ANN001 - md3d Plane
+    """The previous object centre: visible extent across the view, depth along it assumed >= that width."""
+    up = plane.normal
+    view = points.mean(axis=0)
+    view = view - (view @ up) * up
+    if np.linalg.norm(view) < 1e-9:
+        view = np.cross(up, [1.0, 0.0, 0.0])
+    along = view / np.linalg.norm(view)
+    across = np.cross(up, along)
+    a, b, c = points @ across, points @ along, plane.distance(points)
+    lo_a, hi_a = np.percentile(a, [2, 98])
+    lo_b, hi_b = np.percentile(b, [2, 98])
+    top = max(float(np.percentile(c, 98)), 1e-6)
+    hi_b = max(hi_b, lo_b + (hi_a - lo_a))
+    foot = plane.project(np.zeros(3))
+    return (foot + ((lo_a + hi_a) / 2 - foot @ across) * across + ((lo_b + hi_b) / 2 - foot @ along) * along
+            + (top / 2) * up)
+
+
+def legacy(scene, click):  # noqa: ANN001, ANN201 - (mask, centre)
+    """The previous default pipeline's mask and object centre for one click."""
+    from md3d.perception.filtering import filter_pointmap
+    from md3d.perception.occupancy import GridConfig, scene_frame
+    from md3d.perception.plane import choose_support_plane, fit_planes
+    from md3d.perception.pointmap import PointMap
+    from md3d.perception.segmenters import GeometricSegmenter
+
+    pm = PointMap.from_depth(scene.depth, scene.K)
+    cfg = GridConfig(fit="scene")
+    valid = filter_pointmap(pm, cfg.edge_threshold)
+    _, vs = scene_frame(pm, valid, cfg)
+    idx = np.flatnonzero(valid)
+    idx = idx[:: max(1, len(idx) // 4000)]
+    planes = fit_planes(pm.points.reshape(-1, 3)[idx], 0.5 * vs, 3, 500)
+    u, v = click
+    plane = choose_support_plane(planes, np.array([0.0, -1.0, 0.0]), 60.0, pm.points[v, u].astype(np.float64),
+                                 0.5 * vs)
+    mask = GeometricSegmenter()(scene.rgb, click, pointmap=pm, valid=valid, plane=plane, voxel_size=vs,
+                                planes=planes)
+    on = mask & valid & (plane.distance(pm.points) > 0.5 * vs)
+    return mask, legacy_box_centre(pm.points[on].astype(np.float64), plane)
+
+
+def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou, centre error m)
+    """IoU and centre error of every object of `scene` with `method` (old | geometric | convexity | +colour)."""
+    from md3d.errors import PerceptionError
+    from md3d.perception import perceive
+
+    source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
+    seg = {"geometric": GEOMETRIC, "convexity": CONVEXITY, "+colour": COLOUR}.get(method)
+    rows = []
+    for obj in scene.objects:
+        truth = scene.instance == obj.instance_id
+        try:
+            if method == "old":
+                mask, centre = legacy(scene, obj.click)
+            else:
+                est = perceive(scene.rgb, source, {"object": obj.click, "target": scene.table_click,
+                                                   "gripper": scene.table_click, "gripper_height": 0.2},
+                               segmenter_cfg=seg)
+                mask, centre = est.object_mask, est.object_centre
+        except PerceptionError:
+            rows.append((obj.layout, 0.0, np.inf))
+            continue
+        iou = float((mask & truth).sum() / max((mask | truth).sum(), 1))
+        rows.append((obj.layout, iou, float(np.linalg.norm(centre - obj.centre))))
+    return rows
+
+
+def summary(rows) -> str:  # noqa: ANN001
+    """Table cells: objects, median IoU, median centre error (cm), share meeting IoU >= 0.8 and <= 1.5 cm."""
+    iou = np.array([r[1] for r in rows])
+    err = np.array([r[2] for r in rows])
+    good = (iou >= 0.8) & (err <= 0.015)
+    med_err = float(np.median(err))
+    return (f"{len(rows)} | {np.median(iou):.3f} | {100 * med_err:.2f} | {100 * (iou >= 0.8).mean():.0f}% | "
+            f"{100 * (err <= 0.015).mean():.0f}% | {100 * good.mean():.0f}%")
+
+
+def stage_times(scene, repeats: int) -> dict[str, float]:  # noqa: ANN001
+    """Median seconds of each perception stage on one frame, label-map cache cleared before every run."""
+    from md3d.perception.filtering import filter_pointmap
+    from md3d.perception.objects import object_box
+    from md3d.perception.occupancy import GridConfig, complete_to_plane, occupancy_from_pointmap, workspace_frame
+    from md3d.perception.plane import support_plane
+    from md3d.perception.pointmap import PointMap
+    from md3d.perception.segmenters import ConvexitySegmenter
+    from md3d.perception.segmenters.convexity import background_planes
+    from md3d.perception.surface import clear_cache
+
+    pm = PointMap.from_depth(scene.depth, scene.K)
+    cfg = GridConfig()
+    col = GridConfig(densify="column")
+    obj = scene.objects[0]
+    u, v = obj.click
+    runs = []
+    for _ in range(repeats + 1):
+        clear_cache()
+        t = {}
+        t0 = time.perf_counter()
+        valid = filter_pointmap(pm, cfg.edge_threshold)
+        t["filter"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        plane, planes = support_plane(pm, valid, cfg, above=pm.points[v, u].astype(np.float64), click=obj.click)
+        t["normals + plane"] = time.perf_counter() - t0
+        seg = ConvexitySegmenter()
+        t0 = time.perf_counter()
+        seg.label_map(scene.rgb, pm, valid, plane, background_planes(plane, planes))
+        t["label map"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        mask = seg(scene.rgb, obj.click, pointmap=pm, valid=valid, plane=plane, planes=planes)
+        t["2nd click (cached)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        pts = pm.points[mask & pm.valid].astype(np.float64)
+        box = object_box(pts, plane)
+        t["completion (box)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        frame = workspace_frame(np.concatenate([box.corners(), pm.points[v, u][None]]), plane, box.radius, cfg)
+        occupancy_from_pointmap(pm, valid, cfg, frame, plane)
+        complete_to_plane(pts, plane, frame[0], frame[1], cfg.shape)
+        t["voxelise (extrude)"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        occupancy_from_pointmap(pm, valid, col, frame, plane)
+        t["voxelise (column)"] = time.perf_counter() - t0
+        runs.append(t)
+    runs = runs[1:]  # the first run compiles / loads numba's cache
+    return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+
+
+def main() -> None:
+    """Print the accuracy tables (per method, per layout, per elevation) and the stage timings."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--exact-depth", action="store_true")
+    ap.add_argument("--methods", nargs="+", default=["old", "geometric", "convexity", "+colour"])
+    args = ap.parse_args()
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    size = tuple(args.size)
+    print(f"Cluttered synthetic tables at {size[1]}x{size[0]}, elevations {list(ELEVATIONS)}, seeds "
+          f"0..{args.seeds - 1}, {'exact' if args.exact_depth else 'sensor-like'} depth\n", flush=True)
+    scenes = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in range(args.seeds) for el in ELEVATIONS]
+    print("| method | objects | median IoU | median centre err cm | IoU>=0.8 | err<=1.5cm | both |")
+    print("|---|---:|---:|---:|---:|---:|---:|", flush=True)
+    results = {}
+    for method in args.methods:
+        rows = []
+        per_scene = []
+        for sc in scenes:
+            r = evaluate(sc, method)
+            per_scene.append((sc, r))
+            rows += r
+        results[method] = per_scene
+        print(f"| {method} | {summary(rows)} |", flush=True)
+
+    print("\nPer elevation (objects meeting both goals):\n")
+    print("| method | " + " | ".join(f"{e:g} deg" for e in ELEVATIONS) + " |")
+    print("|---|" + "---:|" * len(ELEVATIONS))
+    for method, per_scene in results.items():
+        cells = []
+        for el in ELEVATIONS:
+            rs = [r for sc, rr in per_scene if sc.elevation_deg == el for r in rr]
+            ok = [(r[1] >= 0.8) & (r[2] <= 0.015) for r in rs]
+            cells.append(f"{100 * np.mean(ok):.0f}%")
+        print(f"| {method} | " + " | ".join(cells) + " |", flush=True)
+
+    layouts = sorted({r[0] for per in results.values() for _, rr in per for r in rr})
+    print("\nPer layout (median IoU / median centre error cm / both goals):\n")
+    print("| method | " + " | ".join(layouts) + " |")
+    print("|---|" + "---:|" * len(layouts))
+    for method, per_scene in results.items():
+        cells = []
+        for lay in layouts:
+            rs = [r for _, rr in per_scene for r in rr if r[0] == lay]
+            iou = np.array([r[1] for r in rs])
+            err = np.array([r[2] for r in rs])
+            cells.append(f"{np.median(iou):.2f} / {100 * np.median(err):.1f} / {100 * ((iou >= 0.8) & (err <= 0.015)).mean():.0f}%")
+        print(f"| {method} | " + " | ".join(cells) + " |", flush=True)
+
+    print(f"\nPer-stage time at {size[1]}x{size[0]}, one thread, median of {args.repeats} (cache cleared each run):\n")
+    print("| stage | " + " | ".join(f"{e:g} deg" for e in ELEVATIONS) + " |")
+    print("|---|" + "---:|" * len(ELEVATIONS), flush=True)
+    times = [stage_times(sc, args.repeats) for sc in scenes[: len(ELEVATIONS)]]
+    for stage in times[0]:
+        print(f"| {stage} | " + " | ".join(f"{1000 * t[stage]:.0f} ms" for t in times) + " |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
