@@ -14,5 +14,6 @@ min_component: 0.0002   # components smaller than this fraction of the image are
 click_radius: 4.0       # pixels (at 640 px width) searched around the click
 fill_holes: true        # pixels without depth enclosed by the mask belong to it
 container_merge: true   # a low component inside another (a cup's inner bottom) is that container
+noise_baseline: 3.0     # normals/folds from points at least this many noise stds apart (noisy, far frames)
 noise_sigmas: 4.0       # foreground also clears this many times the support plane's measured noise
 wall_band: 0.015        # points this close to a wall/panel plane (fraction of depth) are background

@@ -131,6 +131,7 @@ def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump
 @numba.njit(cache=True, nogil=True)
 def boundary_pixels(
     points: np.ndarray,
+    depth: np.ndarray,
     normals: np.ndarray,
     fg: np.ndarray,
     max_jump: float,
@@ -139,7 +140,8 @@ def boundary_pixels(
     concavity: float,
     cos_grazing: float,
 ) -> np.ndarray:
-    """Foreground pixels on an object boundary: a relative depth jump above `max_jump` to a 4-neighbour, or
+    """Foreground pixels on an object boundary: a relative jump of `depth` (0 = none) above `max_jump` to a
+    4-neighbour, or
     a concave fold, where the normal `fold_step` px away turns by more than acos(`cos_fold`) towards it
     (the normals converge by more than `concavity` per unit distance along the line between the points), or
     a surface seen at grazing incidence (|cos| below `cos_grazing`: the ramp a sensor smears across an
@@ -152,11 +154,11 @@ def boundary_pixels(
         for u in range(w):
             if not fg[v, u]:
                 continue
-            z = points[v, u, 2]
+            z = depth[v, u]
             for d in range(4):  # depth discontinuities to the direct neighbours
                 qu, qv = u + du[d], v + dv[d]
-                if 0 <= qu < w and 0 <= qv < h and points[qv, qu, 2] > 0:
-                    if abs(points[qv, qu, 2] - z) > max_jump * min(z, points[qv, qu, 2]):
+                if 0 <= qu < w and 0 <= qv < h and depth[qv, qu] > 0:
+                    if abs(depth[qv, qu] - z) > max_jump * min(z, depth[qv, qu]):
                         out[v, u] = True
             if out[v, u]:
                 continue
@@ -176,7 +178,7 @@ def boundary_pixels(
                     continue
                 if px * qx + py * qy + pz * qz >= cos_fold:
                     continue
-                if abs(points[qv, qu, 2] - z) > max_jump * fold_step * z:
+                if depth[qv, qu] <= 0 or abs(depth[qv, qu] - z) > max_jump * fold_step * z:
                     continue
                 ex = points[v, u, 0] - points[qv, qu, 0]
                 ey = points[v, u, 1] - points[qv, qu, 1]
@@ -276,3 +278,13 @@ def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: 
                     n += 1
             out[v, u, 0], out[v, u, 1], out[v, u, 2] = sx / n, sy / n, sz / n
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def content_hash(words: np.ndarray) -> np.uint64:
+    """A 64-bit FNV-1a style digest of a flat uint32 array (for cache keys, not for security)."""
+    h = np.uint64(14695981039346656037)
+    prime = np.uint64(1099511628211)
+    for i in range(words.shape[0]):
+        h = (h ^ np.uint64(words[i])) * prime
+    return h

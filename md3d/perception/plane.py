@@ -264,11 +264,12 @@ def support_plane(
         normals = surface_normals(pm.points, valid, pixel_step(w, NORMAL_STEP), pixel_step(w, NORMAL_SMOOTH),
                                   key=array_key(pm.points, pm.confidence, valid))
     flat_n = normals.reshape(-1, 3)
-    idx = np.flatnonzero(valid.reshape(-1) & (np.abs(flat_n).sum(axis=1) > 0))
-    if len(idx) < 10:
-        raise PerceptionError("support plane: fewer than 10 valid points with a surface normal in the scene")
+    idx = np.flatnonzero(valid)
     if len(idx) > cfg.plane_samples:
         idx = idx[:: int(np.ceil(len(idx) / cfg.plane_samples))]
+    idx = idx[np.abs(flat_n[idx]).sum(axis=1) > 0]  # pixels with a surface normal
+    if len(idx) < 10:
+        raise PerceptionError("support plane: fewer than 10 valid points with a surface normal in the scene")
     nrm = flat_n[idx].astype(np.float64)
     up, _ = dominant_direction(nrm, np.asarray(cfg.up_hint), cfg.normal_tolerance_deg, cfg.plane_iterations,
                                cfg.up_tie_ratio, cfg.seed)

@@ -18,12 +18,17 @@ NORMAL_SMOOTH = 1.0  # px at 640 px width of the edge-aware smoothing before
 
 def array_key(*arrays: np.ndarray) -> str:
     """Content digest of arrays (dtype, shape and bytes): equal for equal data, whatever object holds it."""
-    h = hashlib.blake2b(digest_size=16)
+    from md3d.perception._kernels import content_hash
+
+    parts = []
     for a in arrays:
         a = np.ascontiguousarray(a)
-        h.update(f"{a.dtype.str}{a.shape}".encode())
-        h.update(memoryview(a).cast("B"))
-    return h.hexdigest()
+        raw = a.reshape(-1).view(np.uint8)
+        pad = (-len(raw)) % 4
+        if pad:
+            raw = np.concatenate([raw, np.zeros(pad, np.uint8)])
+        parts.append(f"{a.dtype.str}{a.shape}:{int(content_hash(raw.view(np.uint32))):016x}")
+    return hashlib.blake2b("|".join(parts).encode(), digest_size=16).hexdigest()
 
 
 def cached(key: Hashable, compute: Callable[[], Any]) -> Any:

@@ -42,6 +42,7 @@ class ConvexitySegmenter:
         noise_sigmas: float = 4.0,
         wall_band: float = 0.015,
         grazing_deg: float = 75.0,
+        noise_baseline: float = 3.0,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -58,12 +59,13 @@ class ConvexitySegmenter:
         self.noise_sigmas = float(noise_sigmas)
         self.wall_band = float(wall_band)
         self.grazing_deg = float(grazing_deg)
+        self.noise_baseline = float(noise_baseline)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg)
+                self.grazing_deg, self.noise_baseline)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -88,19 +90,27 @@ class ConvexitySegmenter:
 
         h, w = valid.shape
         pts = np.ascontiguousarray(pm.points, dtype=np.float32)
-        depth = np.where(pm.valid, pts[..., 2], 0.0).astype(np.float32)
+        measured = pm.valid
+        depth = np.where(measured, pts[..., 2], np.float32(0.0))
         above = (pts.reshape(-1, 3) @ plane.normal.astype(np.float32) + np.float32(plane.offset)).reshape(h, w)
         # Foreground: above the plane by a fraction of the depth, and clear of the measured sensor noise.
-        fg_all = pm.valid & (above > np.maximum(self.min_height * depth, self.noise_sigmas * plane.noise * depth**2))
+        thr = np.maximum(np.float32(self.min_height) * depth, np.float32(self.noise_sigmas * plane.noise) * depth**2)
+        fg_all = measured & (above > thr)
         flat = pts.reshape(-1, 3)
         for wall in walls:
             near = np.abs(flat @ wall.normal.astype(np.float32) + np.float32(wall.offset)).reshape(h, w)
             fg_all &= near > self.wall_band * depth
         fg = fg_all & valid
-        normals = surface_normals(pts, valid, pixel_step(w, self.normal_step), pixel_step(w, self.smooth),
-                                  self.max_jump, key=key)
-        edges = boundary_pixels(np.where(pm.valid[..., None], pts, 0.0).astype(np.float32), normals, fg,
-                                self.max_jump, pixel_step(w, self.fold_step), float(np.cos(np.deg2rad(self.fold_deg))),
+        # Normals from points far enough apart to rise above the sensor's noise (plane.noise: std / depth^2)
+        # at the objects' depth: a few px for a clean near view, more for a far, noisy Kinect frame.
+        z_ref = float(np.median(depth[fg])) if fg.any() else 0.0
+        noisy = int(np.ceil(self.noise_baseline * plane.noise * z_ref * float(pm.K[0, 0])))
+        step = max(pixel_step(w, self.normal_step), noisy)
+        smooth = max(pixel_step(w, self.smooth), noisy // 2)
+        fold = max(pixel_step(w, self.fold_step), 2 * noisy)
+        normals = surface_normals(pts, valid, step, smooth, self.max_jump, key=key)
+        edges = boundary_pixels(pts, depth, normals, fg,
+                                self.max_jump, fold, float(np.cos(np.deg2rad(self.fold_deg))),
                                 self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
         if self.colour_edge is not None:
             edges |= fg & colour_edges(image, self.colour_edge)
@@ -228,22 +238,21 @@ def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
     return best
 
 
-def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray) -> int:
-    """The object that encloses `mask` in the image and stands higher than all of it (its container), or 0."""
+def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, share: float = 0.6) -> int:
+    """The object around `mask` that stands higher than all of it (its container: the wall of a cup around
+    its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, the
+    rest other objects rather than the table (something in front, like a robot arm, may hide part of it)."""
     from scipy.ndimage import binary_dilation
 
     ring = binary_dilation(mask, iterations=2) & ~mask
+    around = labels[ring]
+    if len(around) == 0 or (around == 0).mean() > 1 - share:  # open to the table: not inside anything
+        return 0
+    lab = int(np.bincount(around[around > 0]).argmax())
+    if (around == lab).mean() < share:
+        return 0
     top = float(np.percentile(heights[mask], 95))
-    for lab in np.unique(labels[ring]):
-        if lab == 0:
-            continue
-        other = labels == lab
-        if float(np.median(heights[other])) <= top:
-            continue
-        filled = _holes(other)
-        if (filled & mask).sum() >= 0.95 * mask.sum():
-            return int(lab)
-    return 0
+    return lab if float(np.median(heights[labels == lab])) > top else 0
 
 
 def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
