@@ -40,12 +40,14 @@ def tum_pointmap() -> PointMap | None:
 
 def run_path(pm: PointMap, cfg: GridConfig) -> tuple[dict[str, float], np.ndarray]:
     """One default-path pass, timed by stage; returns the timings (s) and the occupied grid."""
+    # densify=column needs the table; found outside the timed stages (the plane fit is timed below)
+    plane = support_plane(pm, filter_pointmap(pm, cfg.edge_threshold), cfg)[0] if cfg.densify == "column" else None
     t = [time.perf_counter()]
     valid = filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence)
     t.append(time.perf_counter())
-    occ = occupancy_from_pointmap(pm, valid, cfg)
+    occ = occupancy_from_pointmap(pm, valid, cfg, plane=plane)
     t.append(time.perf_counter())
-    support_plane(pm, valid, cfg, occ.voxel_size)  # the support and every dominant plane
+    support_plane(pm, valid, cfg)  # the support, the planes parallel to it and the walls
     t.append(time.perf_counter())
     d = np.diff(t)
     return {"filter": d[0], "voxelise+densify+unknown": d[1], "plane fit": d[2], "total": float(d.sum())}, occ.occupied
@@ -68,7 +70,7 @@ def main() -> None:
     scenes: list[tuple[str, PointMap, GridConfig, np.ndarray | None]] = []
     pm = tum_pointmap()
     if pm is not None:
-        scenes.append(("TUM desk (real Kinect)", pm, GridConfig(), None))
+        scenes.append(("TUM desk (real Kinect)", pm, GridConfig(fit="scene"), None))
     try:
         from md3d.data.synthetic import demo_scene
 
@@ -89,6 +91,8 @@ def main() -> None:
     for name, pm, base, obj_truth in scenes:
         rows = [("extrude k=4 (default)", base, args.repeats)]
         rows += [(f"extrude k={k}", GridConfig(**{**base.__dict__, "extrude": k}), args.repeats) for k in (0, 3, 6)]
+        rows.append(("column (solid down to the table)", GridConfig(**{**base.__dict__, "densify": "column"}),
+                     args.repeats))
         rows.append(("Poisson (Open3D, depth 8)", GridConfig(**{**base.__dict__, "densify": "poisson"}),
                      args.poisson_repeats))
         default_total = None

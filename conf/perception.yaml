@@ -24,15 +24,15 @@ grid:                   # md3d.perception.GridConfig; lengths in voxels
   bounds: null          # [[xmin, ymin, zmin], [xmax, ymax, zmax]] camera metres; null = fitted (see fit)
   fit: workspace        # workspace: around the clicks on the support plane | scene: robust box of all points
   margin: 0.1           # fit=scene: fraction of the robust extent added on every side
-  workspace_margin: 0.3 # fit=workspace: fraction of the clicks' span added on every side,
-  workspace_min_margin: 2.0   # and at least this many object radii
+  workspace_margin: 0.15 # fit=workspace: fraction of the clicks' span added on every side,
+  workspace_min_margin: 1.0   # and at least this many object radii
   percentile: [1.0, 99.0]
   densify: extrude      # extrude | column (solid down to the support plane) | poisson | none
   extrude: 4            # voxels filled behind every surface voxel along its camera ray
   edge_threshold: 0.03  # flying pixels: relative depth range in a 3x3 window above this
   min_confidence: 0.0
   plane_band: 0.01      # support-plane inlier band, fraction of the depth
-  plane_samples: 40000  # pixels (strided) the plane search looks at
+  plane_samples: 20000  # pixels (strided) the plane search looks at
   plane_iterations: 300 # orientation hypotheses for "up" (the scene's most common surface normal)
   normal_tolerance_deg: 20.0  # surfaces this close to "up" may be the support
   num_planes: 4         # parallel planes considered (table, floor, shelf, ...)
