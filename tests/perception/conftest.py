@@ -8,8 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "data"
+ROOT = Path(__file__).resolve().parents[2]
+DATA = ROOT / ".." / "shared" / "data"
 TUM = DATA / "rgbd" / "tum"
+DIE_BOX_TUM = (124, 197, 171, 243)  # the yellow foam die in TUM_color.png (u0, v0, u1, v1), hand-checked
 
 
 @dataclass
@@ -32,8 +34,10 @@ def render_box_on_table(
     sides: tuple[float, float, float] = (0.2, 0.2, 0.3),
     tilt_deg: float = 35.0,
     K: np.ndarray | None = None,
+    distance: float = 1.3,
 ) -> BoxScene:
-    """Ray-cast a table plane 0.8 m below a camera pitched down by `tilt_deg` with a box standing on it."""
+    """Ray-cast a table plane 0.8 m below a camera pitched down by `tilt_deg` with a box standing on it,
+    `distance` metres ahead of the point below the camera."""
     K = np.array([[140.0, 0, (w - 1) / 2], [0, 140.0, (h - 1) / 2], [0, 0, 1]]) if K is None else np.asarray(K)
     a = np.deg2rad(tilt_deg)
     up = np.array([0.0, -np.cos(a), -np.sin(a)])  # camera pitched down: world up leans towards -z
@@ -44,7 +48,7 @@ def render_box_on_table(
     offset = height  # camera 0.8 m above the table: up . 0 + offset = 0.8 > 0
     foot = -height * up  # point of the table below the camera
     sides_arr = np.asarray(sides, dtype=np.float64)
-    centre = foot + 1.3 * fwd + sides_arr[2] / 2 * up
+    centre = foot + distance * fwd + sides_arr[2] / 2 * up
     R = np.stack([across, fwd, up])  # rows: box axes in camera coordinates
 
     u, v = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))

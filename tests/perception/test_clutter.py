@@ -1,0 +1,219 @@
+"""Issue 13: touching objects, any camera angle, amodal centres, the workspace grid, gripper_height, the cache."""
+
+import numpy as np
+import pytest
+
+from md3d.errors import InputError, PerceptionError
+from md3d.perception import perceive
+from md3d.perception.objects import Clicks
+
+from .conftest import DIE_BOX_TUM, depth_cfg, render_box_on_table
+
+SIZE = (240, 426)  # small renders keep the suite fast; the benchmark runs 1280x720
+
+
+@pytest.fixture(scope="module")
+def clutter():
+    pytest.importorskip("open3d")
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    return {el: cluttered_scene(0, el, SIZE) for el in (45.0, 85.0)}
+
+
+def _masks(scene, segmenter):
+    from md3d.perception.filtering import filter_pointmap
+    from md3d.perception.occupancy import GridConfig
+    from md3d.perception.plane import support_plane
+    from md3d.perception.pointmap import PointMap
+
+    pm = PointMap.from_depth(scene.depth, scene.K)
+    valid = filter_pointmap(pm)
+    first = scene.objects[0].click
+    plane, planes = support_plane(pm, valid, GridConfig(), above=pm.points[first[1], first[0]], click=first)
+    out = []
+    for obj in scene.objects:
+        try:
+            m = segmenter(scene.rgb, obj.click, pointmap=pm, valid=valid, plane=plane, voxel_size=0.01, planes=planes)
+        except PerceptionError:
+            m = np.zeros(valid.shape, bool)
+        truth = scene.instance == obj.instance_id
+        out.append((obj, (m & truth).sum() / (m | truth).sum()))
+    return out
+
+
+@pytest.mark.parametrize("elevation", [45.0, 85.0])
+def test_touching_objects_are_separated_where_the_height_only_segmenter_merges_them(clutter, elevation):
+    from md3d.perception.segmenters import ConvexitySegmenter, GeometricSegmenter
+
+    scene = clutter[elevation]
+    new = [iou for _, iou in _masks(scene, ConvexitySegmenter())]
+    old = [iou for _, iou in _masks(scene, GeometricSegmenter())]
+    assert len(new) >= 8
+    assert np.mean(np.array(new) >= 0.7) >= 0.6, new
+    assert np.median(new) > np.median(old) + 0.1, (new, old)
+
+
+def test_a_click_inside_the_bowl_selects_the_bowl(clutter):
+    from md3d.perception.segmenters import ConvexitySegmenter
+
+    ious = {obj.layout: iou for obj, iou in _masks(clutter[85.0], ConvexitySegmenter())}
+    assert ious["container"] > 0.8  # seen from the top, the click is on the bowl's inner bottom
+
+
+def test_centres_of_cluttered_objects_seen_from_the_top(clutter):
+    scene = clutter[85.0]
+    src = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
+    errors = []
+    for obj in scene.objects:
+        s = perceive(scene.rgb, src, {"object": obj.click, "target": scene.table_click,
+                                      "gripper": scene.table_click, "gripper_height": 0.2})
+        errors.append(np.linalg.norm(s.object_centre - obj.centre))
+        assert s.grid.voxel_size <= 0.02
+    assert np.median(errors) < 0.01 and np.mean(np.array(errors) < 0.02) >= 0.8, errors
+
+
+@pytest.mark.parametrize("tilt", [80.0, 88.0])
+def test_support_plane_of_a_camera_looking_straight_down(tilt):
+    # The default up_hint [0,-1,0] is far from the table normal here: "up" comes from the scene itself.
+    scene = render_box_on_table(sides=(0.3, 0.06, 0.04), tilt_deg=tilt, w=200, h=160, distance=0.1)
+    clicks = {"object": scene.object_px, "target": (10, 10), "gripper_xyz": [0.0, 0.0, 0.3]}
+    s = perceive(scene.image, depth_cfg(scene.depth, scene.K), clicks)
+    assert s.plane.normal @ scene.up > 0.999
+    # A long, thin object lying across a top-down view: its centre is not pushed back by a depth guess.
+    assert np.linalg.norm(s.object_centre - scene.box_centre) < 0.01
+    np.testing.assert_allclose(np.sort(s.object_sides), np.sort(scene.box_sides), atol=0.012)
+
+
+def test_thin_object_stands_out_of_the_support_plane():
+    scene = render_box_on_table(sides=(0.12, 0.12, 0.012), tilt_deg=70.0, distance=0.3)
+    clicks = {"object": scene.object_px, "target": (10, 10), "gripper_xyz": [0.0, 0.0, 0.3]}
+    s = perceive(scene.image, depth_cfg(scene.depth, scene.K), clicks)
+    box_px = (scene.image == (200, 40, 40)).all(-1)
+    assert (s.object_mask & box_px).sum() > 0.8 * box_px.sum()
+    assert s.object_height == pytest.approx(0.012, abs=0.004)
+
+
+def test_gripper_height_raises_a_table_click_along_the_normal(box_scene):
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper": (10, 100),
+              "gripper_height": 0.2}
+    s = perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks, {"shape": [32, 32, 32]})
+    np.testing.assert_allclose(s.gripper_start, s.points[100, 10] + 0.2 * s.plane.normal, atol=1e-6)
+    assert s.clicks.as_dict()["gripper_height"] == 0.2
+    assert not s.gripper_voxels.any()  # the table below the gripper is not cleared as if it were the robot
+
+
+@pytest.mark.parametrize(
+    "clicks, match",
+    [
+        ({"object": (1, 1), "target": (2, 2), "gripper_xyz": [0, 0, 1], "gripper_height": 0.2}, "needs gripper"),
+        ({"object": (1, 1), "target": (2, 2), "gripper": (3, 3), "gripper_height": "high"}, "gripper_height"),
+        ({"object": (1, 1), "target": (2, 2), "gripper": (3, 3), "gripper_xyz": [0, 0, 1], "gripper_height": 0.1},
+         "either"),
+    ],
+)
+def test_bad_gripper_height_is_an_input_error(clicks, match):
+    with pytest.raises(InputError, match=match):
+        Clicks.from_any(clicks, (10, 10))
+
+
+def test_gripper_height_is_a_perception_config_key():
+    from hydra import compose, initialize_config_dir
+
+    from md3d.perception.config import clicks_from_config
+
+    from .conftest import ROOT
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base=None):
+        cfg = compose("perception", ["image=x.png", "object=[1,2]", "target=[3,4]", "gripper=[5,6]",
+                                     "gripper_height=0.25"])
+    clicks = clicks_from_config(cfg)
+    assert clicks["gripper_height"] == 0.25 and clicks["gripper"] == [5, 6]
+    assert Clicks.from_any({k: v for k, v in clicks.items() if v is not None}, (10, 10)).gripper_height == 0.25
+
+
+def test_a_second_click_on_the_same_frame_reuses_the_label_map(box_scene, monkeypatch):
+    from md3d.perception.segmenters import ConvexitySegmenter
+    from md3d.perception.surface import clear_cache
+
+    calls = []
+    original = ConvexitySegmenter._labels
+    monkeypatch.setattr(ConvexitySegmenter, "_labels", lambda self, *a: calls.append(1) or original(self, *a))
+    clear_cache()
+    cfg = depth_cfg(box_scene.depth.copy(), box_scene.K)
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9]}
+    a = perceive(box_scene.image, cfg, clicks)
+    b = perceive(box_scene.image, depth_cfg(box_scene.depth.copy(), box_scene.K), clicks)  # equal content
+    assert len(calls) == 1
+    np.testing.assert_array_equal(a.object_mask, b.object_mask)
+    moved = box_scene.depth.copy()
+    moved[0, 0] += 0.01
+    perceive(box_scene.image, depth_cfg(moved, box_scene.K), clicks)
+    assert len(calls) == 2  # different content, a new label map
+
+
+def test_column_densify_fills_under_the_object():
+    from md3d.perception.filtering import filter_pointmap
+    from md3d.perception.occupancy import GridConfig, occupancy_from_pointmap
+    from md3d.perception.plane import support_plane
+    from md3d.perception.pointmap import PointMap
+
+    box_scene = render_box_on_table(tilt_deg=60.0, distance=0.6)  # the top in view
+    pm = PointMap.from_depth(box_scene.depth, box_scene.K)
+    valid = filter_pointmap(pm)
+    plane, _ = support_plane(pm, valid, GridConfig())
+    frame = (box_scene.box_centre - 0.4, 0.8 / 32)
+    cfg = GridConfig(shape=(32, 32, 32), densify="column")
+    col = occupancy_from_pointmap(pm, valid, cfg, frame, plane).occupied
+    none = occupancy_from_pointmap(pm, valid, GridConfig(shape=(32, 32, 32), densify="none"), frame).occupied
+    idx = np.floor((box_scene.box_centre - frame[0]) / frame[1]).astype(int)
+    assert col[tuple(idx)] and not none[tuple(idx)]  # the box's inside is solid only with completion
+    assert col.sum() > none.sum()
+    with pytest.raises(InputError, match="support plane"):
+        occupancy_from_pointmap(pm, valid, cfg, frame)
+
+
+# The real TUM desk: hand-checked object boxes (u0, v0, u1, v1) in the 640x480 colour image.
+TUM_OBJECTS = {
+    "die": ((148, 222), DIE_BOX_TUM),
+    "blue mug": ((540, 212), (531, 199, 555, 228)),
+    "green bottle": ((345, 150), (330, 110, 360, 195)),
+    "striped folder": ((195, 175), (163, 138, 230, 212)),
+}
+
+
+@pytest.mark.parametrize("name", sorted(TUM_OBJECTS))
+def test_tum_objects_get_a_compact_mask_a_centre_on_them_and_centimetre_voxels(tum, name):
+    from md3d.geometry import project
+
+    click, (u0, v0, u1, v1) = TUM_OBJECTS[name]
+    # target and gripper on the desk near the object, the gripper 20 cm above its table click
+    clicks = {"object": click, "target": (click[0] - 60, 235), "gripper": (click[0] - 30, 232), "gripper_height": 0.2}
+    s = perceive(tum["image"], depth_cfg(tum["depth"], tum["K"], tum["scale"]), clicks)
+    m = s.object_mask
+    inside = np.zeros_like(m)
+    inside[v0 - 3 : v1 + 4, u0 - 3 : u1 + 4] = True
+    assert m.sum() > 150 and (m & ~inside).sum() < 0.05 * m.sum()
+    uv, _ = project(s.object_centre[None], s.K)
+    u, v = uv[0]
+    assert u0 <= u <= u1 and v0 <= v <= v1 + 6  # the centre projects onto the object (its middle is lower)
+    assert s.grid.voxel_size <= 0.02
+
+
+def test_icl_chair_grid_and_centre():
+    from md3d.geometry import project
+    from md3d.io import read_image
+
+    from .conftest import DATA
+
+    root = DATA / "rgbd"
+    if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
+        pytest.skip(f"ICL-like sequence not found under {root}")
+    image = read_image(root / "icl_like_seq" / "color" / "00000.jpg")
+    cfg = depth_cfg(root / "icl_like_seq" / "depth" / "00000.png", root / "camera_primesense.json", 1000.0)
+    s = perceive(image, cfg, {"object": (470, 262), "target": (420, 420), "gripper": (300, 400),
+                              "gripper_height": 0.3})
+    uv, _ = project(s.object_centre[None], s.K)
+    u, v = uv[0]
+    assert 400 < u < 610 and 230 < v < 380  # on the chair
+    assert s.plane.normal @ np.array([0.0, -1.0, 0.0]) > 0.95
+    assert s.grid.voxel_size < 0.05  # a chair-sized workspace, not the room
