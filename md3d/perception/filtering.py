@@ -7,15 +7,21 @@ import numpy as np
 from md3d.perception.pointmap import PointMap
 
 
-def flying_pixels(depth: np.ndarray, valid: np.ndarray, edge_threshold: float = 0.03) -> np.ndarray:
-    """Pixels whose 3x3 neighbourhood spans a depth range above `edge_threshold` x their depth.
+def flying_pixels(depth: np.ndarray, valid: np.ndarray, edge_threshold: float = 0.03, radius: int | None = None
+                  ) -> np.ndarray:
+    """Pixels whose (2 radius + 1)^2 neighbourhood spans a depth range above `edge_threshold` x their depth
+    (radius None: 1 px at 640 px width, scaled with the image, so a sensor's edge ramp is caught at any size).
 
     Depth sensors and resized network outputs both interpolate across object boundaries, leaving points
     floating between foreground and background; those pixels sit on such jumps.
     """
+    from md3d.perception.surface import pixel_step
+
     z = np.asarray(depth, dtype=np.float32)
-    zmax = _extremum3x3(np.where(valid, z, -np.inf), np.maximum)
-    zmin = _extremum3x3(np.where(valid, z, np.inf), np.minimum)
+    r = pixel_step(z.shape[1], 1.0) if radius is None else int(radius)
+    zmax, zmin = np.where(valid, z, -np.inf), np.where(valid, z, np.inf)
+    for _ in range(r):  # r passes of a 3x3 extremum = a (2r+1)^2 window
+        zmax, zmin = _extremum3x3(zmax, np.maximum), _extremum3x3(zmin, np.minimum)
     return valid & ((zmax - zmin) > edge_threshold * z)
 
 

@@ -123,9 +123,7 @@ def perceive(
     )
     if mask.shape != valid.shape:
         raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {valid.shape} image")
-    # Every point of the mask the sensor measured, edge pixels included (a top seen at a grazing angle is
-    # all "flying" to the 3x3 filter, yet the segmenter found it continuous with the object).
-    on_object = mask & pm.valid & (plane.distance(pm.points) > cfg.plane_band * pm.points[..., 2] / 2)
+    on_object = _object_pixels(pm, valid, mask, plane, cfg.plane_band)
     if on_object.sum() < 3:
         raise PerceptionError(
             f"object: the click ({clicks.object[0]:g}, {clicks.object[1]:g}) segments nothing standing on the table"
@@ -194,6 +192,25 @@ def perceive(
         metric=pm.metric,
         timings=t,
     )
+
+
+def _object_pixels(pm: PointMap, valid: np.ndarray, mask: np.ndarray, plane: Plane, band: float) -> np.ndarray:
+    """The mask's measured pixels above the table, minus flying-pixel edges below the object's top beyond one
+    pixel ring (a sensor's ramp across the silhouette would stretch the footprint); all of them when that
+    leaves under half (an object seen at grazing angles)."""
+    from scipy.ndimage import binary_dilation
+
+    from md3d.perception.surface import pixel_step
+
+    height = plane.distance(pm.points)
+    raised = mask & pm.valid & (height > band * pm.points[..., 2] / 2)
+    inner = raised & valid
+    if inner.sum() < 0.5 * raised.sum():
+        return raised
+    ring = binary_dilation(inner, iterations=pixel_step(mask.shape[1], 1.0))
+    # a top face seen at a grazing angle is all "flying" at low resolution, but stays at the top's height
+    top = height >= float(np.percentile(height[inner], 90)) - band * pm.points[..., 2]
+    return inner | (raised & (ring | top))
 
 
 def _surroundings(pm: PointMap, valid: np.ndarray, mask: np.ndarray, plane: Plane, band: float) -> np.ndarray:

@@ -145,8 +145,9 @@ class ConvexitySegmenter:
     ) -> np.ndarray:
         """Mask (H, W) of the object under `click`; PerceptionError if the click is on the table."""
         labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
+        heights = plane.distance(pointmap.points) if self.container_merge else None
         return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
-                           self.container_merge, plane.distance(pointmap.points) if self.container_merge else None)
+                           self.container_merge, heights, pointmap.points[..., 2])
 
 
 def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
@@ -169,6 +170,7 @@ def object_mask(
     fill_holes: bool = True,
     container_merge: bool = True,
     heights: np.ndarray | None = None,
+    depth: np.ndarray | None = None,
 ) -> np.ndarray:
     """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
     object whose outline encloses the click (inside a cup); a low component inside another one (a container's
@@ -192,8 +194,8 @@ def object_mask(
             "click on an object standing on the table"
         )
     mask = labels == lab
-    if container_merge and heights is not None:
-        outer = _container_of(labels, mask, heights)
+    if container_merge and heights is not None and depth is not None:
+        outer = _container_of(labels, mask, heights, depth)
         if outer:
             mask |= labels == outer
     if box is not None:
@@ -238,21 +240,25 @@ def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
     return best
 
 
-def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, share: float = 0.6) -> int:
+def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, depth: np.ndarray,
+                  share: float = 0.5) -> int:
     """The object around `mask` that stands higher than all of it (its container: the wall of a cup around
-    its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, the
-    rest other objects rather than the table (something in front, like a robot arm, may hide part of it)."""
+    its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, not
+    counting what is in front of it (a robot arm hiding part of the rim) or other low pieces inside; the
+    table counts against."""
     from scipy.ndimage import binary_dilation
 
     ring = binary_dilation(mask, iterations=2) & ~mask
-    around = labels[ring]
-    if len(around) == 0 or (around == 0).mean() > 1 - share:  # open to the table: not inside anything
-        return 0
-    lab = int(np.bincount(around[around > 0]).argmax())
-    if (around == lab).mean() < share:
-        return 0
+    around, z = labels[ring], depth[ring]
     top = float(np.percentile(heights[mask], 95))
-    return lab if float(np.median(heights[labels == lab])) > top else 0
+    z_in = float(np.median(depth[mask]))
+    ids = np.unique(around[around > 0])
+    high = {int(i) for i in ids if float(np.median(heights[labels == i])) > top}
+    counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
+    if counted.sum() == 0 or not high:
+        return 0
+    lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
+    return lab if ((around == lab) & counted).sum() >= share * counted.sum() else 0
 
 
 def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
