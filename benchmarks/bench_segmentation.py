@@ -84,7 +84,7 @@ def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou
     from md3d.perception import perceive
 
     source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
-    seg = {"geometric": GEOMETRIC, "convexity": CONVEXITY, "+colour": COLOUR}.get(method)
+    seg = {"geometric": GEOMETRIC, "convexity": CONVEXITY, "+colour": COLOUR}.get(method, CONVEXITY)
     rows = []
     for obj in scene.objects:
         truth = scene.instance == obj.instance_id

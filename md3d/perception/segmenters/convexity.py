@@ -112,8 +112,8 @@ class ConvexitySegmenter:
         edges = boundary_pixels(pts, depth, normals, fg,
                                 self.max_jump, fold, float(np.cos(np.deg2rad(self.fold_deg))),
                                 self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
-        if self.colour_edge is not None:
-            edges |= fg & colour_edges(image, self.colour_edge)
+        if self.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
+            edges |= fg & colour_edges(image, self.colour_edge) & smooth_surface(normals, step, 0.94)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
         labels, n = label(fg & ~edges, structure=four)
         if n:
@@ -259,6 +259,18 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
         return 0
     lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
     return lab if ((around == lab) & counted).sum() >= share * counted.sum() else 0
+
+
+def smooth_surface(normals: np.ndarray, step: int, cos_max: float) -> np.ndarray:
+    """Pixels whose normal stays within acos(`cos_max`) of the normals `step` px away in all four directions."""
+    n = normals
+    ok = np.abs(n).sum(axis=2) > 0
+    out = ok.copy()
+    for axis in (0, 1):
+        for sign in (1, -1):
+            shifted = np.roll(n, sign * step, axis=axis)
+            out &= np.einsum("ijk,ijk->ij", n, shifted) > cos_max
+    return out
 
 
 def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
