@@ -118,7 +118,12 @@ def stage_times(scene, repeats: int) -> dict[str, float]:  # noqa: ANN001
     """Median seconds of each perception stage on one frame, label-map cache cleared before every run."""
     from md3d.perception.filtering import filter_pointmap
     from md3d.perception.objects import object_box
-    from md3d.perception.occupancy import GridConfig, complete_to_plane, occupancy_from_pointmap, workspace_frame
+    from md3d.perception.occupancy import (
+        GridConfig,
+        complete_to_plane,
+        occupancy_from_pointmap,
+        workspace_frame,
+    )
     from md3d.perception.plane import support_plane
     from md3d.perception.pointmap import PointMap
     from md3d.perception.segmenters import ConvexitySegmenter
