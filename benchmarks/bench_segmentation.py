@@ -169,6 +169,28 @@ def stage_times(scene, repeats: int) -> dict[str, float]:  # noqa: ANN001
     return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
 
 
+def occupancy_quality(scene, densify: str) -> tuple[float, float]:  # noqa: ANN001
+    """Recall of the solid space above the table (objects, robot) in the workspace grid of the first
+    object's click, and precision: occupied voxels above the table within one voxel of a solid."""
+    from scipy.ndimage import binary_dilation
+
+    from md3d.perception import perceive
+
+    obj = scene.objects[0]
+    source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
+    est = perceive(scene.rgb, source, {"object": obj.click, "target": scene.table_click,
+                                       "gripper": scene.table_click, "gripper_height": 0.2}, {"densify": densify})
+    grid = est.grid
+    idx = np.argwhere(np.ones(grid.occupied.shape, dtype=bool))
+    centres = grid.origin + (idx + 0.5) * grid.voxel_size
+    truth = scene.solid(centres).reshape(grid.occupied.shape)
+    above = (est.plane.distance(centres) > grid.voxel_size).reshape(grid.occupied.shape)
+    pred = grid.occupied & above
+    recall = float((pred & truth).sum() / max((truth & above).sum(), 1))
+    precision = float((pred & binary_dilation(truth)).sum() / max(pred.sum(), 1))
+    return recall, precision
+
+
 def main() -> None:
     """Print the accuracy tables (per method, per layout, per elevation) and the stage timings."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -220,6 +242,13 @@ def main() -> None:
             err = np.array([r[2] for r in rs])
             cells.append(f"{np.median(iou):.2f} / {100 * np.median(err):.1f} / {100 * ((iou >= 0.8) & (err <= 0.015)).mean():.0f}%")
         print(f"| {method} | " + " | ".join(cells) + " |", flush=True)
+
+    print("\nOccupancy above the table vs the exact solids (workspace grid of each scene's first object):\n")
+    print("| densify | recall of solid voxels | precision (within 1 voxel) |")
+    print("|---|---:|---:|", flush=True)
+    for densify in ("extrude", "column"):
+        q = np.array([occupancy_quality(sc, densify) for sc in scenes])
+        print(f"| {densify} | {100 * np.median(q[:, 0]):.0f}% | {100 * np.median(q[:, 1]):.0f}% |", flush=True)
 
     print(f"\nPer-stage time at {size[1]}x{size[0]}, one thread, median of {args.repeats} (cache cleared each run):\n")
     print("| stage | " + " | ".join(f"{e:g} deg" for e in ELEVATIONS) + " |")

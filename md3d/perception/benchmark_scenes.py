@@ -58,6 +58,16 @@ class ClutterScene:
     objects: list[ObjectTruth]
     table_click: tuple[int, int]
     robot_ids: tuple[int, ...]
+    scene: Scene
+
+    def solid(self, points: np.ndarray) -> np.ndarray:
+        """Whether camera-frame points (N, 3) lie inside an object or the robot (not the table)."""
+        world = self.scene.camera.cam_to_world(np.asarray(points, dtype=np.float64))
+        inside = np.zeros(len(world), dtype=bool)
+        for part in self.scene.parts:
+            if part.kind != "table":
+                inside |= part.shape.contains(world)
+        return inside
 
 
 def _layout(rng: np.random.Generator) -> list[tuple[str, str, Primitive]]:
@@ -193,4 +203,5 @@ def cluttered_scene(
         name=f"seed {seed} el {elevation_deg:g}", elevation_deg=float(elevation_deg), rgb=frame.rgb, depth=depth,
         exact_depth=frame.depth, K=camera.K, instance=frame.instance, objects=truths,
         table_click=_interior_pixel(table), robot_ids=tuple(part_instance_id(i) for i in range(first_robot, len(parts))),
+        scene=scene,
     )

@@ -111,8 +111,8 @@ def perceive(
     fixed = [object_pt, target_pt, gripper] + ([] if clicks.grasp is None else
                                                 [surface_point(pm.points, valid, clicks.grasp, "grasp")])
     workspace = cfg.bounds is None and cfg.fit == "workspace"
-    # The segmenter's scale (the old geometric one sizes its cells by it) from a grid around the clicks.
-    _, vs0 = workspace_frame(np.stack(fixed), plane, 0.0, cfg) if workspace else scene_frame(pm, valid, cfg)
+    # The segmenters' scale (the geometric one sizes its cells by it): the voxel of a grid over the scene.
+    _, vs0 = scene_frame(pm, valid, cfg)
 
     t0 = time.perf_counter()
     segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
@@ -158,7 +158,7 @@ def perceive(
     if cfg.clear_gripper and clicks.gripper is not None and clicks.gripper_height is None:
         # The robot seen in the image moves with the trajectory: it is not an obstacle to its own path.
         try:
-            gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs,
+            gmask = segmenter(image, clicks.gripper, pointmap=pm, valid=valid, plane=plane, voxel_size=vs0,
                               planes=planes)
         except PerceptionError:
             gmask = None  # e.g. a gripper touching the table; keep the grid as observed
