@@ -10,6 +10,7 @@ fold_step: 6.0          # pixels (at 640 px width) between the normals compared
 concavity: 0.2          # how strongly the normals must converge across the fold (per unit distance)
 grazing_deg: 75.0       # boundary: surfaces seen at more than this incidence (a sensor's ramp across an edge)
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
+close_gaps: 1.0         # pixels (at 640 px width) of gap between boundary pieces bridged (morphological closing)
 min_component: 0.0002   # components smaller than this fraction of the image are boundary pixels
 click_radius: 4.0       # pixels (at 640 px width) searched around the click
 fill_holes: true        # pixels without depth enclosed by the mask belong to it

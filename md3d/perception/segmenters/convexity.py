@@ -43,6 +43,7 @@ class ConvexitySegmenter:
         wall_band: float = 0.015,
         grazing_deg: float = 75.0,
         noise_baseline: float = 3.0,
+        close_gaps: float = 1.0,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -60,12 +61,13 @@ class ConvexitySegmenter:
         self.wall_band = float(wall_band)
         self.grazing_deg = float(grazing_deg)
         self.noise_baseline = float(noise_baseline)
+        self.close_gaps = float(close_gaps)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline)
+                self.grazing_deg, self.noise_baseline, self.close_gaps)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -115,6 +117,11 @@ class ConvexitySegmenter:
         if self.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
             edges |= fg & colour_edges(image, self.colour_edge) & smooth_surface(normals, step, 0.94)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+        if self.close_gaps > 0:  # bridge gaps of a pixel or two between boundary pieces so they do not leak
+            from scipy.ndimage import binary_closing
+
+            r = pixel_step(w, self.close_gaps)
+            edges = binary_closing(np.pad(edges, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] | edges
         labels, n = label(fg & ~edges, structure=four)
         if n:
             sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
