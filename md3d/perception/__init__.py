@@ -7,9 +7,10 @@ Typical use (the same keys as `conf/perception.yaml`, which `sample.py` composes
         image,                                              # uint8 (H, W, 3) RGB
         scene_cfg={"_target_": "md3d.perception.sources.DepthSource",
                    "depth": "depth.png", "depth_scale": 1000, "intrinsics": [fx, fy, cx, cy]},
-        clicks={"object": [u, v], "target": [u, v], "gripper": [u, v]},   # or gripper_xyz=[x, y, z]
+        clicks={"object": [u, v], "target": [u, v], "gripper": [u, v]},   # or gripper_xyz=[x, y, z], or
+        # gripper=[u, v] on the table below the gripper with gripper_height=0.2 (along the table normal)
         grid_cfg={"shape": [64, 64, 64], "extrude": 4},     # None = defaults (GridConfig)
-        segmenter_cfg=None,                                 # None = GeometricSegmenter
+        segmenter_cfg=None,                                 # None = ConvexitySegmenter
     )
     scene.grid               # md3d.planning OccupancyGrid (extras: object_voxels, unknown, gripper_voxels)
     scene.object_centre, scene.object_radius, scene.grasp_point, scene.place_point, scene.gripper_start
