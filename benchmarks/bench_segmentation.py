@@ -191,34 +191,8 @@ def occupancy_quality(scene, densify: str) -> tuple[float, float]:  # noqa: ANN0
     return recall, precision
 
 
-def main() -> None:
-    """Print the accuracy tables (per method, per layout, per elevation) and the stage timings."""
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
-    ap.add_argument("--repeats", type=int, default=5)
-    ap.add_argument("--exact-depth", action="store_true")
-    ap.add_argument("--methods", nargs="+", default=["old", "geometric", "convexity", "+colour"])
-    args = ap.parse_args()
-    from md3d.perception.benchmark_scenes import cluttered_scene
-
-    size = tuple(args.size)
-    print(f"Cluttered synthetic tables at {size[1]}x{size[0]}, elevations {list(ELEVATIONS)}, seeds "
-          f"0..{args.seeds - 1}, {'exact' if args.exact_depth else 'sensor-like'} depth\n", flush=True)
-    scenes = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in range(args.seeds) for el in ELEVATIONS]
-    print("| method | objects | median IoU | median centre err cm | IoU>=0.8 | err<=1.5cm | both |")
-    print("|---|---:|---:|---:|---:|---:|---:|", flush=True)
-    results = {}
-    for method in args.methods:
-        rows = []
-        per_scene = []
-        for sc in scenes:
-            r = evaluate(sc, method)
-            per_scene.append((sc, r))
-            rows += r
-        results[method] = per_scene
-        print(f"| {method} | {summary(rows)} |", flush=True)
-
+def accuracy_tables(results: dict) -> None:
+    """Print the per-elevation and per-layout tables of the accuracy rows."""
     print("\nPer elevation (objects meeting both goals):\n")
     print("| method | " + " | ".join(f"{e:g} deg" for e in ELEVATIONS) + " |")
     print("|---|" + "---:|" * len(ELEVATIONS))
@@ -240,8 +214,42 @@ def main() -> None:
             rs = [r for _, rr in per_scene for r in rr if r[0] == lay]
             iou = np.array([r[1] for r in rs])
             err = np.array([r[2] for r in rs])
-            cells.append(f"{np.median(iou):.2f} / {100 * np.median(err):.1f} / {100 * ((iou >= 0.8) & (err <= 0.015)).mean():.0f}%")
+            good = 100 * ((iou >= 0.8) & (err <= 0.015)).mean()
+            cells.append(f"{np.median(iou):.2f} / {100 * np.median(err):.1f} / {good:.0f}%")
         print(f"| {method} | " + " | ".join(cells) + " |", flush=True)
+
+
+def main() -> None:
+    """Print the accuracy tables (per method, per elevation, per layout), occupancy quality and stage timings."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
+    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--exact-depth", action="store_true")
+    ap.add_argument("--methods", nargs="*", default=["old", "geometric", "convexity", "+colour"],
+                    help="accuracy rows to run (none: only the occupancy and timing tables)")
+    args = ap.parse_args()
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    size = tuple(args.size)
+    print(f"Cluttered synthetic tables at {size[1]}x{size[0]}, elevations {list(ELEVATIONS)}, seeds "
+          f"0..{args.seeds - 1}, {'exact' if args.exact_depth else 'sensor-like'} depth\n", flush=True)
+    scenes = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in range(args.seeds) for el in ELEVATIONS]
+    results = {}
+    if args.methods:
+        print("| method | objects | median IoU | median centre err cm | IoU>=0.8 | err<=1.5cm | both |")
+        print("|---|---:|---:|---:|---:|---:|---:|", flush=True)
+    for method in args.methods:
+        rows = []
+        per_scene = []
+        for sc in scenes:
+            r = evaluate(sc, method)
+            per_scene.append((sc, r))
+            rows += r
+        results[method] = per_scene
+        print(f"| {method} | {summary(rows)} |", flush=True)
+    if results:
+        accuracy_tables(results)
 
     print("\nOccupancy above the table vs the exact solids (workspace grid of each scene's first object):\n")
     print("| densify | recall of solid voxels | precision (within 1 voxel) |")
