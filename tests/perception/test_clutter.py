@@ -217,3 +217,12 @@ def test_icl_chair_grid_and_centre():
     assert 400 < u < 610 and 230 < v < 380  # on the chair
     assert s.plane.normal @ np.array([0.0, -1.0, 0.0]) > 0.95
     assert s.grid.voxel_size < 0.05  # a chair-sized workspace, not the room
+
+
+def test_box_hint_restricts_the_default_segmenter(box_scene):
+    u, v = box_scene.object_px
+    box = (u - 10, v - 30, u + 10, v + 8)
+    clicks = {"object": (u, v), "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9], "box": box}
+    m = perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks, {"shape": [32, 32, 32]}).object_mask
+    vv, uu = np.nonzero(m)
+    assert m.sum() > 100 and uu.min() >= box[0] and uu.max() <= box[2] and vv.min() >= box[1] and vv.max() <= box[3]
