@@ -1,7 +1,11 @@
 """Segmentation benchmark on cluttered synthetic tables with exact instance ids (md3d.perception.benchmark_scenes):
 per-object mask IoU and centre error, old perception vs new, and per-stage timings at 1280x720 on one thread.
 
-    python benchmarks/bench_segmentation.py [--seeds 2] [--size 720 1280] [--repeats 5] [--exact-depth]
+    python benchmarks/bench_segmentation.py [--seeds 0 1] [--heldout 2 3 4 5] [--size 720 1280] [--repeats 5]
+                                            [--exact-depth]
+
+Scene seeds are split: `--seeds` (0, 1) are the development set the segmenter was tuned on, `--heldout`
+(2..5) were never looked at while changing code; both sets are reported, the held-out one is the number.
 
 Rows, all in this run on the same scenes and clicks (a click at each object's most interior visible pixel):
   old        the previous default: RANSAC plane picked by up_hint, height-only geometric segmenter, a box
@@ -219,10 +223,28 @@ def accuracy_tables(results: dict) -> None:
         print(f"| {method} | " + " | ".join(cells) + " |", flush=True)
 
 
+def accuracy(scenes: list, methods: list[str]) -> dict:
+    """Print the summary row of every method on `scenes`, then the per-elevation and per-layout tables."""
+    results = {}
+    if methods:
+        print("| method | objects | median IoU | median centre err cm | IoU>=0.8 | err<=1.5cm | both |")
+        print("|---|---:|---:|---:|---:|---:|---:|", flush=True)
+    for method in methods:
+        per_scene = [(sc, evaluate(sc, method)) for sc in scenes]
+        results[method] = per_scene
+        print(f"| {method} | {summary([r for _, rr in per_scene for r in rr])} |", flush=True)
+    if results:
+        accuracy_tables(results)
+    return results
+
+
 def main() -> None:
-    """Print the accuracy tables (per method, per elevation, per layout), occupancy quality and stage timings."""
+    """Print the accuracy tables (per method, per elevation, per layout) on the development and held-out
+    seeds, occupancy quality and stage timings."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--seeds", type=int, nargs="*", default=[0, 1], help="development scene seeds")
+    ap.add_argument("--heldout", type=int, nargs="*", default=[2, 3, 4, 5],
+                    help="held-out scene seeds (never used for tuning; the reported number)")
     ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--exact-depth", action="store_true")
@@ -231,37 +253,37 @@ def main() -> None:
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
 
+    if set(args.seeds) & set(args.heldout):
+        print(f"error: --seeds and --heldout share seeds {sorted(set(args.seeds) & set(args.heldout))}",
+              file=sys.stderr)
+        raise SystemExit(2)
     size = tuple(args.size)
-    print(f"Cluttered synthetic tables at {size[1]}x{size[0]}, elevations {list(ELEVATIONS)}, seeds "
-          f"0..{args.seeds - 1}, {'exact' if args.exact_depth else 'sensor-like'} depth\n", flush=True)
-    scenes = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in range(args.seeds) for el in ELEVATIONS]
-    results = {}
-    if args.methods:
-        print("| method | objects | median IoU | median centre err cm | IoU>=0.8 | err<=1.5cm | both |")
-        print("|---|---:|---:|---:|---:|---:|---:|", flush=True)
-    for method in args.methods:
-        rows = []
-        per_scene = []
-        for sc in scenes:
-            r = evaluate(sc, method)
-            per_scene.append((sc, r))
-            rows += r
-        results[method] = per_scene
-        print(f"| {method} | {summary(rows)} |", flush=True)
-    if results:
-        accuracy_tables(results)
+    kind = "exact" if args.exact_depth else "sensor-like"
+    sets = [("development", args.seeds), ("held-out", args.heldout)]
+    scenes = {}
+    for title, seeds in sets:
+        if not seeds:
+            continue
+        print(f"\n## {title} seeds {seeds}: cluttered synthetic tables at {size[1]}x{size[0]}, elevations "
+              f"{list(ELEVATIONS)}, {kind} depth\n", flush=True)
+        scenes[title] = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in seeds for el in ELEVATIONS]
+        accuracy(scenes[title], args.methods)
+    if not scenes:
+        print("error: no seeds to run (--seeds and --heldout both empty)", file=sys.stderr)
+        raise SystemExit(2)
+    every = [sc for group in scenes.values() for sc in group]
 
     print("\nOccupancy above the table vs the exact solids (workspace grid of each scene's first object):\n")
     print("| densify | recall of solid voxels | precision (within 1 voxel) |")
     print("|---|---:|---:|", flush=True)
     for densify in ("extrude", "column"):
-        q = np.array([occupancy_quality(sc, densify) for sc in scenes])
+        q = np.array([occupancy_quality(sc, densify) for sc in every])
         print(f"| {densify} | {100 * np.median(q[:, 0]):.0f}% | {100 * np.median(q[:, 1]):.0f}% |", flush=True)
 
     print(f"\nPer-stage time at {size[1]}x{size[0]}, one thread, median of {args.repeats} (cache cleared each run):\n")
     print("| stage | " + " | ".join(f"{e:g} deg" for e in ELEVATIONS) + " |")
     print("|---|" + "---:|" * len(ELEVATIONS), flush=True)
-    times = [stage_times(sc, args.repeats) for sc in scenes[: len(ELEVATIONS)]]
+    times = [stage_times(sc, args.repeats) for sc in every[: len(ELEVATIONS)]]
     for stage in times[0]:
         print(f"| {stage} | " + " | ".join(f"{1000 * t[stage]:.0f} ms" for t in times) + " |", flush=True)
 

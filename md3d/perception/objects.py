@@ -141,9 +141,7 @@ def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0, bottom
     e1, e2 = plane.basis()
     foot = plane.project(pts)
     ab = np.stack([foot @ e1, foot @ e2], axis=1)
-    centred = ab - ab.mean(axis=0)
-    evals, evecs = np.linalg.eigh(centred.T @ centred)
-    major = evecs[:, int(np.argmax(evals))]
+    major = footprint_axis(ab, percentile)
     axis_a = major[0] * e1 + major[1] * e2
     axis_b = np.cross(up, axis_a)
     a, b, c = pts @ axis_a, pts @ axis_b, plane.distance(pts)
@@ -155,6 +153,31 @@ def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0, bottom
               + ((top + bottom) / 2) * up)
     return ObjectBox(centre=centre, sides=np.array([hi_a - lo_a, hi_b - lo_b, top - bottom]),
                      axes=np.stack([axis_a, axis_b, up]))
+
+
+def footprint_axis(ab: np.ndarray, percentile: float = 1.0) -> np.ndarray:
+    """Unit 2D direction (2,) of the long side of the smallest-area rectangle around in-plane points (N, 2),
+    sides trimmed at `percentile`: the sides of a box however much of it is hidden (the principal axis of a
+    partly seen, near-square footprint points anywhere); the principal axis where there is no hull."""
+    from scipy.spatial import ConvexHull, QhullError
+
+    centred = ab - ab.mean(axis=0)
+    evals, evecs = np.linalg.eigh(centred.T @ centred)
+    major = evecs[:, int(np.argmax(evals))]
+    try:
+        hull = centred[ConvexHull(centred).vertices]
+    except (QhullError, ValueError):
+        return major
+    edges = np.roll(hull, -1, axis=0) - hull
+    angles = np.unique(np.round(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2), 4))
+    dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (M, 2): one side of each candidate rectangle
+    a = centred @ dirs.T
+    b = centred @ np.stack([-dirs[:, 1], dirs[:, 0]], axis=1).T
+    lo_a, hi_a = np.percentile(a, [percentile, 100 - percentile], axis=0)
+    lo_b, hi_b = np.percentile(b, [percentile, 100 - percentile], axis=0)
+    i = int(np.argmin((hi_a - lo_a) * (hi_b - lo_b)))
+    d = dirs[i]
+    return d if hi_a[i] - lo_a[i] >= hi_b[i] - lo_b[i] else np.array([-d[1], d[0]])
 
 
 def resting_height(
