@@ -11,8 +11,6 @@ concavity: 0.2          # how strongly the normals must converge across the fold
 grazing_deg: 75.0       # boundary: surfaces seen at more than this incidence (a sensor's ramp across an edge)
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
 close_gaps: 1.0         # pixels (at 640 px width) of gap between boundary pieces bridged (morphological closing)
-step_jump: null         # boundary: a depth step (fraction of depth) across step_baseline px, however smeared (null = off)
-step_baseline: 2.0      # pixels (at 640 px width) on each side of a step (wider than the sensor's edge ramp)
 min_component: 0.0002   # components smaller than this fraction of the image are boundary pixels
 click_radius: 4.0       # pixels (at 640 px width) searched around the click
 fill_holes: true        # pixels without depth enclosed by the mask belong to it

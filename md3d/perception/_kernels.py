@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import heapq
-
 import numba
 import numpy as np
 
@@ -290,64 +288,3 @@ def content_hash(words: np.ndarray) -> np.uint64:
     for i in range(words.shape[0]):
         h = (h ^ np.uint64(words[i])) * prime
     return h
-
-
-@numba.njit(cache=True, nogil=True)
-def step_edges(depth: np.ndarray, fg: np.ndarray, step: int, rel: float, noise: float) -> np.ndarray:
-    """Foreground pixels at a depth step seen across a `step` px baseline, however a sensor smears it: along
-    rows and columns, the depth change over [-step, step] minus the local trend of the two outer intervals
-    (2 (z+ - z-) - (z++ - z--), zero on any plane and on any smooth surface to second order) exceeds
-    `rel` x depth and `noise` x depth^2 (the noise floor), and the inner interval holds the step; `depth` 0 =
-    none."""
-    h, w = fg.shape
-    out = np.zeros((h, w), dtype=np.bool_)
-    for v in range(h):
-        for u in range(w):
-            if not fg[v, u]:
-                continue
-            z = depth[v, u]
-            lim = max(rel * z, noise * z * z)
-            if u - 2 * step >= 0 and u + 2 * step < w:
-                a, b, c, d = depth[v, u - 2 * step], depth[v, u - step], depth[v, u + step], depth[v, u + 2 * step]
-                if a > 0 and b > 0 and c > 0 and d > 0 and abs(c - b) > 0.5 * lim and abs(2.0 * (c - b) - (d - a)) > lim:
-                    out[v, u] = True
-                    continue
-            if v - 2 * step >= 0 and v + 2 * step < h:
-                a, b, c, d = depth[v - 2 * step, u], depth[v - step, u], depth[v + step, u], depth[v + 2 * step, u]
-                if a > 0 and b > 0 and c > 0 and d > 0 and abs(c - b) > 0.5 * lim and abs(2.0 * (c - b) - (d - a)) > lim:
-                    out[v, u] = True
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
-def grow_labels_nearest(labels: np.ndarray, fg: np.ndarray, depth: np.ndarray, max_jump: float) -> np.ndarray:
-    """Like grow_labels, but nearest first: unlabelled foreground pixels are claimed in order of increasing
-    depth, so a band of boundary pixels (a wall, a sensor's ramp) goes to the nearer, occluding surface it
-    is continuous with rather than to the surface behind it."""
-    h, w = labels.shape
-    out = labels.copy()
-    heap = [(np.float32(0.0), np.int64(0))]
-    heap.pop()
-    du = (1, -1, 0, 0)
-    dv = (0, 0, 1, -1)
-    for v in range(h):
-        for u in range(w):
-            if out[v, u] == 0:
-                continue
-            for d in range(4):  # seed with the labelled pixels on the border of unlabelled foreground
-                qu, qv = u + du[d], v + dv[d]
-                if 0 <= qu < w and 0 <= qv < h and fg[qv, qu] and out[qv, qu] == 0:
-                    heap.append((np.float32(depth[v, u]), np.int64(v * w + u)))
-                    break
-    heapq.heapify(heap)
-    while len(heap):
-        _, p = heapq.heappop(heap)
-        v, u = p // w, p % w
-        z = depth[v, u]
-        for d in range(4):
-            qu, qv = u + du[d], v + dv[d]
-            if 0 <= qu < w and 0 <= qv < h and fg[qv, qu] and out[qv, qu] == 0:
-                if abs(depth[qv, qu] - z) <= max_jump * min(z, depth[qv, qu]):
-                    out[qv, qu] = out[v, u]
-                    heapq.heappush(heap, (np.float32(depth[qv, qu]), np.int64(qv * w + qu)))
-    return out

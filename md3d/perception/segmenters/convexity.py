@@ -44,9 +44,6 @@ class ConvexitySegmenter:
         grazing_deg: float = 75.0,
         noise_baseline: float = 3.0,
         close_gaps: float = 1.0,
-        step_jump: float | None = None,
-        step_baseline: float = 2.0,
-        grow: str = "breadth",
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -65,18 +62,12 @@ class ConvexitySegmenter:
         self.grazing_deg = float(grazing_deg)
         self.noise_baseline = float(noise_baseline)
         self.close_gaps = float(close_gaps)
-        self.step_jump = None if step_jump is None else float(step_jump)
-        self.step_baseline = float(step_baseline)
-        if grow not in ("nearest", "breadth"):
-            raise ValueError(f"grow: expected nearest or breadth, got {grow!r}")
-        self.grow = grow
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.step_jump, self.step_baseline,
-                self.grow)
+                self.grazing_deg, self.noise_baseline, self.close_gaps)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -96,7 +87,7 @@ class ConvexitySegmenter:
                 key: str) -> np.ndarray:
         from scipy.ndimage import label
 
-        from md3d.perception._kernels import boundary_pixels, grow_labels, grow_labels_nearest
+        from md3d.perception._kernels import boundary_pixels, grow_labels
         from md3d.perception.surface import pixel_step, surface_normals
 
         h, w = valid.shape
@@ -123,9 +114,6 @@ class ConvexitySegmenter:
         edges = boundary_pixels(pts, depth, normals, fg,
                                 self.max_jump, fold, float(np.cos(np.deg2rad(self.fold_deg))),
                                 self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
-        if self.step_jump is not None:  # depth steps the sensor smeared into a ramp (occluding edges)
-            edges |= smeared_steps(depth, fg, pixel_step(w, self.step_baseline), self.step_jump,
-                                   self.noise_sigmas * plane.noise)
         if self.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
             edges |= fg & colour_edges(image, self.colour_edge) & smooth_surface(normals, step, 0.94)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
@@ -143,8 +131,7 @@ class ConvexitySegmenter:
                 keep = np.cumsum(~small) - 1
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
-        grow = grow_labels_nearest if self.grow == "nearest" else grow_labels
-        labels = grow(labels.astype(np.int32), fg_all, depth, self.max_jump)
+        labels = grow_labels(labels.astype(np.int32), fg_all, depth, self.max_jump)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
@@ -168,21 +155,6 @@ class ConvexitySegmenter:
         heights = plane.distance(pointmap.points) if self.container_merge else None
         return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2])
-
-
-def smeared_steps(depth: np.ndarray, fg: np.ndarray, baseline: int, rel: float, noise: float) -> np.ndarray:
-    """Foreground pixels at a depth step over `baseline` px above `rel` x depth, on depth averaged over 3x3
-    valid pixels; the noise floor is `noise` (std / depth^2 of the raw depth) scaled to that residual."""
-    from scipy.ndimage import uniform_filter
-
-    from md3d.perception._kernels import step_edges
-
-    ok = depth > 0
-    num = uniform_filter(np.where(ok, depth, 0.0).astype(np.float32), 3, mode="nearest")
-    den = uniform_filter(ok.astype(np.float32), 3, mode="nearest")
-    mean = np.where(ok, num / np.maximum(den, 1e-6), 0.0).astype(np.float32)
-    # the residual 2 (c - b) - (d - a) of four 3x3 means has std sqrt(10) / 3 of one raw sample's
-    return step_edges(mean, fg, baseline, rel, noise * np.sqrt(10.0) / 3.0)
 
 
 def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
