@@ -11,6 +11,7 @@ concavity: 0.2          # how strongly the normals must converge across the fold
 grazing_deg: 75.0       # boundary: surfaces seen at more than this incidence (a sensor's ramp across an edge)
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
 close_gaps: 1.0         # pixels (at 640 px width) of gap between boundary pieces bridged (morphological closing)
+close_flying: false     # flying (edge-mixture) pixels count as boundary pieces for that closing (dev seeds: 77.8% vs 80.8%)
 min_component: 0.0002   # components smaller than this fraction of the image are boundary pixels
 click_radius: 4.0       # pixels (at 640 px width) searched around the click
 fill_holes: true        # pixels without depth enclosed by the mask belong to it

@@ -44,6 +44,7 @@ class ConvexitySegmenter:
         grazing_deg: float = 75.0,
         noise_baseline: float = 3.0,
         close_gaps: float = 1.0,
+        close_flying: bool = False,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -62,12 +63,13 @@ class ConvexitySegmenter:
         self.grazing_deg = float(grazing_deg)
         self.noise_baseline = float(noise_baseline)
         self.close_gaps = float(close_gaps)
+        self.close_flying = bool(close_flying)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps)
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -121,7 +123,10 @@ class ConvexitySegmenter:
             from scipy.ndimage import binary_closing
 
             r = pixel_step(w, self.close_gaps)
-            edges = binary_closing(np.pad(edges, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] | edges
+            # flying pixels (measured, filtered out as depth-edge mixtures) are boundary pieces too: the neck
+            # left between the edge bands of two objects in contact is bridged like any other gap
+            pieces = edges | (measured & ~valid) if self.close_flying else edges
+            edges = binary_closing(np.pad(pieces, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] & fg | edges
         labels, n = label(fg & ~edges, structure=four)
         if n:
             sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
@@ -152,9 +157,13 @@ class ConvexitySegmenter:
     ) -> np.ndarray:
         """Mask (H, W) of the object under `click`; PerceptionError if the click is on the table."""
         labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
-        heights = plane.distance(pointmap.points) if self.container_merge else None
+        heights = ground = None
+        if self.container_merge:
+            heights = plane.distance(pointmap.points)
+            e1, e2 = plane.basis()
+            ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
         return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
-                           self.container_merge, heights, pointmap.points[..., 2])
+                           self.container_merge, heights, pointmap.points[..., 2], ground)
 
 
 def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
@@ -178,10 +187,12 @@ def object_mask(
     container_merge: bool = True,
     heights: np.ndarray | None = None,
     depth: np.ndarray | None = None,
+    ground: np.ndarray | None = None,
 ) -> np.ndarray:
     """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
     object whose outline encloses the click (inside a cup); a low component inside another one (a container's
-    inner bottom) is that container."""
+    inner bottom) is that container. `ground` (H, W, 2): in-plane coordinates of every pixel, for the
+    footprint test of a container."""
     from md3d.perception.segmenters.geometric import _box_mask
 
     h, w = labels.shape
@@ -203,10 +214,12 @@ def object_mask(
     mask = labels == lab
     if container_merge and heights is not None and depth is not None:
         for _ in range(4):  # a container seen in pieces (a rim occluding its own inside) merges piece by piece
-            outer = _container_of(labels, mask, heights, depth)
+            outer = _container_of(labels, mask, heights, depth, ground)
             if not outer:
                 break
             mask |= labels == outer
+            if ground is not None:  # the container's other pieces: neighbours standing within its footprint
+                mask |= _pieces_within(labels, mask, heights, ground)
     if box is not None:
         mask &= _box_mask(box, mask.shape)
     if fill_holes and mask.any():
@@ -250,11 +263,13 @@ def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
 
 
 def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, depth: np.ndarray,
-                  share: float = 0.5) -> int:
+                  ground: np.ndarray | None = None, share: float = 0.5, inside: float = 0.9) -> int:
     """The object around `mask` that stands higher than all of it (its container: the wall of a cup around
     its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, not
     counting what is in front of it (a robot arm hiding part of the rim) or other low pieces inside; the
-    table counts against."""
+    table counts against. Failing that, with `ground`, a neighbour whose rim stands above the mask's median
+    height and whose footprint on the table (convex hull) holds `inside` of the mask's is its container (a cup's inside cut off from
+    its near rim, which the sensor blurs into the table)."""
     from scipy.ndimage import binary_dilation
 
     ring = binary_dilation(mask, iterations=2) & ~mask
@@ -264,10 +279,47 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
     ids = np.unique(around[around > 0])
     high = {int(i) for i in ids if float(np.median(heights[labels == i])) > top}
     counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
-    if counted.sum() == 0 or not high:
+    if counted.sum() and high:
+        lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
+        if ((around == lab) & counted).sum() >= share * counted.sum():
+            return lab
+    if ground is None:
         return 0
-    lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
-    return lab if ((around == lab) & counted).sum() >= share * counted.sum() else 0
+    low = float(np.median(heights[mask]))
+    for i in sorted(ids, key=lambda i: -int((around == i).sum())):
+        piece = labels == i
+        if float(np.percentile(heights[piece], 99)) > low and _footprint_share(ground[mask], ground[piece]) >= inside:
+            return int(i)
+    return 0
+
+
+def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, ground: np.ndarray,
+                   inside: float = 0.9) -> np.ndarray:
+    """Pixels of the objects bordering `mask` (a container) that are no higher than its rim and stand within
+    its footprint (`inside` of their in-plane points in its convex hull): the rest of a cup seen in pieces."""
+    from scipy.ndimage import binary_dilation
+
+    ring = binary_dilation(mask, iterations=2) & ~mask
+    rim = float(np.percentile(heights[mask], 99))
+    out = np.zeros_like(mask)
+    for i in np.unique(labels[ring]):
+        piece = labels == i
+        if i and float(np.median(heights[piece])) <= rim and _footprint_share(ground[piece], ground[mask]) >= inside:
+            out |= piece
+    return out
+
+
+def _footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
+    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2) (each subsampled to ~n)."""
+    from scipy.spatial import Delaunay, QhullError
+
+    outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
+    inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
+    try:
+        tri = Delaunay(outer)
+    except (QhullError, ValueError):
+        return 0.0
+    return float((tri.find_simplex(inner) >= 0).mean())
 
 
 def smooth_surface(normals: np.ndarray, step: int, cos_max: float) -> np.ndarray:
