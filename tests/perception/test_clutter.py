@@ -226,3 +226,53 @@ def test_box_hint_restricts_the_default_segmenter(box_scene):
     m = perceive(box_scene.image, depth_cfg(box_scene.depth, box_scene.K), clicks, {"shape": [32, 32, 32]}).object_mask
     vv, uu = np.nonzero(m)
     assert m.sum() > 100 and uu.min() >= box[0] and uu.max() <= box[2] and vv.min() >= box[1] and vv.max() <= box[3]
+
+
+def test_footprint_axis_follows_the_sides_of_a_partly_seen_box():
+    from md3d.perception.objects import footprint_axis
+
+    # A 10 x 9 cm box footprint at 30 deg, its far corner hidden: the principal axis of what is seen points
+    # along the diagonal, the smallest rectangle along the sides.
+    rng = np.random.default_rng(0)
+    local = rng.uniform([-0.05, -0.045], [0.05, 0.045], (4000, 2))
+    local = local[~((local[:, 0] > 0.0) & (local[:, 1] > 0.0))]
+    t = np.deg2rad(30.0)
+    rot = np.array([[np.cos(t), -np.sin(t)], [np.sin(t), np.cos(t)]])
+    axis = footprint_axis(local @ rot.T)
+    angle = np.rad2deg(np.arctan2(axis[1], axis[0])) % 90.0
+    assert min(abs(angle - 30.0), abs(angle - 120.0 % 90.0)) < 2.0, angle
+
+
+def test_footprint_axis_of_degenerate_points_is_the_principal_axis():
+    from md3d.perception.objects import footprint_axis
+
+    line = np.stack([np.linspace(0, 1, 50), np.zeros(50)], axis=1)  # collinear: no hull
+    assert abs(abs(footprint_axis(line)[0]) - 1.0) < 1e-6
+
+
+def test_cup_seen_in_pieces_merges_by_footprint():
+    from md3d.perception.segmenters.convexity import object_mask
+
+    # Label 1: a cup's wall (a ring rising from the table to the rim), label 2: its inside, which climbs the
+    # far wall above the wall's median height, so the "higher than all of it" ring test fails; the inside
+    # stands within the wall's footprint, so the wall is its container.
+    h, w = 24, 24
+    vv, uu = np.mgrid[:h, :w]
+    r = np.hypot(vv - 11.5, uu - 11.5)
+    labels = np.zeros((h, w), np.int32)
+    labels[(r < 11) & (r >= 6)] = 1
+    labels[r < 6] = 2
+    heights = np.where(labels == 1, 0.05 * (11 - r) / 5, 0.0)
+    heights[labels == 2] = np.where(vv[labels == 2] < 8, 0.04, 0.01)
+    ground = np.stack([uu, vv], axis=-1).astype(np.float64) * 0.01
+    depth = np.ones((h, w))
+    mask = object_mask(labels, (11, 11), 1, heights=heights, depth=depth, ground=ground)
+    assert mask[labels > 0].all()
+    without = object_mask(labels, (11, 11), 1, heights=heights, depth=depth)
+    assert not without[labels == 1].any()
+
+
+def test_close_flying_is_part_of_the_label_map_cache_key():
+    from md3d.perception.segmenters import ConvexitySegmenter
+
+    assert ConvexitySegmenter(close_flying=True).params() != ConvexitySegmenter().params()
