@@ -169,6 +169,7 @@ def footprint_axis(ab: np.ndarray, percentile: float = 1.0) -> np.ndarray:
     except (QhullError, ValueError):
         return major
     edges = np.roll(hull, -1, axis=0) - hull
+    centred = centred[:: max(1, len(centred) // 3000)]  # the sides' percentiles need no more points
     angles = np.unique(np.round(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), np.pi / 2), 4))
     dirs = np.stack([np.cos(angles), np.sin(angles)], axis=1)  # (M, 2): one side of each candidate rectangle
     a = centred @ dirs.T
