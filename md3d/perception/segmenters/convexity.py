@@ -310,13 +310,14 @@ def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, gr
 
 
 def _footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
-    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2) (each subsampled to ~n)."""
-    from scipy.spatial import Delaunay, QhullError
+    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2), each subsampled to ~n
+    (the hull is triangulated from its vertices only: the same region, far cheaper)."""
+    from scipy.spatial import ConvexHull, Delaunay, QhullError
 
     outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
     inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
     try:
-        tri = Delaunay(outer)
+        tri = Delaunay(outer[ConvexHull(outer).vertices])
     except (QhullError, ValueError):
         return 0.0
     return float((tri.find_simplex(inner) >= 0).mean())
