@@ -1,0 +1,348 @@
+"""Weight-free segmentation that separates touching objects: depth jumps and concave folds of the surface.
+
+On the organised point map, foreground is every point a few mm (relative to depth) above the support plane;
+boundaries are pixels at a relative depth jump or at a concave fold, where surface normals a few pixels
+apart turn towards each other by more than `fold_deg` (the valley between two objects in contact, or
+between an object and one it stands on; convex edges of one object are no boundary). Objects are the
+connected components of foreground minus boundaries; boundary pixels then join the nearest component they
+are continuous with. The whole label map is computed once per frame and cached, so further clicks on the
+same frame only look it up.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from md3d.errors import PerceptionError
+from md3d.perception.plane import Plane
+from md3d.perception.pointmap import PointMap
+
+
+class ConvexitySegmenter:
+    """`segmenter=convexity` (the default): the clicked component of the depth-jump + concave-fold label map.
+
+    Heights and jumps are fractions of each pixel's depth and pixel distances are at 640 px image width, so
+    the segmenter behaves the same at any scene scale (metric or up to scale) and resolution.
+    """
+
+    def __init__(
+        self,
+        min_height: float = 0.006,
+        max_jump: float = 0.02,
+        fold_deg: float = 45.0,
+        normal_step: float = 2.0,
+        smooth: float = 1.0,
+        fold_step: float = 6.0,
+        concavity: float = 0.2,
+        colour_edge: float | None = None,
+        min_component: float = 2e-4,
+        click_radius: float = 4.0,
+        fill_holes: bool = True,
+        container_merge: bool = True,
+        noise_sigmas: float = 4.0,
+        wall_band: float = 0.015,
+        grazing_deg: float = 75.0,
+        noise_baseline: float = 3.0,
+        close_gaps: float = 1.0,
+        close_flying: bool = False,
+    ) -> None:
+        self.min_height = float(min_height)
+        self.max_jump = float(max_jump)
+        self.fold_deg = float(fold_deg)
+        self.normal_step = float(normal_step)
+        self.smooth = float(smooth)
+        self.concavity = float(concavity)
+        self.fold_step = float(fold_step)
+        self.colour_edge = None if colour_edge is None else float(colour_edge)
+        self.min_component = float(min_component)
+        self.click_radius = float(click_radius)
+        self.fill_holes = bool(fill_holes)
+        self.container_merge = bool(container_merge)
+        self.noise_sigmas = float(noise_sigmas)
+        self.wall_band = float(wall_band)
+        self.grazing_deg = float(grazing_deg)
+        self.noise_baseline = float(noise_baseline)
+        self.close_gaps = float(close_gaps)
+        self.close_flying = bool(close_flying)
+
+    def params(self) -> tuple:
+        """The settings the label map depends on (part of its cache key)."""
+        return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
+                self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying)
+
+    def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
+                  walls: list[Plane] | None = None) -> np.ndarray:
+        """Object labels (H, W) int32 of the whole frame (0 = table, walls, background or no depth), cached by
+        content: the point map, the support plane and the `walls` (background planes)."""
+        from md3d.perception.surface import array_key, cached
+
+        key = array_key(pointmap.points, pointmap.confidence, valid)
+        img_key = array_key(image) if self.colour_edge is not None else None
+        walls = list(walls or [])
+        plane_key = tuple((tuple(np.round(p.normal, 9)), round(float(p.offset), 9), round(p.noise, 12))
+                          for p in [plane, *walls])
+        return cached(("labels", key, img_key, plane_key, self.params()),
+                      lambda: self._labels(image, pointmap, valid, plane, walls, key))
+
+    def _labels(self, image: np.ndarray, pm: PointMap, valid: np.ndarray, plane: Plane, walls: list[Plane],
+                key: str) -> np.ndarray:
+        from scipy.ndimage import label
+
+        from md3d.perception._kernels import boundary_pixels, grow_labels
+        from md3d.perception.surface import pixel_step, surface_normals
+
+        h, w = valid.shape
+        pts = np.ascontiguousarray(pm.points, dtype=np.float32)
+        measured = pm.valid
+        depth = np.where(measured, pts[..., 2], np.float32(0.0))
+        above = (pts.reshape(-1, 3) @ plane.normal.astype(np.float32) + np.float32(plane.offset)).reshape(h, w)
+        # Foreground: above the plane by a fraction of the depth, and clear of the measured sensor noise.
+        thr = np.maximum(np.float32(self.min_height) * depth, np.float32(self.noise_sigmas * plane.noise) * depth**2)
+        fg_all = measured & (above > thr)
+        flat = pts.reshape(-1, 3)
+        for wall in walls:
+            near = np.abs(flat @ wall.normal.astype(np.float32) + np.float32(wall.offset)).reshape(h, w)
+            fg_all &= near > self.wall_band * depth
+        fg = fg_all & valid
+        # Normals from points far enough apart to rise above the sensor's noise (plane.noise: std / depth^2)
+        # at the objects' depth: a few px for a clean near view, more for a far, noisy Kinect frame.
+        z_ref = float(np.median(depth[fg])) if fg.any() else 0.0
+        noisy = int(np.ceil(self.noise_baseline * plane.noise * z_ref * float(pm.K[0, 0])))
+        step = max(pixel_step(w, self.normal_step), noisy)
+        smooth = max(pixel_step(w, self.smooth), noisy // 2)
+        fold = max(pixel_step(w, self.fold_step), 2 * noisy)
+        normals = surface_normals(pts, valid, step, smooth, self.max_jump, key=key)
+        edges = boundary_pixels(pts, depth, normals, fg,
+                                self.max_jump, fold, float(np.cos(np.deg2rad(self.fold_deg))),
+                                self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
+        if self.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
+            edges |= fg & colour_edges(image, self.colour_edge) & smooth_surface(normals, step, 0.94)
+        four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
+        if self.close_gaps > 0:  # bridge gaps of a pixel or two between boundary pieces so they do not leak
+            from scipy.ndimage import binary_closing
+
+            r = pixel_step(w, self.close_gaps)
+            # flying pixels (measured, filtered out as depth-edge mixtures) are boundary pieces too: the neck
+            # left between the edge bands of two objects in contact is bridged like any other gap
+            pieces = edges | (measured & ~valid) if self.close_flying else edges
+            edges = binary_closing(np.pad(pieces, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] & fg | edges
+        labels, n = label(fg & ~edges, structure=four)
+        if n:
+            sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
+            small = sizes < max(4, self.min_component * h * w)
+            small[0] = False
+            if small.any():  # speckles between boundaries: boundary pixels too, joined to a neighbour below
+                keep = np.cumsum(~small) - 1
+                keep[small] = 0
+                labels = keep[labels].astype(np.int32)
+        labels = grow_labels(labels.astype(np.int32), fg_all, depth, self.max_jump)
+        rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
+        if m:  # foreground the growth could not reach (isolated speckles): components of their own
+            offset = int(labels.max())
+            labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
+        return labels
+
+    def __call__(
+        self,
+        image: np.ndarray,
+        click: tuple[float, float],
+        *,
+        pointmap: PointMap,
+        valid: np.ndarray,
+        plane: Plane,
+        voxel_size: float | None = None,
+        box: tuple[float, float, float, float] | None = None,
+        planes: list[Plane] | None = None,
+    ) -> np.ndarray:
+        """Mask (H, W) of the object under `click`; PerceptionError if the click is on the table."""
+        labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
+        heights = ground = None
+        if self.container_merge:
+            heights = plane.distance(pointmap.points)
+            e1, e2 = plane.basis()
+            ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
+        return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
+                           self.container_merge, heights, pointmap.points[..., 2], ground)
+
+
+def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
+    """The walls among `planes`: across the support (normals over 60 deg apart) and at least `share` as large."""
+    return [p for p in planes or () if abs(float(p.normal @ support.normal)) < 0.5 and p.inliers >= share * support.inliers]
+
+
+def pixel_radius(width: int, radius: float) -> int:
+    """`radius` pixels at 640 px width, at an image `width` px wide."""
+    from md3d.perception.surface import pixel_step
+
+    return pixel_step(width, radius)
+
+
+def object_mask(
+    labels: np.ndarray,
+    click: tuple[float, float],
+    radius: int,
+    box: tuple[float, float, float, float] | None = None,
+    fill_holes: bool = True,
+    container_merge: bool = True,
+    heights: np.ndarray | None = None,
+    depth: np.ndarray | None = None,
+    ground: np.ndarray | None = None,
+) -> np.ndarray:
+    """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
+    object whose outline encloses the click (inside a cup); a low component inside another one (a container's
+    inner bottom) is that container. `ground` (H, W, 2): in-plane coordinates of every pixel, for the
+    footprint test of a container."""
+    from md3d.perception.segmenters.geometric import _box_mask
+
+    h, w = labels.shape
+    u, v = int(round(click[0])), int(round(click[1]))
+    lab = int(labels[v, u])
+    if lab == 0:
+        v0, v1, u0, u1 = max(v - radius, 0), min(v + radius + 1, h), max(u - radius, 0), min(u + radius + 1, w)
+        vv, uu = np.nonzero(labels[v0:v1, u0:u1])
+        if len(vv):
+            i = int(np.argmin((vv + v0 - v) ** 2 + (uu + u0 - u) ** 2))
+            lab = int(labels[vv[i] + v0, uu[i] + u0])
+    if lab == 0:
+        lab = _enclosing(labels, (u, v))
+    if lab == 0:
+        raise PerceptionError(
+            f"segmenter: nothing above the support plane at click ({click[0]:g}, {click[1]:g}); "
+            "click on an object standing on the table"
+        )
+    mask = labels == lab
+    if container_merge and heights is not None and depth is not None:
+        for _ in range(4):  # a container seen in pieces (a rim occluding its own inside) merges piece by piece
+            outer = _container_of(labels, mask, heights, depth, ground)
+            if not outer:
+                break
+            mask |= labels == outer
+            if ground is not None:  # the container's other pieces: neighbours standing within its footprint
+                mask |= _pieces_within(labels, mask, heights, ground)
+    if box is not None:
+        mask &= _box_mask(box, mask.shape)
+    if fill_holes and mask.any():
+        mask |= _holes(mask) & (labels == 0)
+    return mask
+
+
+def _bbox(mask: np.ndarray, pad: int = 1) -> tuple[slice, slice]:
+    vv, uu = np.nonzero(mask)
+    h, w = mask.shape
+    return (slice(max(vv.min() - pad, 0), min(vv.max() + pad + 1, h)),
+            slice(max(uu.min() - pad, 0), min(uu.max() + pad + 1, w)))
+
+
+def _holes(mask: np.ndarray) -> np.ndarray:
+    """Pixels enclosed by `mask` (its holes), computed on its bounding box."""
+    from scipy.ndimage import binary_fill_holes
+
+    out = np.zeros_like(mask)
+    sl = _bbox(mask)
+    out[sl] = binary_fill_holes(mask[sl]) & ~mask[sl]
+    return out
+
+
+def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
+    """The smallest object whose outline encloses pixel `uv` (a click on a container's inside), or 0."""
+    u, v = uv
+    row, col = labels[v], labels[:, u]
+    firsts = set()
+    for line in (row[:u][::-1], row[u + 1:], col[:v][::-1], col[v + 1:]):
+        nz = line[line > 0]
+        if len(nz) == 0:
+            return 0  # open on one side: not enclosed by anything
+        firsts.add(int(nz[0]))
+    best, best_area = 0, np.inf
+    for lab in firsts:
+        m = labels == lab
+        if _holes(m)[v, u] and m.sum() < best_area:
+            best, best_area = lab, m.sum()
+    return best
+
+
+def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, depth: np.ndarray,
+                  ground: np.ndarray | None = None, share: float = 0.5, inside: float = 0.9) -> int:
+    """The object around `mask` that stands higher than all of it (its container: the wall of a cup around
+    its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, not
+    counting what is in front of it (a robot arm hiding part of the rim) or other low pieces inside; the
+    table counts against. Failing that, with `ground`, a neighbour whose rim stands above the mask's median
+    height and whose footprint on the table (convex hull) holds `inside` of the mask's is its container (a cup's inside cut off from
+    its near rim, which the sensor blurs into the table)."""
+    from scipy.ndimage import binary_dilation
+
+    ring = binary_dilation(mask, iterations=2) & ~mask
+    around, z = labels[ring], depth[ring]
+    top = float(np.percentile(heights[mask], 95))
+    z_in = float(np.median(depth[mask]))
+    ids = np.unique(around[around > 0])
+    high = {int(i) for i in ids if float(np.median(heights[labels == i])) > top}
+    counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
+    if counted.sum() and high:
+        lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
+        if ((around == lab) & counted).sum() >= share * counted.sum():
+            return lab
+    if ground is None:
+        return 0
+    low = float(np.median(heights[mask]))
+    for i in sorted(ids, key=lambda i: -int((around == i).sum())):
+        piece = labels == i
+        if float(np.percentile(heights[piece], 99)) > low and _footprint_share(ground[mask], ground[piece]) >= inside:
+            return int(i)
+    return 0
+
+
+def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, ground: np.ndarray,
+                   inside: float = 0.9) -> np.ndarray:
+    """Pixels of the objects bordering `mask` (a container) that are no higher than its rim and stand within
+    its footprint (`inside` of their in-plane points in its convex hull): the rest of a cup seen in pieces."""
+    from scipy.ndimage import binary_dilation
+
+    ring = binary_dilation(mask, iterations=2) & ~mask
+    rim = float(np.percentile(heights[mask], 99))
+    out = np.zeros_like(mask)
+    for i in np.unique(labels[ring]):
+        piece = labels == i
+        if i and float(np.median(heights[piece])) <= rim and _footprint_share(ground[piece], ground[mask]) >= inside:
+            out |= piece
+    return out
+
+
+def _footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
+    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2), each subsampled to ~n
+    (the hull is triangulated from its vertices only: the same region, far cheaper)."""
+    from scipy.spatial import ConvexHull, Delaunay, QhullError
+
+    outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
+    inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
+    try:
+        tri = Delaunay(outer[ConvexHull(outer).vertices])
+    except (QhullError, ValueError):
+        return 0.0
+    return float((tri.find_simplex(inner) >= 0).mean())
+
+
+def smooth_surface(normals: np.ndarray, step: int, cos_max: float) -> np.ndarray:
+    """Pixels whose normal stays within acos(`cos_max`) of the normals `step` px away in all four directions."""
+    n = normals
+    ok = np.abs(n).sum(axis=2) > 0
+    out = ok.copy()
+    for axis in (0, 1):
+        for sign in (1, -1):
+            shifted = np.roll(n, sign * step, axis=axis)
+            out &= np.einsum("ijk,ijk->ij", n, shifted) > cos_max
+    return out
+
+
+def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
+    """Pixels whose colour differs from a 4-neighbour by more than `threshold` (0..255, largest channel)."""
+    img = np.asarray(image, dtype=np.int16)
+    out = np.zeros(img.shape[:2], dtype=bool)
+    dx = np.abs(img[:, 1:] - img[:, :-1]).max(axis=2) > threshold
+    dy = np.abs(img[1:] - img[:-1]).max(axis=2) > threshold
+    out[:, 1:] |= dx
+    out[:, :-1] |= dx
+    out[1:] |= dy
+    out[:-1] |= dy
+    return out
