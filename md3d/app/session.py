@@ -78,6 +78,8 @@ def overrides(choices: Choices, out_dir: Path) -> list[str]:
     for key in CLICK_ORDER:
         if c.clicks.get(key) is not None:
             args.append(f"{key}={_list(c.clicks[key])}")
+    if c.clicks.get("gripper_height") is not None:  # the table-click gripper mode (md3d.perception Clicks)
+        args.append(f"gripper_height={float(c.clicks['gripper_height']):g}")
     if c.ckpt.strip():
         args.append(f"ckpt={c.ckpt.strip()}")
     if int(c.num_frames or 0) > 0:
@@ -148,18 +150,13 @@ class AppSession:
         """Run one job (md3d.pipeline.run.run_job); returns its JobResult. Raises md3d errors on bad input."""
         from omegaconf import OmegaConf
 
-        from md3d.pipeline.inputs import inputs_from_config, make_inputs
+        from md3d.pipeline.inputs import inputs_from_config
         from md3d.pipeline.run import run_job
         from md3d.pipeline.timing import StageTimer
 
         out_dir = self.new_out_dir()
         cfg, _ = self.config(choices, out_dir)
         inputs = inputs_from_config(cfg)
-        if choices.clicks.get("gripper_height") is not None:  # the table-click gripper mode (md3d.perception)
-            clicks = {**inputs.click_dict(), "gripper_height": float(choices.clicks["gripper_height"])}
-            scene_arrays = inputs.scene_arrays
-            inputs = make_inputs(inputs.image, inputs.prompt, clicks, inputs.seed, inputs.image_path)
-            inputs.scene_arrays = scene_arrays
         generators = self.generator(cfg)
         on_stage("warnings", _warnings(cfg, inputs.image_path))
         return run_job(cfg, inputs, generators, out_dir, OmegaConf.to_yaml(cfg, resolve=True), StageTimer(),

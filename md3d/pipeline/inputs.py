@@ -12,9 +12,8 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.perception.config import CLICK_KEYS
 
-# The table-click gripper mode (md3d.perception Clicks.gripper_height): `gripper` is then a click on the table
-# below the gripper and the start is that point lifted by `gripper_height` along the support-plane normal.
-INPUT_KEYS = (*CLICK_KEYS, *(("gripper_height",) if "gripper_height" not in CLICK_KEYS else ()))
+# The clicks a job takes (md3d.perception Clicks), `gripper_height` (the table-click gripper mode) included.
+INPUT_KEYS = CLICK_KEYS
 
 
 @dataclass

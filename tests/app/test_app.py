@@ -114,3 +114,13 @@ def test_user_image_with_depth_file_and_intrinsics(served, user_scene):
     assert "finished" in message and "no trained checkpoint" in message  # a real image, random weights: warned
     assert read_video(video).shape == (7, 16, 16, 3) and plan["num_frames"] == 7
     assert "scene=depth" in values[9] and "scene.intrinsics=" in values[9]
+
+
+def test_table_click_gripper_mode_plans_from_above_the_clicked_table_point(served):
+    """"table below the gripper" + a height (md3d.perception Clicks.gripper_height) through the page."""
+    client, _ = served
+    _, _, clicks_text, prompt = client.predict(api_name="/demo")
+    clicks = {**json.loads(clicks_text), "gripper": [100.0, 150.0], "gripper_height": 0.15}  # a table point
+    out = _run(client, clicks, prompt)
+    assert "finished" in out["message"] and "error" not in out["message"]
+    assert "gripper_height=0.15" in out["command"] and out["plan"]["num_frames"] == 7
