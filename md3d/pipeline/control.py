@@ -17,47 +17,18 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.tracks import PickPlaceTracks
 
 APPROACH, MANIPULATE, RETURN = 0, 1, 2
 
 
-@dataclass
-class Motion:
-    """What the video is generated from: per-frame gripper and object centres, closed flags, stages."""
+@dataclass(eq=False)
+class Motion(PickPlaceTracks):
+    """What the video is generated from: the tracks (md3d.tracks.PickPlaceTracks) and where they came from."""
 
-    gripper_xyz: np.ndarray  # (T, 3) float32, camera frame
-    object_xyz: np.ndarray  # (T, 3) float32
-    closed: np.ndarray  # (T,) bool
-    stage: np.ndarray  # (T,) int8: 0 approach, 1 manipulate, 2 return
     source: str  # "planner" or "trajectory"
     plan: Any = None  # the md3d.planning.Plan when planned, else None
     meta: dict[str, Any] = field(default_factory=dict)
-
-    def __post_init__(self) -> None:
-        self.gripper_xyz = np.asarray(self.gripper_xyz, dtype=np.float32)
-        self.object_xyz = np.asarray(self.object_xyz, dtype=np.float32)
-        self.closed = np.asarray(self.closed, dtype=bool)
-        self.stage = np.asarray(self.stage, dtype=np.int8)
-
-    @property
-    def num_frames(self) -> int:
-        """Number of frames T."""
-        return int(self.gripper_xyz.shape[0])
-
-    @property
-    def grasp_frame(self) -> int:
-        """First closed frame (-1 if the gripper never closes)."""
-        idx = np.flatnonzero(self.closed)
-        return int(idx[0]) if len(idx) else -1
-
-    @property
-    def release_frame(self) -> int:
-        """First open frame after the grasp (-1 if the gripper never reopens)."""
-        g = self.grasp_frame
-        if g < 0:
-            return -1
-        idx = np.flatnonzero(~self.closed[g:])
-        return int(g + idx[0]) if len(idx) else -1
 
 
 def motion_from_plan(plan: Any) -> Motion:

@@ -61,7 +61,7 @@ def overlay_video(frames: np.ndarray, motion: Motion, K_video: np.ndarray) -> np
     """Generated frames with the object track (blue) and gripper track (red; disc closed, ring open)."""
     uv = track_pixels(motion, K_video)
     return draw_tracks(frames, [uv["object"], uv["gripper"]], [OBJECT_COLOR, GRIPPER_COLOR],
-                       filled=[True, motion.closed])
+                       filled=[True, motion.gripper_closed])
 
 
 def condition_video(first_frame: np.ndarray, masks: np.ndarray) -> np.ndarray:
@@ -88,7 +88,7 @@ def write_plan_npz(path: Path, motion: Motion, extra: Mapping[str, np.ndarray]) 
     else:
         v = speeds(motion.gripper_xyz).astype(np.float32)
         arrays = {"gripper_xyz": motion.gripper_xyz, "object_xyz": motion.object_xyz,
-                  "gripper_closed": motion.closed, "stage": motion.stage, "speeds_before": v, "speeds_after": v,
+                  "gripper_closed": motion.gripper_closed, "stage": motion.stage, "speeds_before": v, "speeds_after": v,
                   "adjustments": np.asarray("[]"), "timings": np.asarray("{}")}
     arrays.update(extra)
     write_npz_atomic(path, **arrays)
@@ -104,7 +104,7 @@ def plan_summary(motion: Motion, K: np.ndarray, K_video: np.ndarray, timings: Ma
         "num_frames": motion.num_frames,
         "gripper_xyz": np.round(motion.gripper_xyz.astype(float), 6).tolist(),
         "object_xyz": np.round(motion.object_xyz.astype(float), 6).tolist(),
-        "gripper_closed": motion.closed.astype(int).tolist(),
+        "gripper_closed": motion.gripper_closed.astype(int).tolist(),
         "stage": motion.stage.astype(int).tolist(),
         "stage_names": list(STAGE_NAMES),
         "grasp_frame": motion.grasp_frame,

@@ -113,7 +113,7 @@ def _first_frame_image(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
 def trajectory_condition(scene: Any, motion: Motion, gripper_radius: float) -> TrajectoryCondition:
     """The typed condition of the motion in the perceived scene (K and object mask at the image's resolution)."""
     return TrajectoryCondition(K=scene.K, gripper_xyz=motion.gripper_xyz, object_xyz=motion.object_xyz,
-                               closed=motion.closed, object_mask=np.asarray(scene.object_mask, dtype=bool),
+                               closed=motion.gripper_closed, object_mask=np.asarray(scene.object_mask, dtype=bool),
                                object_radius=float(scene.object_radius), gripper_radius=float(gripper_radius))
 
 

@@ -21,6 +21,7 @@ from md3d.planning.polyline import path_length, resample_polyline
 from md3d.planning.retime import MIN_FRAMES_PER_STAGE, retime
 from md3d.planning.sdf import compute_sdf
 from md3d.planning.velocity import PROFILES, get_profile
+from md3d.tracks import PickPlaceTracks
 from md3d.utils.atomic import write_npz_atomic
 
 METHODS = ("astar_chomp", "astar", "linear")
@@ -127,7 +128,7 @@ def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerCon
 
 
 @dataclass(eq=False)
-class Plan:
+class Plan(PickPlaceTracks):
     """A planned pick-and-place: per-frame gripper/object tracks plus the paths and speeds behind them.
 
     Positions are in the grid's world frame. `stage` is 0 approach, 1 manipulate (gripper closed, object
@@ -135,21 +136,12 @@ class Plan:
     after optimisation and before time reallocation; `speeds_*` are per-frame speeds (world units / frame).
     """
 
-    gripper_xyz: np.ndarray
-    object_xyz: np.ndarray
-    gripper_closed: np.ndarray
-    stage: np.ndarray
     initial_paths: list[np.ndarray]
     optimized_paths: list[np.ndarray]
     speeds_before: np.ndarray
     speeds_after: np.ndarray
     adjustments: list[str] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
-
-    @property
-    def num_frames(self) -> int:
-        """Number of frames."""
-        return len(self.gripper_xyz)
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the plan to a `.npz` (atomically); `Plan.load` reads it back."""

@@ -52,7 +52,7 @@ def test_camera_points_used_unchanged(tmp_path, suffix):
     assert np.array_equal(m.gripper_xyz, pts.astype(np.float32))
     assert m.source == "trajectory"
     if suffix == ".npz":
-        assert m.closed.tolist() == (np.arange(9) % 2 == 0).tolist()
+        assert m.gripper_closed.tolist() == (np.arange(9) % 2 == 0).tolist()
     else:
         assert m.grasp_frame == 3 and m.release_frame == 7
 

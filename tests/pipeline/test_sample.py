@@ -137,7 +137,7 @@ def test_pixel_trajectory_with_the_cogvideox_backbone(user_scene, tmp_path):
     z = depth[v, u]
     expected = np.stack([(u - cx) * z / fx, (v - cy) * z / fy, z], axis=1)
     np.testing.assert_allclose(result.motion.gripper_xyz, expected, atol=1e-5)
-    assert result.motion.closed.any() and len(read_video(out / "video.mp4")) == 9
+    assert result.motion.gripper_closed.any() and len(read_video(out / "video.mp4")) == 9
 
 
 def test_demo_uses_the_trained_demo_model_when_present(demo_run, generators, tmp_path):
