@@ -245,39 +245,35 @@ def fill_columns(
 
 
 @numba.njit(cache=True, nogil=True)
-def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float) -> np.ndarray:
-    """Edge-aware separable box filter of an organised point map: each valid point becomes the mean of the
-    valid points within `radius` px (rows, then columns) whose depth is within `max_jump` x px x depth of it."""
+def _smooth_pass(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float, along_rows: bool) -> np.ndarray:
+    """One pass of `smooth_points`: along each row (`along_rows`) or each column."""
     h, w = valid.shape
-    tmp = points.copy()
     out = points.copy()
+    length = w if along_rows else h
     for v in range(h):
         for u in range(w):
             if not valid[v, u]:
                 continue
             z = points[v, u, 2]
+            c = u if along_rows else v
             sx, sy, sz, n = 0.0, 0.0, 0.0, 0
-            for k in range(max(0, u - radius), min(w, u + radius + 1)):
-                if valid[v, k] and abs(points[v, k, 2] - z) <= max_jump * z * (abs(k - u) + 1):
-                    sx += points[v, k, 0]
-                    sy += points[v, k, 1]
-                    sz += points[v, k, 2]
-                    n += 1
-            tmp[v, u, 0], tmp[v, u, 1], tmp[v, u, 2] = sx / n, sy / n, sz / n
-    for v in range(h):
-        for u in range(w):
-            if not valid[v, u]:
-                continue
-            z = tmp[v, u, 2]
-            sx, sy, sz, n = 0.0, 0.0, 0.0, 0
-            for k in range(max(0, v - radius), min(h, v + radius + 1)):
-                if valid[k, u] and abs(tmp[k, u, 2] - z) <= max_jump * z * (abs(k - v) + 1):
-                    sx += tmp[k, u, 0]
-                    sy += tmp[k, u, 1]
-                    sz += tmp[k, u, 2]
+            for k in range(max(0, c - radius), min(length, c + radius + 1)):
+                kv = v if along_rows else k
+                ku = k if along_rows else u
+                if valid[kv, ku] and abs(points[kv, ku, 2] - z) <= max_jump * z * (abs(k - c) + 1):
+                    sx += points[kv, ku, 0]
+                    sy += points[kv, ku, 1]
+                    sz += points[kv, ku, 2]
                     n += 1
             out[v, u, 0], out[v, u, 1], out[v, u, 2] = sx / n, sy / n, sz / n
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float) -> np.ndarray:
+    """Edge-aware separable box filter of an organised point map: each valid point becomes the mean of the
+    valid points within `radius` px (rows, then columns) whose depth is within `max_jump` x px x depth of it."""
+    return _smooth_pass(_smooth_pass(points, valid, radius, max_jump, True), valid, radius, max_jump, False)
 
 
 @numba.njit(cache=True, nogil=True)
