@@ -22,6 +22,7 @@ vae:
   max_minutes: null
   holdout: 0.1
   train_part: all       # all | decoder (keeps the encoder and latent space: trained denoisers stay valid)
+  region_weight: 1.0    # reconstruction weight of the object's and gripper's pixels (1: all pixels alike)
 
 hydra:
   run:

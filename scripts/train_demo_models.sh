@@ -6,6 +6,9 @@
 #   BACKBONES=svd STAGES="generate evaluate" scripts/train_demo_models.sh
 #
 #   RESUME=1 MD3D_TRAIN_TIME=00:02:00:00 STAGES="train decoder" scripts/train_demo_models.sh   # train on
+#   INIT=assets REGION_WEIGHT=4 MD3D_TRAIN_TIME=00:01:10:00 STAGES="train" scripts/train_demo_models.sh
+#                                   # fine-tune both conditions from the committed demo weights (same init)
+#   DEVICE=cuda PARALLEL=3 MD3D_TRAIN_TIME=00:00:10:00 scripts/train_demo_models.sh   # on a GPU
 #
 # Stages: data (synthetic train + held-out shards), vae (VAE pre-training as an autoencoder), train (the
 # denoiser on the frozen VAE: edited-latent model and the first-frame ablation; RESUME=1 continues each
@@ -14,6 +17,10 @@
 # episodes with their own tracks, re-planned with the linear planner, and re-planned to pick another object
 # of the same first frame: a motion the image does not suggest), evaluate (evaluate.py table),
 # docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
+# Recipe knobs (docs/results.md, "Why the object was lost"): REGION_WEIGHT (loss weight of the object's and
+# gripper's latent cells; 1 = plain loss), DECODER_REGION_WEIGHT (the same for the decoder's reconstruction
+# loss), OBJECT_SOURCE (keep = the paper's edit | erase), CACHE_LATENTS (frozen-VAE latents kept in
+# memory), INIT (a folder with demo_<backbone>/ exports: both conditions start from the same weights).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -34,6 +41,14 @@ DECODER_MINUTES=${DECODER_MINUTES:-18}
 RESUME=${RESUME:-0}
 EMA_DECAY=${EMA_DECAY:-0.999}           # the exported (and sampled) weights are this EMA of the denoiser's
 PARALLEL=${PARALLEL:-4}                 # training jobs run side by side (one thread each)
+REGION_WEIGHT=${REGION_WEIGHT:-1}
+DECODER_REGION_WEIGHT=${DECODER_REGION_WEIGHT:-1}
+OBJECT_SOURCE=${OBJECT_SOURCE:-keep}
+CACHE_LATENTS=${CACHE_LATENTS:-true}
+INIT=${INIT:-}                          # e.g. assets: init_from=assets/demo_<backbone> instead of the VAE run
+DEVICE=${DEVICE:-cpu}
+TRAIN_ARGS=${TRAIN_ARGS:-}              # more train.py overrides for every denoiser
+TRAINER=$([ "$DEVICE" = cuda ] && echo gpu || echo cpu)
 export MD3D_TRAIN_TIME=${MD3D_TRAIN_TIME:-00:00:15:00}
 export MD3D_DEMO_DIR=$RUN
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # one thread per process: far faster on a shared CPU
@@ -86,9 +101,13 @@ if has train; then
       elif [ -f "$out/export/md3d.json" ]; then
         continue
       fi
-      log "train: $b condition=$cond for $MD3D_TRAIN_TIME ${resume:+(resumed)}"
-      $PY train.py experiment="demo_$b" condition="$cond" backbone.pretrained="$RUN/vae_$b" logger=csv \
-        backbone.train.ema_decay="$EMA_DECAY" hydra.run.dir="$out" $resume $data \
+      start="backbone.pretrained=$RUN/vae_$b"
+      [ -n "$INIT" ] && start="init_from=$INIT/demo_$b"
+      log "train: $b condition=$cond for $MD3D_TRAIN_TIME ${resume:+(resumed)} from ${start#*=}"
+      $PY train.py experiment="demo_$b" condition="$cond" $start logger=csv trainer="$TRAINER" \
+        backbone.train.ema_decay="$EMA_DECAY" backbone.train.region_weight="$REGION_WEIGHT" \
+        backbone.train.cache_latents="$CACHE_LATENTS" backbone.object_latent.source="$OBJECT_SOURCE" \
+        hydra.run.dir="$out" $resume $data $TRAIN_ARGS \
         >> "$RUN/logs/train_${b}_$cond.log" 2>&1 &
       jobs_run=$((jobs_run + 1))
       if (( jobs_run % PARALLEL == 0 )); then wait; fi
@@ -99,9 +118,13 @@ fi
 
 if has decoder; then
   for b in $BACKBONES; do
-    log "decoder: $b (<= $DECODER_MINUTES min, encoder and latent scale kept)"
+    [ -f "$RUN/vae_${b}_decoder/vae_pretrain.json" ] && continue   # done: only installed below
+    src="$RUN/vae_$b"
+    [ -n "$INIT" ] && src="$INIT/demo_$b"
+    log "decoder: $b from $src (<= $DECODER_MINUTES min, encoder and latent scale kept)"
     $PY -m md3d.models.vae_pretrain experiment="demo_$b" data_dir="$RUN/data/train" out_dir="$RUN/vae_${b}_decoder" \
-      backbone.pretrained="$RUN/vae_$b" vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
+      backbone.pretrained="$src" vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
+      vae.region_weight="$DECODER_REGION_WEIGHT" \
       > "$RUN/logs/vae_${b}_decoder.log" 2>&1 &
   done
   wait

@@ -38,6 +38,10 @@ gripper_latent:
   bias_units: scaled        # scaled (unit-variance latent units) | absolute (exports before v2)
   open_bias_file: null
   closed_bias_file: null
+object_latent:
+  source: keep              # keep (the paper: the first latent under the painted vectors, so the object also
+                            #   stays at its start) | erase (variant: start cells filled with the surrounding
+                            #   table's mean latent in later frames; docs/results.md measures both)
 train:
   mode: lora                # full | lora (temporal is SVD-only)
   lora_rank: 128
@@ -51,6 +55,10 @@ train:
   ema_decay: null
   cond_dropout: 0.1         # empty-prompt dropout, for text classifier-free guidance
   gradient_checkpointing: true
+  region_weight: 1.0        # loss weight of the latent cells the object and gripper cover (1: plain
+                            #   diffusion loss, as the paper; > 1 weights the small moving parts up)
+  cache_latents: false      # keep the frozen VAE's latent distribution of every training frame in memory
+                            #   (keyed by the frame's content): later epochs skip the VAE, same result
 val:
   num_videos: 2
   num_inference_steps: 50

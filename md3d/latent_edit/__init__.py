@@ -9,11 +9,14 @@ from md3d.latent_edit.condition import TrajectoryCondition
 from md3d.latent_edit.edit import (
     GripperLatentConfig,
     LatentVectors,
+    ObjectLatentConfig,
     build_edited_latent,
     build_pooled_edited_latent,
     condition_masks,
     gripper_vectors,
     latent_vectors,
+    source_fill,
+    trajectory_masks,
 )
 from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
 from md3d.latent_edit.projection import circle_masks, project_spheres
@@ -22,6 +25,7 @@ from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames
 __all__ = [
     "GripperLatentConfig",
     "LatentVectors",
+    "ObjectLatentConfig",
     "TrajectoryCondition",
     "build_edited_latent",
     "build_pooled_edited_latent",
@@ -35,5 +39,7 @@ __all__ = [
     "pool_region_vector",
     "project_spheres",
     "resize_mask",
+    "source_fill",
+    "trajectory_masks",
     "unpad_latent_frames",
 ]

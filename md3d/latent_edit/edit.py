@@ -10,12 +10,13 @@ import torch
 
 from md3d.errors import InputError
 from md3d.latent_edit.condition import TrajectoryCondition
-from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector
+from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
 from md3d.latent_edit.projection import circle_masks, project_spheres
 
 OBJECT_LABEL = 1
 GRIPPER_LABEL = 2
 BIAS_UNITS = ("scaled", "absolute")
+OBJECT_SOURCES = ("keep", "erase")
 
 
 @dataclass
@@ -43,14 +44,34 @@ class GripperLatentConfig:
         self.bias_scale = float(self.bias_scale)
 
 
+@dataclass
+class ObjectLatentConfig:
+    """What happens to the object's first-frame cells in the later condition frames.
+
+    source: keep (the paper: every frame is the first latent with the vectors overlaid, so the object
+    also stays painted at its start) | erase (a measured variant: its start cells are first filled with
+    the mean latent of the ring of cells around them, the table it stands on, and the object is then
+    painted where the trajectory puts it, so the condition shows one object, not two).
+    """
+
+    source: str
+
+    def __post_init__(self) -> None:
+        if self.source not in OBJECT_SOURCES:
+            raise InputError(f"object_latent.source must be one of {', '.join(OBJECT_SOURCES)}, got {self.source!r}")
+
+
 @dataclass(frozen=True)
 class LatentVectors:
-    """The (C,) vectors painted into the latent: the object's, the gripper's and its open / closed biases."""
+    """The (C,) vectors painted into the latent: the object's, the gripper's and its open / closed biases;
+    with `object_latent.source: erase` also the object's start cells (h, w) and the fill painted there."""
 
     object_vector: torch.Tensor
     gripper_vector: torch.Tensor
     open_bias: torch.Tensor
     closed_bias: torch.Tensor
+    source_cells: torch.Tensor | None = None
+    source_fill: torch.Tensor | None = None
 
 
 def _load_vector(path: str, channels: int, like: torch.Tensor) -> torch.Tensor:
@@ -97,17 +118,35 @@ def gripper_vectors(first_latent: torch.Tensor, cond: TrajectoryCondition, spati
     return vec, open_b, closed_b
 
 
+def source_fill(first_latent: torch.Tensor, object_mask: object) -> tuple[torch.Tensor, torch.Tensor]:
+    """The object's start cells (h, w) bool (at least half covered, else any covered cell) and the mean
+    latent (C,) of the ring of cells around them (the whole frame's mean when there is no ring)."""
+    import torch.nn.functional as F
+
+    w = resize_mask(object_mask, *first_latent.shape[-2:]).to(first_latent.device)
+    cells = w >= 0.5 if bool((w >= 0.5).any()) else w > 0
+    grown = F.max_pool2d(cells[None, None].float(), 3, stride=1, padding=1)[0, 0] > 0
+    ring = grown & ~cells
+    fill = pool_region_vector(first_latent, ring.float()) if ring.any() else first_latent.mean(dim=(-2, -1))
+    return cells, fill
+
+
 def latent_vectors(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
-                   config: GripperLatentConfig, bias_unit: float = 1.0) -> LatentVectors:
-    """The object vector pooled over the first-frame object mask, and the gripper vector and biases."""
+                   config: GripperLatentConfig, bias_unit: float = 1.0,
+                   object_config: ObjectLatentConfig | None = None) -> LatentVectors:
+    """The object vector pooled over the first-frame object mask, and the gripper vector and biases
+    (and, with `object_config.source == "erase"`, the start cells and their fill)."""
     obj = pool_object_vector(first_latent, cond.object_mask)
-    return LatentVectors(obj, *gripper_vectors(first_latent, cond, spatial_factor, config, bias_unit))
+    src = (source_fill(first_latent, cond.object_mask)
+           if object_config is not None and object_config.source == "erase" else (None, None))
+    return LatentVectors(obj, *gripper_vectors(first_latent, cond, spatial_factor, config, bias_unit), *src)
 
 
 def _paint_plan(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
-                vectors: LatentVectors) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Validated (object-only cells, gripper cells) masks (T, h, w) with frame 0 empty, object vector (C,),
-    per-frame gripper vectors (T, C)."""
+                vectors: LatentVectors) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor, torch.Tensor]:
+    """What to paint, in order: (cells (T, h, w) with frame 0 empty, values (T, C)) for the erased start
+    (if any), the object and the gripper; each later layer's cells are removed from the earlier ones.
+    Also the object and gripper cell masks."""
     if first_latent.ndim != 3:
         raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
     c, h, w = first_latent.shape
@@ -124,7 +163,15 @@ def _paint_plan(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_f
     grip_m[0] = False
     obj_m &= ~grip_m  # the gripper is painted last, over the object
     obj_m[0] = False
-    return obj_m, grip_m, vectors.object_vector.to(device=dev, dtype=dt), grip_v
+    t = obj_m.shape[0]
+    layers = []
+    if vectors.source_cells is not None:
+        src_m = vectors.source_cells.to(dev).expand(t, h, w) & ~obj_m & ~grip_m
+        src_m[0] = False
+        layers.append((src_m, vectors.source_fill.to(device=dev, dtype=dt).expand(t, c)))
+    layers.append((obj_m, vectors.object_vector.to(device=dev, dtype=dt).expand(t, c)))
+    layers.append((grip_m, grip_v))
+    return layers, obj_m, grip_m
 
 
 def build_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
@@ -134,12 +181,12 @@ def build_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, s
     `cond.K` is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
     `spatial_factor`. The gripper colour is `gripper_vector + (closed_bias if closed[t] else open_bias)`.
     """
-    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, cond, spatial_factor, vectors)
+    layers, obj_m, _ = _paint_plan(first_latent, cond, spatial_factor, vectors)
     out = first_latent.unsqueeze(0).repeat(obj_m.shape[0], 1, 1, 1)
     cells = out.permute(0, 2, 3, 1)  # a (T, h, w, C) view: paint whole channel vectors per masked cell
-    cells[obj_m] = obj_v
-    ti, yi, xi = grip_m.nonzero(as_tuple=True)
-    cells[ti, yi, xi] = grip_v[ti]
+    for mask, values in layers:
+        ti, yi, xi = mask.nonzero(as_tuple=True)
+        cells[ti, yi, xi] = values[ti]
     return out
 
 
@@ -150,7 +197,7 @@ def build_pooled_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondi
     Every later frame differs from the first-frame latent only in painted cells, so each pooled frame is
     the first latent plus the mean over its `temporal_factor` frames of (painted - first) in those cells.
     """
-    obj_m, grip_m, obj_v, grip_v = _paint_plan(first_latent, cond, spatial_factor, vectors)
+    layers, obj_m, _ = _paint_plan(first_latent, cond, spatial_factor, vectors)
     t = obj_m.shape[0]
     if (t - 1) % temporal_factor:
         raise InputError(f"CogVideoX needs 1 + {temporal_factor}k frames, got {t}")
@@ -158,10 +205,10 @@ def build_pooled_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondi
     out = first_latent.unsqueeze(0).repeat(1 + (t - 1) // temporal_factor, 1, 1, 1)  # the only big buffer
     flat, base = out.view(-1, c, h * w), first_latent.view(c, h * w)
     channels = torch.arange(c, device=out.device)[None, :]
-    for mask, values in ((obj_m, None), (grip_m, grip_v)):
+    for mask, values in layers:  # the layers' cells are disjoint, so their deltas add up
         ti, yi, xi = mask.nonzero(as_tuple=True)
         cell = yi * w + xi
-        painted = obj_v.expand(len(ti), -1) if values is None else values[ti]
+        painted = values[ti]
         delta = (painted - base[:, cell].T) / temporal_factor
         flat.index_put_((((ti - 1) // temporal_factor + 1)[:, None], channels, cell[:, None]), delta, accumulate=True)
     return out

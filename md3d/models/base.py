@@ -30,15 +30,18 @@ from md3d.latent_edit import (
     build_edited_latent,
     condition_masks,
     latent_vectors,
+    trajectory_masks,
 )
 from md3d.models.components import build_tiny, load_components, save_components
 from md3d.models.config import BackboneConfig, backbone_config
 from md3d.models.ema import EMA
+from md3d.models.latent_cache import LatentDistCache
 
 log = logging.getLogger(__name__)
 
 EXPORT_FORMAT = "md3d-export"
-EXPORT_VERSION = 2  # 2: model_index.json, a `sampling` block, gripper bias units, CLIP resize, image noise
+EXPORT_VERSION = 3  # 2: model_index.json, a `sampling` block, gripper bias units, CLIP resize, image noise;
+#                      3: object_latent (start cells kept or erased), train.region_weight, train.cache_latents
 EXPORT_META = "md3d.json"
 # Prefixes that FSDP and activation checkpointing add to parameter names.
 WRAPPER_PREFIXES = ("_fsdp_wrapped_module.", "_checkpoint_wrapped_module.")
@@ -120,6 +123,7 @@ class VideoBackboneModule(L.LightningModule):
         self._micro = (-1, 0)  # (global step, micro-batch index within it) of the last training batch
         self.train_fps: list[float] = []  # the clip frame rates seen in training (the export's sampling fps)
         self.strict_loading = True
+        self.latent_cache = LatentDistCache() if self.config.train.cache_latents else None
 
     # ---- hooks every backbone implements -------------------------------------------------------------
     def setup_components(self, components: dict[str, Any]) -> None:
@@ -137,6 +141,15 @@ class VideoBackboneModule(L.LightningModule):
 
     def check_num_frames(self, num_frames: int) -> None:
         """Raise InputError when the backbone cannot produce `num_frames` frames."""
+
+    def vae_distribution(self, items: torch.Tensor,
+                         encode: Callable[[torch.Tensor], tuple[torch.Tensor, torch.Tensor]]
+                         ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The frozen VAE's (mean, std) of `items` through `encode`, from the in-memory latent cache when
+        `train.cache_latents` is on (the VAE is frozen in every training mode)."""
+        if self.latent_cache is None:
+            return encode(items)
+        return self.latent_cache.lookup(items, encode)
 
     def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """Training target latents (B, T', C, h, w) of frames (B, T, 3, H, W) in [-1, 1]."""
@@ -173,8 +186,8 @@ class VideoBackboneModule(L.LightningModule):
         raise NotImplementedError
 
     def diffusion_loss(self, latents: torch.Tensor, cond: torch.Tensor, context: dict,
-                       generator: torch.Generator) -> torch.Tensor:
-        """The denoising loss of one batch."""
+                       generator: torch.Generator, weights: torch.Tensor | None = None) -> torch.Tensor:
+        """The denoising loss of one batch; `weights` (B, T', 1, h, w), mean 1 per sample, weight its cells."""
         raise NotImplementedError
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
@@ -277,7 +290,7 @@ class VideoBackboneModule(L.LightningModule):
         if self.config.condition == "first_frame":
             return self.first_frame_condition(first_latent, trajectory.num_frames)
         vectors = latent_vectors(first_latent, trajectory, self.spatial_factor, self.config.gripper_latent,
-                                 self.bias_unit)
+                                 self.bias_unit, self.config.object_latent)
         return self.edited_condition(first_latent, trajectory, vectors)
 
     def condition_from_batch(self, first_latents: torch.Tensor, batch: dict) -> torch.Tensor:
@@ -327,8 +340,29 @@ class VideoBackboneModule(L.LightningModule):
             if p > 0:
                 drop = (torch.rand(b, generator=generator) < p).to(frames.device)
                 cond, context = self.drop_condition(cond, context, drop)
+            weights = self.region_weights(batch, latents.shape)
         return self.diffusion_loss(latents.to(self.dtype_of_denoiser), cond.to(self.dtype_of_denoiser),
-                                   context, generator)
+                                   context, generator, weights)
+
+    def align_frame_masks(self, masks: torch.Tensor) -> torch.Tensor:
+        """Per-frame cell masks (T, h, w) in the latent's time layout (T', h, w); SVD's is per frame."""
+        return masks
+
+    def region_weights(self, batch: dict, shape: torch.Size) -> torch.Tensor | None:
+        """Loss weights (B, T', 1, h, w) that are `train.region_weight` on the cells the object or the
+        gripper covers in each frame (their projected spheres, as the condition paints them) and 1
+        elsewhere, normalised to mean 1 per sample; None with region_weight 1 (the plain loss)."""
+        rw = float(self.config.train.region_weight)
+        if rw == 1.0:
+            return None
+        out = []
+        for i in range(shape[0]):
+            obj, grip = trajectory_masks(shape[-2], shape[-1], TrajectoryCondition.from_batch(batch, i),
+                                         self.spatial_factor)
+            cells = self.align_frame_masks((obj | grip).float()).to(torch.float32)
+            w = 1.0 + (rw - 1.0) * cells[-shape[1]:]
+            out.append(w / w.mean())
+        return torch.stack(out)[:, :, None]
 
     def latent_frames(self, num_frames: int) -> int:
         """Latent frames the VAE makes from `num_frames` frames (before any 1.5 padding)."""

@@ -12,6 +12,7 @@ from md3d.latent_edit import (
     LatentVectors,
     TrajectoryCondition,
     build_pooled_edited_latent,
+    cogvideox_temporal_pool,
     pad_latent_frames,
     unpad_latent_frames,
 )
@@ -98,9 +99,19 @@ class CogVideoXModule(VideoBackboneModule):
     def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
         """Scaled VAE samples (B, T', C, h, w), padded in front for patch_size_t."""
         self.check_num_frames(frames.shape[1])
-        dist = self.vae.encode(frames.permute(0, 2, 1, 3, 4).to(self.vae.dtype)).latent_dist
-        lat = dist.mean + dist.std * _randn(tuple(dist.mean.shape), generator, dist.mean)
+        mean, std = self.vae_distribution(frames.permute(0, 2, 1, 3, 4), self._clip_distribution)
+        lat = mean + std * _randn(tuple(mean.shape), generator, mean)
         return self.cached_latents(lat.permute(0, 2, 1, 3, 4) * float(self.vae.config.scaling_factor))
+
+    def _clip_distribution(self, clips: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        dist = self.vae.encode(clips.to(self.vae.dtype)).latent_dist  # the causal 3D VAE: a clip at a time
+        return dist.mean, dist.std
+
+    def align_frame_masks(self, masks: torch.Tensor) -> torch.Tensor:
+        """Per-frame masks pooled in time as the condition is (frame 0, then one per 4 frames: a cell counts
+        if it is covered in any of its frames), padded in front for patch_size_t."""
+        pooled = cogvideox_temporal_pool(masks, dim=0, temporal_factor=self.temporal_factor) > 0
+        return pad_latent_frames(pooled.float(), self.patch_size_t, dim=0)
 
     def cached_latents(self, latents: torch.Tensor) -> torch.Tensor:
         """Cached (B, T', C, h, w) latents get the same 1.5 padding as fresh ones."""
@@ -196,7 +207,7 @@ class CogVideoXModule(VideoBackboneModule):
                                 return_dict=False)[0]
 
     def diffusion_loss(self, latents: torch.Tensor, cond: torch.Tensor, context: dict,
-                       generator: torch.Generator) -> torch.Tensor:
+                       generator: torch.Generator, weights: torch.Tensor | None = None) -> torch.Tensor:
         """v-prediction MSE at uniformly drawn training timesteps (equal to CogVideoX's x0 loss / (1 - abar))."""
         b = latents.shape[0]
         n_train = int(self.noise_scheduler.config.num_train_timesteps)
@@ -205,7 +216,9 @@ class CogVideoXModule(VideoBackboneModule):
         noisy = self.noise_scheduler.add_noise(latents, noise, t)
         pred = self._transformer(torch.cat([noisy, cond.to(noisy.dtype)], dim=2), context["text"], t).float()
         target = self.noise_scheduler.get_velocity(latents.float(), noise.float(), t)
-        return F.mse_loss(pred, target)
+        if weights is None:
+            return F.mse_loss(pred, target)
+        return (weights.to(pred.device, torch.float32) * (pred - target) ** 2).mean()
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
                        guidance_scale: float, generator: torch.Generator,

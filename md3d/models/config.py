@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from md3d.errors import InputError
-from md3d.latent_edit import GripperLatentConfig
+from md3d.latent_edit import GripperLatentConfig, ObjectLatentConfig
 
 CONDITIONS = ("edited", "first_frame")
 TRAIN_MODES = ("full", "temporal", "lora")
@@ -116,6 +116,8 @@ class TrainConfig:
     ema_decay: float | None
     cond_dropout: float
     gradient_checkpointing: bool
+    region_weight: float
+    cache_latents: bool
 
     def __post_init__(self) -> None:
         if self.mode not in TRAIN_MODES:
@@ -126,6 +128,8 @@ class TrainConfig:
             raise InputError(f"backbone.train.ema_decay must be in (0, 1) or null, got {self.ema_decay}")
         self.lr, self.weight_decay, self.eps = float(self.lr), float(self.weight_decay), float(self.eps)
         self.cond_dropout = float(self.cond_dropout)
+        self.region_weight = _positive("backbone.train.region_weight", self.region_weight)
+        self.cache_latents = bool(self.cache_latents)
         self.betas = [float(b) for b in self.betas]
         self.lora_targets = list(self.lora_targets)
 
@@ -170,6 +174,7 @@ class BackboneConfig:
     scheduler: dict
     sampling: SamplingConfig
     gripper_latent: GripperLatentConfig
+    object_latent: ObjectLatentConfig
     train: TrainConfig
     val: ValConfig
 
@@ -239,6 +244,9 @@ _V1_DEFAULTS: dict[str, dict[str, Any]] = {
                   "sampling": {"fps": 5.0, "sampler": "dpm"}},
 }
 _V1_DROPPED = ("fps_default",)
+# Keys added in version 3, as every earlier export was trained: the paper's condition and plain EDM loss.
+_V3_DEFAULTS: dict[str, Any] = {"object_latent": {"source": "keep"},
+                                "train": {"region_weight": 1.0, "cache_latents": False}}
 
 
 def _fill(target: dict, defaults: dict) -> None:
@@ -252,11 +260,14 @@ def _fill(target: dict, defaults: dict) -> None:
 def upgrade_export_config(cfg: dict, version: int) -> dict:
     """The config of an export written by format `version`, with the keys later versions added set to
     what that model used (version 1: absolute gripper biases, bicubic CLIP resize, no image-latent noise,
-    the old code defaults where the YAML had no key)."""
+    the old code defaults where the YAML had no key; before version 3: the object kept at its start
+    cells, unweighted loss, no latent cache)."""
     out = copy.deepcopy(cfg)
     if version < 2:
         for key in _V1_DROPPED:
             out.pop(key, None)
         _fill(out, _V1_DEFAULTS["common"])
         _fill(out, _V1_DEFAULTS.get(str(out.get("name")), {}))
+    if version < 3:
+        _fill(out, _V3_DEFAULTS)
     return out

@@ -85,11 +85,18 @@ class SVDModule(VideoBackboneModule):
         dists = [self.vae.encode(x[i:i + chunk].to(self.vae.dtype)).latent_dist for i in range(0, len(x), chunk)]
         return dists
 
+    def _frame_distribution(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        dists = self._vae_encode(x)
+        return torch.cat([d.mean for d in dists]), torch.cat([d.std for d in dists])
+
     def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-        """Scaled VAE samples of every frame: (B, T, C, h, w)."""
+        """Scaled VAE samples of every frame: (B, T, C, h, w) (frame distributions cached per frame with
+        train.cache_latents; the noise is drawn per `vae_chunk` frames either way)."""
         b, t = frames.shape[:2]
-        dists = self._vae_encode(frames.flatten(0, 1))
-        lat = torch.cat([d.mean + d.std * _randn(tuple(d.mean.shape), generator, d.mean) for d in dists])
+        mean, std = self.vae_distribution(frames.flatten(0, 1), self._frame_distribution)
+        chunk = self.config.vae_chunk
+        lat = torch.cat([m + s * _randn(tuple(m.shape), generator, m)
+                         for m, s in zip(mean.split(chunk), std.split(chunk), strict=True)])
         return (lat * self.vae.config.scaling_factor).unflatten(0, (b, t))
 
     def encode_first_frame(self, image: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
@@ -137,7 +144,7 @@ class SVDModule(VideoBackboneModule):
                          added_time_ids=context["added_time_ids"].to(dt), return_dict=False)[0]
 
     def diffusion_loss(self, latents: torch.Tensor, cond: torch.Tensor, context: dict,
-                       generator: torch.Generator) -> torch.Tensor:
+                       generator: torch.Generator, weights: torch.Tensor | None = None) -> torch.Tensor:
         """EDM: lognormal sigma, denoised = c_skip x + c_out F(c_in x, c_noise), lambda-weighted MSE."""
         sd = float(self.noise_scheduler.config.sigma_data)
         edm = self.config.edm
@@ -151,6 +158,8 @@ class SVDModule(VideoBackboneModule):
         out = self._unet(torch.cat([c_in * noisy, cond.float()], dim=2), c_noise.view(b), context).float()
         denoised = c_skip * noisy + c_out * out
         w = edm_loss_weight(s, sd)
+        if weights is not None:
+            w = w * weights.to(w.device, torch.float32)
         return (w * (denoised - latents.float()) ** 2).mean()
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,

@@ -41,22 +41,41 @@ class VaePretrainConfig:
     holdout: float = 0.1          # fraction of episodes kept out for the reconstruction PSNR
     train_part: str = "all"       # all | decoder: fine-tune only the decoder, keeping the encoder, its latent
                                   # space and scaling factor, so denoisers trained on those latents stay valid
+    region_weight: float = 1.0    # reconstruction weight of the pixels the object's and gripper's projected
+                                  # spheres cover (1: every pixel alike); small moving parts are a few % of
+                                  # the pixels, and their colour is what a tracker follows
 
 
-def load_frames(shards: str | Path, height: int, width: int, max_episodes: int | None = None) -> np.ndarray:
-    """Every episode's frames from shards, resized to (height, width): uint8 (E, T, H, W, 3)."""
+def part_masks(ep: Any, height: int, width: int) -> np.ndarray:
+    """Pixels (T, height, width) bool covered by the projected object and gripper spheres of an episode."""
+    from md3d.latent_edit import TrajectoryCondition, trajectory_masks
+
+    cond = TrajectoryCondition(K=ep.K, gripper_xyz=ep.gripper, object_xyz=ep.object, closed=ep.closed,
+                               object_mask=ep.mask, object_radius=float(ep.meta["object_radius"]),
+                               gripper_radius=float(ep.meta["gripper_radius"])).to_resolution(height, width)
+    obj, grip = trajectory_masks(height, width, cond, 1)
+    return (obj | grip).numpy()
+
+
+def load_frames(shards: str | Path, height: int, width: int, max_episodes: int | None = None,
+                with_masks: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Every episode's frames from shards, resized to (height, width): uint8 (E, T, H, W, 3); with
+    `with_masks` also each frame's object + gripper pixels (E, T, H, W) bool (`part_masks`)."""
     from md3d.data.shards import read_episodes
     from md3d.eval.pipeline import resize_video
 
-    clips = []
+    clips, masks = [], []
     for ep in read_episodes(str(shards)):
         clips.append(resize_video(ep.frames, (height, width)))
+        if with_masks:
+            masks.append(part_masks(ep, height, width))
         if max_episodes is not None and len(clips) >= max_episodes:
             break
     if not clips:
         raise InputError(f"vae pretrain: no episodes in {shards}")
     t = min(len(c) for c in clips)
-    return np.stack([c[:t] for c in clips])
+    frames = np.stack([c[:t] for c in clips])
+    return (frames, np.stack([m[:t] for m in masks])) if with_masks else frames
 
 
 def _is_3d(vae: Any) -> bool:
@@ -83,11 +102,14 @@ def reconstruct(vae: Any, clips: Any, generator: Any = None, sample: bool = True
     return rec[:, :t], dist.mean, dist.logvar
 
 
-def vae_loss(vae: Any, clips: Any, cfg: VaePretrainConfig, generator: Any = None) -> tuple[Any, dict[str, float]]:
-    """Reconstruction (MSE + L1) plus KL to N(0, I), each averaged per element."""
+def vae_loss(vae: Any, clips: Any, cfg: VaePretrainConfig, generator: Any = None,
+             weights: Any = None) -> tuple[Any, dict[str, float]]:
+    """Reconstruction (MSE + L1) plus KL to N(0, I), each averaged per element; `weights` (B, T, 1, H, W)
+    of mean 1 weight the reconstruction per pixel."""
     rec, mean, logvar = reconstruct(vae, clips, generator)
-    mse = ((rec - clips) ** 2).mean()
-    l1 = (rec - clips).abs().mean()
+    w = 1.0 if weights is None else weights
+    mse = (w * (rec - clips) ** 2).mean()
+    l1 = (w * (rec - clips).abs()).mean()
     kl = 0.5 * (mean**2 + logvar.exp() - 1.0 - logvar).mean()
     loss = mse + cfg.l1_weight * l1 + cfg.kl_weight * kl
     return loss, {"mse": mse.item(), "l1": l1.item(), "kl": kl.item()}
@@ -99,13 +121,24 @@ def _to_tensor(clips: np.ndarray) -> Any:
     return torch.from_numpy(np.ascontiguousarray(clips)).permute(0, 1, 4, 2, 3).float() / 127.5 - 1.0
 
 
-def _batches(frames: np.ndarray, cfg: VaePretrainConfig, rng: np.random.Generator) -> Iterable[np.ndarray]:
+def _batches(frames: np.ndarray, cfg: VaePretrainConfig, rng: np.random.Generator,
+             masks: np.ndarray | None = None) -> Iterable[tuple[np.ndarray, np.ndarray | None]]:
     e, t = frames.shape[:2]
     n = min(cfg.clip_frames, t)
     while True:
         idx = rng.integers(0, e, cfg.batch_size)
         start = rng.integers(0, t - n + 1, cfg.batch_size)
-        yield np.stack([frames[i, s:s + n] for i, s in zip(idx, start, strict=True)])
+        clips = np.stack([frames[i, s:s + n] for i, s in zip(idx, start, strict=True)])
+        yield clips, None if masks is None else np.stack([masks[i, s:s + n] for i, s in zip(idx, start, strict=True)])
+
+
+def pixel_weights(masks: np.ndarray, region_weight: float) -> Any:
+    """(B, T, H, W) part masks -> loss weights (B, T, 1, H, W): region_weight on the parts, 1 elsewhere,
+    normalised to mean 1 per clip."""
+    import torch
+
+    w = 1.0 + (float(region_weight) - 1.0) * torch.from_numpy(masks.astype(np.float32))[:, :, None]
+    return w / w.mean(dim=(1, 2, 3, 4), keepdim=True)
 
 
 def evaluate_reconstruction(vae: Any, frames: np.ndarray, clip_frames: int) -> dict[str, float]:
@@ -139,8 +172,10 @@ def lr_factor(progress: float, warmup: float = 0.05) -> float:
     return 0.05 + 0.95 * 0.5 * (1.0 + float(np.cos(np.pi * (progress - warmup) / (1.0 - warmup))))
 
 
-def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[str, Any]:
-    """Train `vae` in place on uint8 frames (E, T, H, W, 3); returns the loss history and held-out PSNR."""
+def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig, masks: np.ndarray | None = None) -> dict[str, Any]:
+    """Train `vae` in place on uint8 frames (E, T, H, W, 3) (with `cfg.region_weight` != 1, `masks`
+    (E, T, H, W) of the object and gripper pixels weight the loss); returns the loss history and
+    held-out PSNR."""
     import torch
     from tqdm.auto import tqdm
 
@@ -148,10 +183,13 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
         raise InputError(f"vae pretrain: need (E >= 2, T, H, W, 3) frames, got {frames.shape}")
     if cfg.train_part not in ("all", "decoder"):
         raise InputError(f"vae pretrain: vae.train_part must be all or decoder, got {cfg.train_part!r}")
+    if cfg.region_weight != 1.0 and masks is None:
+        raise InputError("vae pretrain: vae.region_weight needs the episodes' part masks")
     rng = np.random.default_rng(cfg.seed)
     order = rng.permutation(len(frames))
     n_hold = max(1, int(round(cfg.holdout * len(frames))))
     held, train = frames[order[:n_hold]], frames[order[n_hold:]]
+    train_masks = None if masks is None or cfg.region_weight == 1.0 else masks[order[n_hold:]]
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     vae.train()
@@ -165,7 +203,7 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
     before = evaluate_reconstruction(vae.eval(), held, cfg.clip_frames)
     vae.train()
     t0 = time.monotonic()
-    batches = _batches(train, cfg, rng)
+    batches = _batches(train, cfg, rng, train_masks)
     bar = tqdm(range(cfg.steps), desc="vae pretrain", unit="step")
     step = 0
     for step in bar:
@@ -174,7 +212,9 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig) -> dict[s
         progress = min(1.0, max(step / max(cfg.steps, 1), elapsed))
         for group in opt.param_groups:
             group["lr"] = cfg.lr * lr_factor(progress)
-        loss, parts = vae_loss(vae, _to_tensor(next(batches)), cfg, gen)
+        clips, part = next(batches)
+        weights = None if part is None else pixel_weights(part, cfg.region_weight)
+        loss, parts = vae_loss(vae, _to_tensor(clips), cfg, gen, weights)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(trained, 1.0)
@@ -231,8 +271,11 @@ def run(backbone_cfg: Any, data_dir: str | Path, out_dir: str | Path, cfg: VaePr
         comps = build_tiny(classes, bcfg.tiny, seed=int(bcfg.tiny.get("seed", 0)))
     else:
         raise InputError("vae pretrain: the backbone config needs `tiny` settings or a `pretrained` folder")
-    frames = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes)
-    report = pretrain_vae(comps["vae"], frames, cfg)
+    if cfg.region_weight != 1.0:
+        frames, masks = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes, with_masks=True)
+    else:
+        frames, masks = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes), None
+    report = pretrain_vae(comps["vae"], frames, cfg, masks)
     log.info("vae pretrain: held-out PSNR %.2f -> %.2f dB", report["heldout_psnr_before"],
              report["heldout_psnr_after"])
     with atomic_dir(out_dir) as tmp:

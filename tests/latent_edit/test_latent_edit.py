@@ -223,3 +223,43 @@ def test_trajectory_condition_validates_once_and_resizes():
     assert half.size == (H // 2, W // 2) and half.object_mask[5:15, 10:20].all() and half.object_mask.sum() == 100
     np.testing.assert_allclose(half.K, scale_intrinsics(K, 0.5, 0.5))
     assert cond.to_resolution(H, W) is cond
+
+
+def test_erase_variant_fills_start_cells_with_the_surrounding_table():
+    from md3d.latent_edit import ObjectLatentConfig, latent_vectors, source_fill
+
+    c, h, w = 4, H // F, W // F
+    first = torch.randn(c, h, w, generator=torch.Generator().manual_seed(1))
+    mask = np.zeros((H, W), bool)
+    mask[40:56, 48:64] = True  # cells 5..6 x 6..7
+    cells, fill = source_fill(first, mask)
+    assert cells.sum() == 4 and cells[5:7, 6:8].all()
+    ring = torch.zeros(h, w, dtype=torch.bool)
+    ring[4:8, 5:9] = True
+    ring[5:7, 6:8] = False
+    torch.testing.assert_close(fill, first[:, ring].mean(dim=1))
+    # the object moves away after frame 1; the gripper stays far from both
+    t = 4
+    obj = np.array([[0.0, 0.0, 1.0]] * t, np.float32)
+    K = np.array([[100.0, 0, 56], [0, 100.0, 44], [0, 0, 1]])
+    obj[2:] = [[0.3, -0.3, 1.0]] * 2
+    grip = np.array([[-0.4, 0.35, 1.0]] * t, np.float32)
+    from md3d.latent_edit import TrajectoryCondition
+
+    cond = TrajectoryCondition(K=K, gripper_xyz=grip, object_xyz=obj, closed=np.zeros(t, bool), object_mask=mask,
+                               object_radius=0.05, gripper_radius=0.03)
+    keep = build_edited_latent(first, cond, F, latent_vectors(first, cond, F, _gripper_config(),
+                                                              object_config=ObjectLatentConfig("keep")))
+    vec = latent_vectors(first, cond, F, _gripper_config(), object_config=ObjectLatentConfig("erase"))
+    erase = build_edited_latent(first, cond, F, vec)
+    assert torch.equal(erase[0], first) and torch.equal(keep[0], first)
+    start = erase[3].permute(1, 2, 0)[cells]
+    torch.testing.assert_close(start, fill.expand_as(start))  # the object left: only table at its start
+    torch.testing.assert_close(keep[3].permute(1, 2, 0)[cells], first.permute(1, 2, 0)[cells])
+    om = torch.as_tensor(condition_masks(h, w, cond, F) == 1)
+    for k in range(1, t):  # where the object is painted both variants agree
+        torch.testing.assert_close(erase[k].permute(1, 2, 0)[om[k]], keep[k].permute(1, 2, 0)[om[k]])
+    pooled = build_pooled_edited_latent(first, cond, F, vec, temporal_factor=1)
+    torch.testing.assert_close(pooled, erase)
+    with pytest.raises(InputError, match="object_latent.source"):
+        ObjectLatentConfig("hide")

@@ -49,7 +49,51 @@ def test_v1_exports_get_the_values_they_were_trained_with():
     assert up["clip_resize"] == "bicubic" and up["gripper_latent"]["bias_units"] == "absolute"
     assert "fps_default" not in up and up["condition"] == "edited"
     backbone_config(up)
-    assert upgrade_export_config(v1, 2) == v1  # current exports are taken as written
+    assert upgrade_export_config(v1, 3) == v1  # current exports are taken as written
+
+
+def test_exports_before_v3_keep_the_papers_condition_and_plain_loss():
+    v2 = _plain("svd_tiny")
+    v2.pop("object_latent")
+    v2["train"] = {k: v for k, v in v2["train"].items() if k not in ("region_weight", "cache_latents")}
+    up = upgrade_export_config(v2, 2)
+    assert up["object_latent"] == {"source": "keep"}
+    assert up["train"]["region_weight"] == 1.0 and up["train"]["cache_latents"] is False
+    backbone_config(up)
+
+
+@pytest.mark.parametrize("name", ["svd_tiny", "cogvideox_tiny"])
+def test_cached_vae_latents_give_the_uncached_losses(name):
+    batch = make_batch(2, 5, 16)
+    losses = []
+    for cache in ("false", "true"):
+        m = load_backbone(compose_backbone(name, [f"train.cache_latents={cache}"]))
+        m.train()
+        losses.append([m.compute_loss(batch, m._generator(0, 0, step, 0)).item() for step in range(3)])
+        if cache == "true":
+            per_item = 2 * 5 if name == "svd_tiny" else 2  # SVD caches frames, CogVideoX clips
+            assert len(m.latent_cache) == per_item
+            assert m.latent_cache.hits == 2 * per_item and m.latent_cache.misses == per_item
+    np.testing.assert_allclose(losses[1], losses[0], rtol=1e-6)  # same draws; float rounding only
+
+
+@pytest.mark.parametrize("name", ["svd_tiny", "cogvideox_tiny"])
+def test_region_weights_up_weight_the_parts_and_one_is_the_plain_loss(name):
+    batch = make_batch(2, 5, 16)
+    m = load_backbone(compose_backbone(name, ["train.region_weight=1.0"]))
+    lat = m.encode_video(batch["frames"], torch.Generator().manual_seed(0))
+    assert m.region_weights(batch, lat.shape) is None
+    m4 = load_backbone(compose_backbone(name, ["train.region_weight=4.0"]))
+    w = m4.region_weights(batch, lat.shape)
+    assert w.shape == (2, lat.shape[1], 1, *lat.shape[-2:])
+    torch.testing.assert_close(w.mean(dim=(1, 2, 3, 4)), torch.ones(2))
+    assert w.max() / w.min() == pytest.approx(4.0)  # parts vs the rest
+    m4.train()
+    plain = m.compute_loss(batch, m._generator(0, 0, 0, 0)).item()
+    weighted = m4.compute_loss(batch, m4._generator(0, 0, 0, 0)).item()
+    assert np.isfinite(weighted) and weighted != plain
+    with pytest.raises(InputError, match="region_weight"):
+        load_backbone(compose_backbone(name, ["train.region_weight=0"]))
 
 
 def test_export_version_and_meta_are_checked(tmp_path):

@@ -1,0 +1,274 @@
+"""Why the carried object does not follow its plan: controlled measurements on held-out episodes.
+
+Each measurement isolates one hypothesis (docs/results.md, "Why the object was lost"):
+
+- resolution: how many latent cells the object and the gripper cover (their painted circles);
+- occlusion in the condition: in how many carried frames the gripper, painted last, leaves no object
+  cell at all (the condition then does not show the object while it moves);
+- painted vector / base frame: the object tracker on the *decoded condition* (what a denoiser copying
+  its condition would show), for the paper's edit and for the `object_latent.source=erase` variant,
+  and whether an object-coloured blob is still at the start cells once the plan has moved it away;
+- generated videos: the same tracker on a model's videos, with the object's visible fraction and its
+  start-ghost rate;
+- loss weighting: the share of the latent cells (hence of the plain diffusion loss) the object covers;
+- tracker: its error on the reference videos split into carried and free frames (fingers occlude).
+
+    python -m md3d.eval.diagnose ckpt=EXPORT reference=SHARDS out_dir=DIR [generated={name: DIR}]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from md3d.data.episode import Episode
+from md3d.eval.generate import Tracks, episode_tracks
+from md3d.eval.pipeline import Generated, evaluate_episode, load_generated, match_key
+from md3d.eval.trackers import ColorTracker
+
+
+@dataclass
+class CellStats:
+    """Latent cells of one episode's condition: object (frame 0), gripper (mean over frames), and the
+    fraction of carried frames where no object cell survives the gripper painted over it."""
+
+    object_cells: int
+    gripper_cells: float
+    carried_hidden: float
+    object_share: float
+
+
+def cell_stats(module: Any, ep: Episode, tracks: Tracks) -> CellStats:
+    """Count the painted cells of `ep`'s condition with `tracks` at `module`'s latent resolution."""
+    from md3d.latent_edit import trajectory_masks
+
+    traj = tracks.condition(ep)
+    f = module.spatial_factor
+    h, w = traj.size[0] // f, traj.size[1] // f
+    obj, grip = trajectory_masks(h, w, traj, f)
+    obj, grip = obj.numpy(), grip.numpy()
+    closed = np.asarray(tracks.closed, bool)
+    shown = (obj & ~grip).reshape(len(obj), -1).any(axis=1)
+    hidden = float(np.mean(~shown[closed])) if closed.any() else 0.0
+    return CellStats(int(obj[0].sum()), float(grip.reshape(len(grip), -1).sum(1).mean()), hidden,
+                     float(obj.mean()))
+
+
+def start_ghost(frames: np.ndarray, ep: Episode, tracks: Tracks, plan_uv: np.ndarray, radius_px: float) -> float:
+    """Fraction of the frames where the plan has moved the object more than 2 radii from its start in
+    which an object-coloured blob is still within one radius of the start: the object left behind."""
+    rgb = ep.meta.get("object_rgb")
+    if rgb is None:
+        return float("nan")
+    tracker = ColorTracker()
+    start = plan_uv[0]
+    moved = np.linalg.norm(plan_uv - start, axis=1) > 2 * radius_px
+    if not moved.any():
+        return float("nan")
+    yy, xx = np.mgrid[: frames.shape[1], : frames.shape[2]]
+    near = (xx - start[0]) ** 2 + (yy - start[1]) ** 2 <= radius_px**2
+    hits = [tracker._colour_mask(frames[t], np.asarray(rgb, np.float32))[near].sum() >= tracker.min_pixels
+            for t in np.nonzero(moved)[0]]
+    return float(np.mean(hits))
+
+
+@dataclass
+class VideoStats:
+    """The object tracker on one video against its plan: error (px), visible fraction, start ghost;
+    the robot's error too."""
+
+    robot: float
+    object: float
+    object_visible: float
+    ghost: float
+
+
+def video_stats(frames: np.ndarray, ep: Episode, tracks: Tracks) -> VideoStats:
+    """Track robot and object in `frames` and compare with the plan `tracks` (the reference's camera)."""
+    from md3d.geometry import project
+
+    gen = Generated(ep.key, frames, tracks.gripper, tracks.object, ep.K)
+    res = evaluate_episode(frames, ep, ColorTracker(), against="plan", gen=gen)
+    plan_uv = project(np.asarray(tracks.object), ep.K)[0]
+    radius_px = float(tracks.object_of(ep)[1] * ep.K[0, 0] / max(float(np.asarray(tracks.object)[0, 2]), 1e-6)) / 2
+    return VideoStats(res.traj_error["robot"], res.traj_error["object"], res.visible["object"],
+                      start_ghost(frames, ep, tracks, plan_uv, max(radius_px, 1.5)))
+
+
+def tracker_floor(ep: Episode) -> dict[str, float]:
+    """The colour tracker's object error on the reference video, in carried and in free frames."""
+    from md3d.eval.metrics import trajectory_errors
+    from md3d.eval.pipeline import queries_for, reference_tracks
+
+    target = reference_tracks(ep)
+    tracked = ColorTracker().track(ep.frames, queries_for(ep, target))
+    err = trajectory_errors(tracked["object"].uv, target["object"])
+    closed = np.asarray(ep.closed, bool)
+    return {"carried": float(err[closed].mean()) if closed.any() else float("nan"),
+            "free": float(err[~closed].mean()) if (~closed).any() else float("nan")}
+
+
+def vae_roundtrip(module: Any, ep: Episode) -> np.ndarray:
+    """The reference video through the model's VAE (encode, mode, decode): uint8 (T, H, W, 3), the best a
+    perfect denoiser of this latent space could show."""
+    import torch
+
+    from md3d.models.base import to_uint8
+
+    with torch.no_grad():
+        x = torch.stack([module._prepare_image(f) for f in ep.frames])[None]
+        lat = module.encode_video(x, None) if module.backbone_name != "svd" else torch.cat(
+            [d.mode() for d in module._vae_encode(x[0])])[None] * float(module.vae.config.scaling_factor)
+        return to_uint8(module.decode_latents(lat, ep.num_frames)[0])
+
+
+def _with_source(module: Any, source: str) -> Any:
+    """The module with `object_latent.source` set (the condition only; weights unchanged)."""
+    from md3d.latent_edit import ObjectLatentConfig
+
+    module.config = dataclasses.replace(module.config, object_latent=ObjectLatentConfig(source))
+    return module
+
+
+def _mean(rows: list[dict], key: str) -> float:
+    vals = [r[key] for r in rows if r.get(key) is not None and np.isfinite(r[key])]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
+def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple[str, ...] = ("other_object",),
+             generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0) -> dict[str, Any]:
+    """Every measurement of the module docstring, per trajectory kind; per-episode rows and means."""
+    from md3d.data.episode import Episode  # noqa: F401  (typing only)
+    from md3d.eval.generate import decode_condition
+
+    out: dict[str, Any] = {"trajectories": {}, "tracker_floor": {}}
+    floors = [tracker_floor(ep) for ep in references.values()]
+    out["tracker_floor"] = {k: _mean(floors, k) for k in ("carried", "free")}
+    vae = [dataclasses.asdict(video_stats(vae_roundtrip(module, ep), ep, episode_tracks(ep, "reference")))
+           for ep in references.values()]
+    out["vae_roundtrip"] = {k: _mean(vae, k) for k in vae[0]} if vae else {}
+    original = module.config.object_latent.source
+    for kind in trajectories:
+        rows = []
+        for ep in references.values():
+            try:
+                tracks = episode_tracks(ep, kind)
+            except Exception as exc:  # noqa: BLE001 - a scene that cannot be rebuilt is reported, not fatal
+                rows.append({"key": ep.key, "skipped": str(exc)})
+                continue
+            row: dict[str, Any] = {"key": ep.key, **dataclasses.asdict(cell_stats(module, ep, tracks))}
+            for source in ("keep", "erase"):
+                video = decode_condition(_with_source(module, source), ep, tracks, seed)
+                stats = video_stats(video, ep, tracks)
+                row.update({f"condition_{source}_{k}": v for k, v in dataclasses.asdict(stats).items()})
+            for name, gens in (generated or {}).items():
+                key = next((k for k in gens if match_key(k, {ep.key: ep}) == ep.key), None)
+                if key is None:
+                    continue
+                stats = video_stats(gens[key].frames, ep, tracks)
+                row.update({f"{name}_{k}": v for k, v in dataclasses.asdict(stats).items()})
+            rows.append(row)
+        _with_source(module, original)
+        keys = sorted({k for r in rows for k, v in r.items() if isinstance(v, (int, float))})
+        out["trajectories"][kind] = {"episodes": rows, "mean": {k: _mean(rows, k) for k in keys}}
+    return out
+
+
+def run(cfg: Any) -> Path:
+    """The CLI job: load the export and the references, measure, write diagnosis.json."""
+    from md3d.eval.pipeline import load_references
+    from md3d.models import load_backbone
+    from md3d.utils.atomic import write_text_atomic
+
+    module = load_backbone(None, ckpt_dir=cfg.ckpt)
+    refs = load_references(cfg.reference, cfg.get("max_episodes"))
+    gens = {name: load_generated(path) for name, path in (cfg.get("generated") or {}).items()}
+    result = diagnose(module, refs, tuple(cfg.get("trajectories") or ("other_object",)), gens, int(cfg.get("seed", 0)))
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "diagnosis.json", json.dumps(result, indent=1) + "\n")
+    for kind, res in result["trajectories"].items():
+        print(f"[{kind}]")
+        for k, v in res["mean"].items():
+            print(f"  {k:40s} {v:8.3f}")
+    print(f"tracker floor on reference videos (object px): {result['tracker_floor']}")
+    print(f"reference videos through the VAE, against their tracks: {result['vae_roundtrip']}")
+    return out / "diagnosis.json"
+
+
+def _main() -> None:
+    import argparse
+
+    from omegaconf import OmegaConf
+
+    from md3d.utils.cli import reports_errors
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("overrides", nargs="*", help="key=value (ckpt, reference, out_dir, generated, trajectories)")
+    args = parser.parse_args()
+    reports_errors(run)(OmegaConf.from_dotlist(args.overrides))
+
+
+if __name__ == "__main__":
+    _main()
+
+
+def diagnostic_figure(module: Any, references: Mapping[str, Episode], path: str | Path, keys: list[str],
+                      trajectory: str = "other_object",
+                      generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0,
+                      scale: int = 2) -> Path:
+    """PNG: per episode, rows of every other frame — the plan over the first frame (gripper white, object
+    yellow), the decoded condition (paper, then erase variant) and each generated video, with the
+    colour tracker's object point (red) and the plan's (yellow) drawn on each."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from md3d.eval.generate import decode_condition
+    from md3d.eval.pipeline import queries_for
+    from md3d.geometry import project
+    from md3d.viz.overlay import draw_tracks
+
+    white, yellow, red = (255, 255, 255), (255, 230, 0), (255, 40, 40)
+    rows: list[tuple[str, np.ndarray]] = []
+    original = module.config.object_latent.source
+    for key in keys:
+        ep = references[key]
+        tracks = episode_tracks(ep, trajectory)
+        plan = {"robot": project(np.asarray(tracks.gripper), ep.K)[0], "object": project(np.asarray(tracks.object), ep.K)[0]}
+        ep_q = dataclasses.replace(ep, meta={**ep.meta})
+        videos = [("plan", np.repeat(ep.frames[:1], ep.num_frames, axis=0))]
+        videos += [(f"condition ({s})", decode_condition(_with_source(module, s), ep, tracks, seed)) for s in ("keep", "erase")]
+        for name, gens in (generated or {}).items():
+            k = next((g for g in gens if match_key(g, {ep.key: ep}) == ep.key), None)
+            if k is not None:
+                videos.append((name, gens[k].frames[: ep.num_frames]))
+        for name, frames in videos:
+            if name == "plan":
+                drawn = draw_tracks(frames, [plan["robot"], plan["object"]], [white, yellow], radius=1)
+            else:
+                obj = ColorTracker().track(frames, [q for q in queries_for(ep_q, plan) if q.name == "object"])["object"]
+                drawn = draw_tracks(frames, [plan["object"], obj.uv], [yellow, red], radius=1,
+                                    filled=[True, obj.visible])
+            strip = np.concatenate(list(drawn[::2]), axis=1)
+            rows.append((f"{key[-6:]}: {name}", np.kron(strip, np.ones((scale, scale, 1), np.uint8))))
+    _with_source(module, original)
+    fig, axes = plt.subplots(len(rows), 1, figsize=(rows[0][1].shape[1] / 80, 1.05 * len(rows) * rows[0][1].shape[0] / 80))
+    for ax, (label, img) in zip(np.atleast_1d(axes), rows, strict=True):
+        ax.imshow(img)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        ax.set_ylabel(label, rotation=0, ha="right", va="center", fontsize=7)
+    fig.subplots_adjust(left=0.22, right=0.99, top=0.99, bottom=0.01, hspace=0.08)
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=80)
+    plt.close(fig)
+    return out
