@@ -10,7 +10,9 @@ Each measurement isolates one hypothesis (docs/results.md, "Why the object was l
   and whether an object-coloured blob is still at the start cells once the plan has moved it away;
 - generated videos: the same tracker on a model's videos, with the object's visible fraction and its
   start-ghost rate;
-- loss weighting: the share of the latent cells (hence of the plain diffusion loss) the object covers;
+- VAE: the reference videos encoded and decoded (a perfect denoiser's output) under the same tracker;
+- loss weighting: the model's denoising loss on the object's and gripper's cells against the rest's,
+  and the share of the cells (hence of the plain loss) they are;
 - tracker: its error on the reference videos split into carried and free frames (fingers occlude).
 
     python -m md3d.eval.diagnose ckpt=EXPORT reference=SHARDS out_dir=DIR [generated={name: DIR}]
@@ -89,13 +91,18 @@ class VideoStats:
     ghost: float
 
 
-def video_stats(frames: np.ndarray, ep: Episode, tracks: Tracks) -> VideoStats:
-    """Track robot and object in `frames` and compare with the plan `tracks` (the reference's camera)."""
+def project_object(ep: Episode, tracks: Tracks) -> np.ndarray:
+    """The plan's object track in the reference's pixels (T, 2)."""
     from md3d.geometry import project
 
+    return project(np.asarray(tracks.object, np.float64), ep.K)[0]
+
+
+def video_stats(frames: np.ndarray, ep: Episode, tracks: Tracks) -> VideoStats:
+    """Track robot and object in `frames` and compare with the plan `tracks` (the reference's camera)."""
     gen = Generated(ep.key, frames, tracks.gripper, tracks.object, ep.K)
     res = evaluate_episode(frames, ep, ColorTracker(), against="plan", gen=gen)
-    plan_uv = project(np.asarray(tracks.object), ep.K)[0]
+    plan_uv = project_object(ep, tracks)
     radius_px = float(tracks.object_of(ep)[1] * ep.K[0, 0] / max(float(np.asarray(tracks.object)[0, 2]), 1e-6)) / 2
     return VideoStats(res.traj_error["robot"], res.traj_error["object"], res.visible["object"],
                       start_ghost(frames, ep, tracks, plan_uv, max(radius_px, 1.5)))
@@ -128,6 +135,40 @@ def vae_roundtrip(module: Any, ep: Episode) -> np.ndarray:
         return to_uint8(module.decode_latents(lat, ep.num_frames)[0])
 
 
+def episode_batch(module: Any, ep: Episode) -> dict[str, Any]:
+    """One episode as a training batch of size 1 (the DataModule's format) at the module's resolution."""
+    import torch
+
+    frames = torch.stack([module._prepare_image(f) for f in ep.frames])[None]
+    cond = Tracks(ep.gripper, ep.object, ep.closed, "reference").condition(ep).to_resolution(
+        module.config.height, module.config.width)
+    return {"frames": frames, "K": torch.as_tensor(cond.K)[None], "gripper": torch.as_tensor(cond.gripper_xyz)[None],
+            "object": torch.as_tensor(cond.object_xyz)[None], "closed": torch.as_tensor(cond.closed)[None],
+            "mask": torch.as_tensor(cond.object_mask)[None], "object_radius": torch.tensor([cond.object_radius]),
+            "gripper_radius": torch.tensor([cond.gripper_radius]), "fps": torch.tensor([float(ep.meta.get("fps", 5.0))]),
+            "instruction": [ep.instruction], "key": [ep.key]}
+
+
+def region_losses(module: Any, ep: Episode, draws: int = 8) -> dict[str, float]:
+    """The model's denoising loss on the latent cells of the object and gripper ("parts") and on the
+    rest, with the same noise levels and noise for both (`draws` draws); also the parts' cell share."""
+    import torch
+
+    batch = episode_batch(module, ep)
+    with torch.no_grad():
+        gen = torch.Generator().manual_seed(0)
+        latents = module.encode_video(batch["frames"], gen)
+        cond = module.condition_from_batch(module.encode_first_frame(batch["frames"][:, 0], gen), batch)
+        context = module.encode_context(batch["frames"][:, 0], batch["instruction"], batch["fps"])
+        parts = (module.region_weights_for(batch, latents.shape) > 0).float()
+        out = {"parts": 0.0, "rest": 0.0, "share": float(parts.mean())}
+        for k in range(draws):
+            for name, region in (("parts", parts), ("rest", 1.0 - parts)):
+                w = region / region.mean().clamp_min(1e-8)
+                out[name] += module.diffusion_loss(latents, cond, context, torch.Generator().manual_seed(k), w).item() / draws
+    return out
+
+
 def _with_source(module: Any, source: str) -> Any:
     """The module with `object_latent.source` set (the condition only; weights unchanged)."""
     from md3d.latent_edit import ObjectLatentConfig
@@ -153,6 +194,8 @@ def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple
     vae = [dataclasses.asdict(video_stats(vae_roundtrip(module, ep), ep, episode_tracks(ep, "reference")))
            for ep in references.values()]
     out["vae_roundtrip"] = {k: _mean(vae, k) for k in vae[0]} if vae else {}
+    losses = [region_losses(module, ep) for ep in references.values()]
+    out["region_loss"] = {k: _mean(losses, k) for k in ("parts", "rest", "share")}
     original = module.config.object_latent.source
     for kind in trajectories:
         rows = []
@@ -199,6 +242,7 @@ def run(cfg: Any) -> Path:
             print(f"  {k:40s} {v:8.3f}")
     print(f"tracker floor on reference videos (object px): {result['tracker_floor']}")
     print(f"reference videos through the VAE, against their tracks: {result['vae_roundtrip']}")
+    print(f"denoising loss on the object/gripper cells vs the rest: {result['region_loss']}")
     return out / "diagnosis.json"
 
 

@@ -355,13 +355,16 @@ class VideoBackboneModule(L.LightningModule):
         rw = float(self.config.train.region_weight)
         if rw == 1.0:
             return None
+        w = 1.0 + (rw - 1.0) * self.region_weights_for(batch, shape)
+        return w / w.mean(dim=(1, 2, 3, 4), keepdim=True)
+
+    def region_weights_for(self, batch: dict, shape: torch.Size) -> torch.Tensor:
+        """(B, T', 1, h, w) float: 1 on the cells the object or gripper covers in a latent frame, else 0."""
         out = []
         for i in range(shape[0]):
             obj, grip = trajectory_masks(shape[-2], shape[-1], TrajectoryCondition.from_batch(batch, i),
                                          self.spatial_factor)
-            cells = self.align_frame_masks((obj | grip).float()).to(torch.float32)
-            w = 1.0 + (rw - 1.0) * cells[-shape[1]:]
-            out.append(w / w.mean())
+            out.append(self.align_frame_masks((obj | grip).float()).to(torch.float32)[-shape[1]:])
         return torch.stack(out)[:, :, None]
 
     def latent_frames(self, num_frames: int) -> int:

@@ -85,3 +85,34 @@ def test_unknown_train_part_is_one_clear_error():
     frames = np.zeros((2, 2, 16, 16, 3), np.uint8)
     with pytest.raises(InputError, match="train_part"):
         pretrain_vae(vae, frames, VaePretrainConfig(steps=1, batch_size=1, clip_frames=2, train_part="encoder"))
+
+
+def test_region_weighted_reconstruction_weights_the_parts_pixels():
+    import torch
+
+    from md3d.errors import InputError
+    from md3d.models.components import SVD_COMPONENTS, build_tiny
+    from md3d.models.vae_pretrain import part_masks, pixel_weights, vae_loss
+
+    ep = make_episode("d-0", num_frames=4, seed=0)
+    masks = part_masks(ep, 16, 16)
+    assert masks.shape == (4, 16, 16) and masks.any(axis=(1, 2)).all() and not masks.all()
+    w = pixel_weights(masks[None], 5.0)
+    torch.testing.assert_close(w.mean(), torch.tensor(1.0))
+    assert w.max() / w.min() == pytest.approx(5.0)
+    vae = build_tiny(SVD_COMPONENTS, _tiny_svd_cfg()["tiny"])["vae"]
+    clips = torch.rand(1, 4, 3, 16, 16) * 2 - 1
+    cfg = VaePretrainConfig()
+    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    plain, _ = vae_loss(vae, clips, cfg, gen())
+    ones, _ = vae_loss(vae, clips, cfg, gen(), torch.ones(1, 4, 1, 16, 16))
+    weighted, _ = vae_loss(vae, clips, cfg, gen(), w)
+    torch.testing.assert_close(plain, ones)
+    assert weighted.item() != pytest.approx(plain.item())
+    frames = np.stack([resize_video(make_episode(f"d-{i}", num_frames=4, seed=i).frames, (16, 16)) for i in range(3)])
+    with pytest.raises(InputError, match="region_weight"):
+        pretrain_vae(vae, frames, VaePretrainConfig(steps=1, batch_size=1, clip_frames=2, region_weight=4.0))
+    all_masks = np.stack([part_masks(make_episode(f"d-{i}", num_frames=4, seed=i), 16, 16) for i in range(3)])
+    report = pretrain_vae(vae, frames, VaePretrainConfig(steps=2, batch_size=1, clip_frames=2, region_weight=4.0),
+                          all_masks)
+    assert report["steps"] == 2 and report["config"]["region_weight"] == 4.0
