@@ -13,7 +13,9 @@ reference: ???             # reference episode shards
 out_dir: ???
 trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene;
                            # other_object: planned to pick another object of the scene (same first frame)
-mode: model                # model: generate; condition: write the VAE-decoded edited latent (a diagnostic)
+mode: model                # model: generate; condition: write the VAE-decoded edited latent (a diagnostic);
+                           #   vae: the reference video through the model's VAE (a perfect denoiser's output);
+                           #   static: the first frame repeated (the no-motion level)
 seed: 0
 num_inference_steps: null  # null = the export's backbone.sampling
 guidance_scale: null

@@ -15,7 +15,8 @@
 # from its last checkpoint up to MD3D_TRAIN_TIME in all), decoder (fine-tune only the VAE decoder, which
 # keeps the latent space the denoisers were trained in, and install it in both exports), generate (held-out
 # episodes with their own tracks, re-planned with the linear planner, and re-planned to pick another object
-# of the same first frame: a motion the image does not suggest), evaluate (evaluate.py table),
+# of the same first frame: a motion the image does not suggest; plus the no-motion level and the VAE round
+# trip), evaluate (evaluate.py table), diagnose (python -m md3d.eval.diagnose: why the object is lost),
 # docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
 # Recipe knobs (docs/results.md, "Why the object was lost"): REGION_WEIGHT (loss weight of the object's and
 # gripper's latent cells; 1 = plain loss), DECODER_REGION_WEIGHT (the same for the decoder's reconstruction
@@ -27,7 +28,7 @@ cd "$(dirname "$0")/.."
 PY=${PY:-.venv/bin/python}
 RUN=${RUN:-runs/demo}
 BACKBONES=${BACKBONES:-"svd cogvideox"}
-STAGES=${STAGES:-"data vae train decoder generate evaluate docs"}
+STAGES=${STAGES:-"data vae train decoder generate evaluate diagnose docs"}
 TRAIN_EPISODES=${TRAIN_EPISODES:-240}
 TEST_EPISODES=${TEST_EPISODES:-16}
 TEST_SEED=${TEST_SEED:-100000}          # held-out scenes: another seed stream than training (seed 0)
@@ -152,9 +153,23 @@ if has generate; then
       gen "${b}_${cond}_other_object" "$cond" trajectory=other_object  # counterfactual: another object
     done
     gen "${b}_condition" edited mode=condition    # diagnostic: what copying the condition would show
+    gen "${b}_vae" edited mode=vae                # diagnostic: the reference through the VAE (perfect denoiser)
     gen "${b}_edited_linear" edited trajectory=replan planner=linear
     wait
   done
+  b=$(set -- $BACKBONES; echo "$1")             # levels without a model (any export gives the layout)
+  gen no_motion edited mode=static
+  gen no_motion_other_object edited mode=static trajectory=other_object
+  wait
+fi
+
+if has diagnose; then
+  b=$(set -- $BACKBONES; echo "$1")
+  log "diagnose: $b"
+  $PY -m md3d.eval.diagnose ckpt="$RUN/${b}_edited/export" reference="$RUN/data/test" out_dir="$RUN/diagnosis" \
+    "trajectories=[other_object,reference]" figure=3 \
+    "generated={edited: $RUN/gen/${b}_edited_other_object, first_frame: $RUN/gen/${b}_first_frame_other_object}" \
+    > "$RUN/logs/diagnose.log" 2>&1
 fi
 
 if has evaluate; then
@@ -164,6 +179,10 @@ if has evaluate; then
     methods+="${b}_edited_linear: $RUN/gen/${b}_edited_linear, ${b}_condition: $RUN/gen/${b}_condition, "
     methods+="${b}_edited_other_object: $RUN/gen/${b}_edited_other_object, "
     methods+="${b}_first_frame_other_object: $RUN/gen/${b}_first_frame_other_object, "
+    [ -d "$RUN/gen/${b}_vae" ] && methods+="${b}_vae: $RUN/gen/${b}_vae, "
+  done
+  for level in no_motion no_motion_other_object; do
+    [ -d "$RUN/gen/$level" ] && methods+="$level: $RUN/gen/$level, "
   done
   log "evaluate"
   $PY evaluate.py "generated={${methods%, }}" reference="$RUN/data/test" out_dir="$RUN/eval" progress=false
@@ -175,6 +194,7 @@ fi
 
 if has docs; then
   log "docs"
-  $PY -m md3d.eval.results_doc run_dir="$RUN" out_md=docs/results.md out_json=docs/results.json
+  $PY -m md3d.eval.results_doc run_dir="$RUN" out_md=docs/results.md out_json=docs/results.json \
+    notes=docs/results_notes.md
 fi
 log "done: $RUN"

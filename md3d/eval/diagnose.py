@@ -16,6 +16,7 @@ Each measurement isolates one hypothesis (docs/results.md, "Why the object was l
 - tracker: its error on the reference videos split into carried and free frames (fingers occlude).
 
     python -m md3d.eval.diagnose ckpt=EXPORT reference=SHARDS out_dir=DIR [generated={name: DIR}]
+        [trajectories=[other_object,reference]] [figure=3]   # figure: diagnosis.png of the first 3 scenes
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from md3d.data.episode import Episode
-from md3d.eval.generate import Tracks, episode_tracks
+from md3d.eval.generate import Tracks, episode_tracks, vae_roundtrip
 from md3d.eval.pipeline import Generated, evaluate_episode, load_generated, match_key
 from md3d.eval.trackers import ColorTracker
 
@@ -119,20 +120,6 @@ def tracker_floor(ep: Episode) -> dict[str, float]:
     closed = np.asarray(ep.closed, bool)
     return {"carried": float(err[closed].mean()) if closed.any() else float("nan"),
             "free": float(err[~closed].mean()) if (~closed).any() else float("nan")}
-
-
-def vae_roundtrip(module: Any, ep: Episode) -> np.ndarray:
-    """The reference video through the model's VAE (encode, mode, decode): uint8 (T, H, W, 3), the best a
-    perfect denoiser of this latent space could show."""
-    import torch
-
-    from md3d.models.base import to_uint8
-
-    with torch.no_grad():
-        x = torch.stack([module._prepare_image(f) for f in ep.frames])[None]
-        lat = module.encode_video(x, None) if module.backbone_name != "svd" else torch.cat(
-            [d.mode() for d in module._vae_encode(x[0])])[None] * float(module.vae.config.scaling_factor)
-        return to_uint8(module.decode_latents(lat, ep.num_frames)[0])
 
 
 def episode_batch(module: Any, ep: Episode) -> dict[str, Any]:
@@ -236,6 +223,10 @@ def run(cfg: Any) -> Path:
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "diagnosis.json", json.dumps(result, indent=1) + "\n")
+    if int(cfg.get("figure") or 0) > 0:
+        kind = tuple(cfg.get("trajectories") or ("other_object",))[0]
+        keys = [r["key"] for r in result["trajectories"][kind]["episodes"] if "skipped" not in r][: int(cfg.figure)]
+        print(diagnostic_figure(module, refs, out / "diagnosis.png", keys, kind, gens, int(cfg.get("seed", 0))))
     for kind, res in result["trajectories"].items():
         print(f"[{kind}]")
         for k, v in res["mean"].items():

@@ -126,6 +126,36 @@ def decode_condition(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) ->
     return to_uint8(video)
 
 
+def vae_roundtrip(module: Any, ep: Episode) -> np.ndarray:
+    """The reference video encoded (VAE mode) and decoded by the model's VAE: uint8 (T, H, W, 3), what a
+    perfect denoiser in this latent space would output."""
+    import torch
+
+    from md3d.models.base import to_uint8
+
+    with torch.no_grad():
+        x = torch.stack([module._prepare_image(f) for f in ep.frames])[None]
+        lat = module.encode_video(x, None, sample=False)
+        return to_uint8(module.decode_latents(lat, ep.num_frames)[0])
+
+
+# Diagnostic videos written in place of a generated one (mode=...), with what job.json calls them.
+GENERATE_MODES = {"model": "model", "condition": "decoded condition", "vae": "VAE round trip",
+                  "static": "first frame repeated"}
+
+
+def diagnostic_video(module: Any, ep: Episode, tracks: Tracks, mode: str, seed: int = 0) -> np.ndarray:
+    """The decoded condition (`condition`), the VAE round trip of the reference (`vae`) or the first
+    frame repeated (`static`: the no-motion level), uint8 (T, H, W, 3)."""
+    if mode == "condition":
+        return decode_condition(module, ep, tracks, seed)
+    if mode == "vae":
+        return vae_roundtrip(module, ep)
+    if mode == "static":
+        return np.repeat(ep.frames[:1], len(tracks.gripper), axis=0)
+    raise InputError(f"mode: expected one of {', '.join(GENERATE_MODES)}, got {mode!r}")
+
+
 GENERATED_KIND = "generated"  # out_dir marker kind of a generation run (md3d.utils.atomic's out_dir policy)
 
 
@@ -151,15 +181,19 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
                             trajectory: str = "reference", planner_cfg: Any = None, velocity_cfg: Any = None,
                             seed: int = 0, num_inference_steps: int | None = None,
                             guidance_scale: float | None = None, info: dict[str, Any] | None = None,
-                            progress: bool = True, decode_only: bool = False) -> GenerateSummary:
+                            progress: bool = True, mode: str = "model") -> GenerateSummary:
     """Generate one video per reference episode into `out_dir/<key>/`; finished folders are skipped.
 
-    `decode_only` writes the VAE-decoded condition instead (see `decode_condition`)."""
+    `mode` other than "model" writes a diagnostic video instead (`diagnostic_video`)."""
     from tqdm.auto import tqdm
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = GenerateSummary()
+    if mode not in GENERATE_MODES:
+        raise InputError(f"mode: expected one of {', '.join(GENERATE_MODES)}, got {mode!r}")
+    if mode == "vae" and trajectory != "reference":
+        raise InputError("mode=vae re-encodes the reference video, so it needs trajectory=reference")
     for ep in tqdm(list(references), desc="generate", disable=not progress):
         folder = out / ep.key
         if (folder / "video.mp4").is_file():
@@ -167,9 +201,9 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
             continue
         try:
             tracks = episode_tracks(ep, trajectory, planner_cfg, velocity_cfg)
-            if decode_only:
-                write_job(folder, decode_condition(module, ep, tracks, seed), ep, tracks,
-                          {"seed": seed, "mode": "decoded condition", **(info or {})}, float(ep.meta.get("fps", 5.0)))
+            if mode != "model":
+                write_job(folder, diagnostic_video(module, ep, tracks, mode, seed), ep, tracks,
+                          {"seed": seed, "mode": GENERATE_MODES[mode], **(info or {})}, float(ep.meta.get("fps", 5.0)))
                 summary.written.append(ep.key)
                 continue
             instruction = tracks.object_of(ep)[2]
@@ -208,8 +242,7 @@ def run(cfg: Any) -> Path:
     summary = generate_for_references(
         module, refs.values(), cfg.out_dir, cfg.trajectory, plain(cfg.get("planner")), plain(cfg.get("velocity")),
         int(cfg.seed), cfg.get("num_inference_steps"), cfg.get("guidance_scale"),
-        info={"ckpt": str(cfg.ckpt)}, progress=bool(cfg.get("progress", True)),
-        decode_only=cfg.get("mode", "model") == "condition")
+        info={"ckpt": str(cfg.ckpt)}, progress=bool(cfg.get("progress", True)), mode=str(cfg.get("mode", "model")))
     write_text_atomic(Path(cfg.out_dir) / "summary.json", json.dumps(
         {"written": summary.written, "skipped": summary.skipped, "failed": summary.failed,
          "trajectory": cfg.trajectory, "ckpt": str(cfg.ckpt)}, indent=1) + "\n")

@@ -20,12 +20,19 @@ BACKBONES = ("svd", "cogvideox")
 VARIANTS = {
     "edited": ("edited", "reference"),
     "first_frame": ("first_frame", "reference"),
-    "edited_linear": ("edited", "replan:linear"),
-    "condition": ("edited", "reference"),  # diagnostic: the decoded edited latent, no denoising
     # Counterfactual: planned to pick another object of the same first frame (compare against the plan).
     "edited_other_object": ("edited", "other_object"),
     "first_frame_other_object": ("first_frame", "other_object"),
+    "edited_linear": ("edited", "replan:linear"),
+    "condition": ("edited", "reference"),  # diagnostic: the decoded edited latent, no denoising
+    "vae": ("edited", "reference"),  # diagnostic: the reference through the VAE (a perfect denoiser)
 }
+# Levels that do not depend on a model: the first frame repeated (generate mode=static), per trajectory.
+LEVELS = {"no_motion": "reference", "no_motion_other_object": "other_object"}
+# Extra generate arguments of each variant (and level).
+GENERATE_ARGS = {"edited_linear": "trajectory=replan planner=linear", "condition": "mode=condition", "vae": "mode=vae",
+                 "edited_other_object": "trajectory=other_object", "first_frame_other_object": "trajectory=other_object",
+                 "no_motion": "mode=static", "no_motion_other_object": "mode=static trajectory=other_object"}
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -55,13 +62,7 @@ def commands(run: str, backbone: str, variant: str) -> str:
     cond, traj = VARIANTS[variant]
     model = f"{run}/{backbone}_{cond}"
     gen = (f"python -m md3d.eval.generate ckpt={model}/export reference={run}/data/test "
-           f"out_dir={run}/gen/{backbone}_{variant}")
-    if traj.startswith("replan"):
-        gen += " trajectory=replan planner=linear"
-    elif traj == "other_object":
-        gen += " trajectory=other_object"
-    if variant == "condition":
-        gen += " mode=condition"
+           f"out_dir={run}/gen/{backbone}_{variant} {GENERATE_ARGS.get(variant, '')}").rstrip()
     train = [f"python train.py experiment=demo_{backbone} condition={cond} backbone.pretrained={run}/vae_{backbone} "
              f"logger=csv hydra.run.dir={model}"]
     # A model trained in several steps (resumed, fine-tuned) records them, one command a line, in history.txt.
@@ -91,8 +92,20 @@ def collect(run_dir: str | Path) -> list[dict[str, Any]]:
         out.append({"config": "reference videos (tracker floor)", "backbone": None, "condition": None,
                     "trajectory": "reference", **{k: floor.get(k) for k in
                                                   ("traj_error_robot", "traj_error_object", "psnr", "ssim")},
+                    "traj_error_robot_vs_plan": floor.get("traj_error_robot"),
+                    "traj_error_object_vs_plan": floor.get("traj_error_object"),
                     "episodes": floor.get("episodes"),
                     "command": f"python evaluate.py generated=... reference={run}/data/test (include_reference=true)"})
+    for level, traj in LEVELS.items():
+        if level in by_method:
+            r, p = by_method[level], plan_by_method.get(level, {})
+            out.append({"config": f"first frame repeated ({level.replace('_', ' ')})", "backbone": None,
+                        "condition": None, "trajectory": traj, "level": level,
+                        **{k: r.get(k) for k in ("traj_error_robot", "traj_error_object", "psnr", "ssim")},
+                        "traj_error_robot_vs_plan": p.get("traj_error_robot"),
+                        "traj_error_object_vs_plan": p.get("traj_error_object"), "episodes": r.get("episodes"),
+                        "command": f"python -m md3d.eval.generate ckpt=... reference={run}/data/test "
+                                   f"out_dir={run}/gen/{level} {GENERATE_ARGS[level]}"})
     for b in BACKBONES:
         for variant, (cond, traj) in VARIANTS.items():
             name = f"{b}_{variant}"
@@ -135,19 +148,69 @@ def sample_frames_png(run_dir: str | Path, path: str | Path, configs: list[str],
     return write_image(path, np.concatenate(blocks, axis=0))
 
 
+def counterfactual_png(run_dir: str | Path, path: str | Path, backbone: str = "svd", num_episodes: int = 3,
+                       scale: int = 2) -> Path | None:
+    """A PNG: for a few counterfactual scenes, three rows of every other frame: the plan over the first
+    frame (gripper white, object yellow), the edited model's video and the first-frame model's video,
+    each with the plan drawn over it."""
+    from md3d.eval.pipeline import load_generated, load_references, plan_tracks, resize_video
+    from md3d.io import write_image
+    from md3d.viz.overlay import draw_tracks
+
+    run = Path(run_dir)
+    names = [f"{backbone}_edited_other_object", f"{backbone}_first_frame_other_object"]
+    gens = [load_generated(run / "gen" / n) for n in names if (run / "gen" / n).is_dir()]
+    if len(gens) < 2:
+        return None
+    refs = load_references(run / "data" / "test")
+    keys = [k for k in refs if all(k in g for g in gens)][:num_episodes]
+    blocks = []
+    for key in keys:
+        ep = refs[key]
+        plan = plan_tracks(gens[0][key], ep.frames.shape[1:3])
+        rows = [np.repeat(ep.frames[:1], ep.num_frames, 0)] + [
+            resize_video(g[key].frames, ep.frames.shape[1:3])[: ep.num_frames] for g in gens]
+        for r in rows:
+            drawn = draw_tracks(r, [plan["robot"][: len(r)], plan["object"][: len(r)]],
+                                [(255, 255, 255), (255, 230, 0)], radius=1)
+            blocks.append(np.kron(np.concatenate(list(drawn[::2]), axis=1), np.ones((scale, scale, 1), np.uint8)))
+        blocks.append(np.full((6, blocks[-1].shape[1], 3), 255, np.uint8))
+    return write_image(path, np.concatenate(blocks, axis=0)) if blocks else None
+
+
 def _fmt(v: Any, digits: int = 2) -> str:
     return "—" if v is None else (f"{v:.{digits}f}" if isinstance(v, float) else str(v))
 
 
+def goal_ratios(rows: list[dict[str, Any]]) -> dict[str, dict[str, float]]:
+    """Per backbone, edited / first_frame on the counterfactual rows against the plan (robot, object)."""
+    by = {r["config"]: r for r in rows}
+    out = {}
+    for b in BACKBONES:
+        e, f = by.get(f"{b}_edited_other_object"), by.get(f"{b}_first_frame_other_object")
+        if not e or not f:
+            continue
+        out[b] = {part: e[f"traj_error_{part}_vs_plan"] / f[f"traj_error_{part}_vs_plan"]
+                  for part in ("robot", "object")
+                  if e.get(f"traj_error_{part}_vs_plan") and f.get(f"traj_error_{part}_vs_plan")}
+    return out
+
+
 def markdown(rows: list[dict[str, Any]], notes: str = "") -> str:
-    """The results page: the table, then how it was made."""
-    head = ("| Configuration | Trajectory | TrajError robot (px) ↓ | TrajError object (px) ↓ | PSNR ↑ | SSIM ↑ | "
-            "robot vs plan (px) | train steps |\n|---|---|---|---|---|---|---|---|\n")
+    """The results page: the table (against the plan first: what each video was told to do), the goal
+    ratios, then how it was made."""
+    head = ("| Configuration | Trajectory | robot vs plan (px) ↓ | object vs plan (px) ↓ | robot vs reference (px) | "
+            "object vs reference (px) | PSNR ↑ | SSIM ↑ | train steps |\n|---|---|---|---|---|---|---|---|---|\n")
     body = "".join(
-        f"| {r['config']} | {r['trajectory']} | {_fmt(r['traj_error_robot'])} | {_fmt(r['traj_error_object'])} | "
-        f"{_fmt(r['psnr'])} | {_fmt(r['ssim'], 3)} | {_fmt(r.get('traj_error_robot_vs_plan'))} | "
+        f"| {r['config']} | {r['trajectory']} | {_fmt(r.get('traj_error_robot_vs_plan'))} | "
+        f"{_fmt(r.get('traj_error_object_vs_plan'))} | {_fmt(r['traj_error_robot'])} | "
+        f"{_fmt(r['traj_error_object'])} | {_fmt(r['psnr'])} | {_fmt(r['ssim'], 3)} | "
         f"{_fmt(r.get('train_steps') or r.get('global_step'))} |\n" for r in rows)
-    return head + body + ("\n" + notes if notes else "")
+    ratios = goal_ratios(rows)
+    goal = "".join(f"- {b}: counterfactual rows, edited / first frame against the plan: robot "
+                   f"{_fmt(v.get('robot'))} (goal <= 0.5), object {_fmt(v.get('object'))} (goal <= 0.6)\n"
+                   for b, v in ratios.items())
+    return head + body + ("\n" + goal if goal else "") + ("\n" + notes if notes else "")
 
 
 def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_file: str | Path | None = None) -> None:
@@ -158,8 +221,12 @@ def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_f
     per_frame = Path(run_dir) / "eval" / "per_frame.png"
     if per_frame.is_file():
         shutil.copyfile(per_frame, docs / "results_per_frame.png")
-    configs = [r["config"] for r in rows if r["backbone"]]
+    configs = [r["config"] for r in rows if r["backbone"] and r["config"].endswith(("_edited", "_first_frame"))]
     sample_frames_png(run_dir, docs / "results_frames.png", configs)
+    counterfactual_png(run_dir, docs / "results_counterfactual.png")
+    diagnosis = Path(run_dir) / "diagnosis" / "diagnosis.png"
+    if diagnosis.is_file():
+        shutil.copyfile(diagnosis, docs / "results_diagnosis.png")
     notes = Path(notes_file).read_text() if notes_file and Path(notes_file).is_file() else ""
     write_text_atomic(out_md, "# Results: demo models and ablations\n\n" + markdown(rows, notes))
     write_text_atomic(out_json, json.dumps(rows, indent=2) + "\n")

@@ -151,7 +151,8 @@ class VideoBackboneModule(L.LightningModule):
             return encode(items)
         return self.latent_cache.lookup(items, encode)
 
-    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
+    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None,
+                     sample: bool = True) -> torch.Tensor:
         """Training target latents (B, T', C, h, w) of frames (B, T, 3, H, W) in [-1, 1]."""
         raise NotImplementedError
 

@@ -96,11 +96,12 @@ class CogVideoXModule(VideoBackboneModule):
         (1 for CogVideoX 1.0, whose image latent is the scaled latent)."""
         return self._latent_scale() / float(self.vae.config.scaling_factor)
 
-    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-        """Scaled VAE samples (B, T', C, h, w), padded in front for patch_size_t."""
+    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None,
+                     sample: bool = True) -> torch.Tensor:
+        """Scaled VAE samples (`sample=False`: modes) (B, T', C, h, w), padded in front for patch_size_t."""
         self.check_num_frames(frames.shape[1])
         mean, std = self.vae_distribution(frames.permute(0, 2, 1, 3, 4), self._clip_distribution)
-        lat = mean + std * _randn(tuple(mean.shape), generator, mean)
+        lat = mean + std * _randn(tuple(mean.shape), generator, mean) if sample else mean
         return self.cached_latents(lat.permute(0, 2, 1, 3, 4) * float(self.vae.config.scaling_factor))
 
     def _clip_distribution(self, clips: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

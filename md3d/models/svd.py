@@ -89,11 +89,14 @@ class SVDModule(VideoBackboneModule):
         dists = self._vae_encode(x)
         return torch.cat([d.mean for d in dists]), torch.cat([d.std for d in dists])
 
-    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None) -> torch.Tensor:
-        """Scaled VAE samples of every frame: (B, T, C, h, w) (frame distributions cached per frame with
-        train.cache_latents; the noise is drawn per `vae_chunk` frames either way)."""
+    def encode_video(self, frames: torch.Tensor, generator: torch.Generator | None,
+                     sample: bool = True) -> torch.Tensor:
+        """Scaled VAE samples (`sample=False`: modes) of every frame: (B, T, C, h, w) (frame distributions
+        cached per frame with train.cache_latents; the noise is drawn per `vae_chunk` frames either way)."""
         b, t = frames.shape[:2]
         mean, std = self.vae_distribution(frames.flatten(0, 1), self._frame_distribution)
+        if not sample:
+            return (mean * self.vae.config.scaling_factor).unflatten(0, (b, t))
         chunk = self.config.vae_chunk
         lat = torch.cat([m + s * _randn(tuple(m.shape), generator, m)
                          for m, s in zip(mean.split(chunk), std.split(chunk), strict=True)])

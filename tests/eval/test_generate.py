@@ -46,7 +46,7 @@ def test_generated_folders_are_what_evaluate_reads(tiny_svd, tmp_path):
 
 def test_decoded_condition_is_written_in_the_same_layout(tiny_svd, tmp_path):
     ep = make_episode("disc-0", num_frames=5)
-    summary = generate.generate_for_references(tiny_svd, [ep], tmp_path, decode_only=True, progress=False)
+    summary = generate.generate_for_references(tiny_svd, [ep], tmp_path, mode="condition", progress=False)
     assert summary.written == ["disc-0"]
     assert pipeline.load_generated(tmp_path)["disc-0"].frames.shape == (5, 16, 16, 3)
     assert json.loads((tmp_path / "disc-0" / "job.json").read_text())["mode"] == "decoded condition"
@@ -82,3 +82,17 @@ def test_other_object_tracks_carry_the_other_objects_mask_and_instruction():
     # the reference's own tracks keep the reference's object
     own = generate.episode_tracks(ep, "reference").object_of(ep)
     assert own[0] is ep.mask and own[2] == ep.instruction
+
+
+def test_no_motion_and_vae_round_trip_videos_are_written_in_the_same_layout(tiny_svd, tmp_path):
+    ep = make_episode("disc-0", num_frames=5)
+    generate.generate_for_references(tiny_svd, [ep], tmp_path / "static", mode="static", progress=False)
+    frames = pipeline.load_generated(tmp_path / "static")["disc-0"].frames
+    assert frames.shape[0] == 5 and np.abs(frames[1:].astype(int) - frames[:1]).max() <= 12  # mp4: no motion
+    generate.generate_for_references(tiny_svd, [ep], tmp_path / "vae", mode="vae", progress=False)
+    assert pipeline.load_generated(tmp_path / "vae")["disc-0"].frames.shape == (5, 16, 16, 3)
+    assert json.loads((tmp_path / "vae" / "disc-0" / "job.json").read_text())["mode"] == "VAE round trip"
+    with pytest.raises(InputError, match="trajectory=reference"):
+        generate.generate_for_references(tiny_svd, [ep], tmp_path / "x", mode="vae", trajectory="replan")
+    with pytest.raises(InputError, match="mode"):
+        generate.generate_for_references(tiny_svd, [ep], tmp_path / "y", mode="nope")

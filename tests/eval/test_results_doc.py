@@ -35,7 +35,26 @@ def test_rows_carry_metrics_training_facts_and_commands(tmp_path):
     assert lin["train_steps"] == 91 and lin["train_loss_last"] < lin["train_loss_first"]
     assert "planner=linear" in lin["command"] and "condition=edited" in lin["command"]
     md = results_doc.markdown(rows)
-    assert "| svd_edited | reference | 4.00 | 3.00 | 20.00 | 0.700 |" in md
+    assert "| svd_edited | reference | — | — | 4.00 | 3.00 | 20.00 | 0.700 |" in md
+    assert "| svd_edited_linear | replan:linear | 3.50 | 2.50 | 7.00 | 6.00 |" in md
+
+
+def test_levels_and_goal_ratios_of_the_counterfactual_rows(tmp_path):
+    run = tmp_path / "run"
+    metrics = {"episodes": 2, "psnr": 20.0, "ssim": 0.7, "traj_error_robot": 9.0, "traj_error_object": 9.0}
+    _eval_json(run / "eval", [{"method": m, **metrics} for m in
+                              ("svd_edited_other_object", "svd_first_frame_other_object", "no_motion_other_object")])
+    _eval_json(run / "eval_plan", [
+        {"method": "svd_edited_other_object", "traj_error_robot": 4.0, "traj_error_object": 6.0},
+        {"method": "svd_first_frame_other_object", "traj_error_robot": 10.0, "traj_error_object": 12.0},
+        {"method": "no_motion_other_object", "traj_error_robot": 13.0, "traj_error_object": 12.5}])
+    rows = results_doc.collect(run)
+    level = next(r for r in rows if r.get("level") == "no_motion_other_object")
+    assert level["trajectory"] == "other_object" and level["traj_error_object_vs_plan"] == 12.5
+    assert "mode=static trajectory=other_object" in level["command"]
+    ratios = results_doc.goal_ratios(rows)
+    assert ratios["svd"]["robot"] == 0.4 and ratios["svd"]["object"] == 0.5
+    assert "robot 0.40 (goal <= 0.5), object 0.50 (goal <= 0.6)" in results_doc.markdown(rows)
 
 
 def test_a_models_history_file_replaces_the_single_train_command(tmp_path):
