@@ -109,6 +109,20 @@ def video_stats(frames: np.ndarray, ep: Episode, tracks: Tracks) -> VideoStats:
                       start_ghost(frames, ep, tracks, plan_uv, max(radius_px, 1.5)))
 
 
+def colour_match(frame: np.ndarray, ep: Episode) -> float:
+    """Fraction of the first-frame object mask's pixels in `frame` that pass the colour tracker's object
+    colour test (1 on the reference frame itself): how recognisable the object's colour still is."""
+    rgb = ep.meta.get("object_rgb")
+    mask = np.asarray(ep.mask, bool)
+    if rgb is None or not mask.any():
+        return float("nan")
+    if frame.shape[:2] != mask.shape:
+        from md3d.eval.pipeline import resize_video
+
+        frame = resize_video(frame[None], mask.shape)[0]
+    return float(ColorTracker()._colour_mask(frame, np.asarray(rgb, np.float32))[mask].mean())
+
+
 def tracker_floor(ep: Episode) -> dict[str, float]:
     """The colour tracker's object error on the reference video, in carried and in free frames."""
     from md3d.eval.metrics import trajectory_errors
@@ -171,15 +185,19 @@ def _mean(rows: list[dict], key: str) -> float:
 
 def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple[str, ...] = ("other_object",),
              generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0) -> dict[str, Any]:
-    """Every measurement of the module docstring, per trajectory kind; per-episode rows and means."""
+    """Every measurement of the module docstring, per trajectory kind; per-episode rows and means.
+    `generated` videos (name -> key -> video) were made with the first kind's tracks and are scored there."""
     from md3d.data.episode import Episode  # noqa: F401  (typing only)
     from md3d.eval.generate import decode_condition
 
     out: dict[str, Any] = {"trajectories": {}, "tracker_floor": {}}
     floors = [tracker_floor(ep) for ep in references.values()]
     out["tracker_floor"] = {k: _mean(floors, k) for k in ("carried", "free")}
-    vae = [dataclasses.asdict(video_stats(vae_roundtrip(module, ep), ep, episode_tracks(ep, "reference")))
-           for ep in references.values()]
+    vae = []
+    for ep in references.values():
+        video = vae_roundtrip(module, ep)
+        vae.append({**dataclasses.asdict(video_stats(video, ep, episode_tracks(ep, "reference"))),
+                    "colour_match": colour_match(video[0], ep), "colour_match_reference": colour_match(ep.frames[0], ep)})
     out["vae_roundtrip"] = {k: _mean(vae, k) for k in vae[0]} if vae else {}
     losses = [region_losses(module, ep) for ep in references.values()]
     out["region_loss"] = {k: _mean(losses, k) for k in ("parts", "rest", "share")}
@@ -197,7 +215,7 @@ def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple
                 video = decode_condition(_with_source(module, source), ep, tracks, seed)
                 stats = video_stats(video, ep, tracks)
                 row.update({f"condition_{source}_{k}": v for k, v in dataclasses.asdict(stats).items()})
-            for name, gens in (generated or {}).items():
+            for name, gens in (generated or {}).items() if kind == trajectories[0] else ():
                 key = next((k for k in gens if match_key(k, {ep.key: ep}) == ep.key), None)
                 if key is None:
                     continue
@@ -249,9 +267,6 @@ def _main() -> None:
     args = parser.parse_args()
     reports_errors(run)(OmegaConf.from_dotlist(args.overrides))
 
-
-if __name__ == "__main__":
-    _main()
 
 
 def diagnostic_figure(module: Any, references: Mapping[str, Episode], path: str | Path, keys: list[str],
@@ -307,3 +322,7 @@ def diagnostic_figure(module: Any, references: Mapping[str, Episode], path: str 
     fig.savefig(out, dpi=80)
     plt.close(fig)
     return out
+
+
+if __name__ == "__main__":
+    _main()

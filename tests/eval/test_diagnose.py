@@ -58,7 +58,9 @@ def test_diagnosis_has_every_measurement_and_the_figure_is_drawn(tiny_svd, tmp_p
     mean = result["trajectories"]["reference"]["mean"]
     for key in ("object_cells", "condition_keep_object", "condition_erase_object", "condition_keep_ghost"):
         assert key in mean
-    assert set(result["vae_roundtrip"]) == {"robot", "object", "object_visible", "ghost"}
+    assert set(result["vae_roundtrip"]) == {"robot", "object", "object_visible", "ghost", "colour_match",
+                                            "colour_match_reference"}
+    assert result["vae_roundtrip"]["colour_match_reference"] > 0.9
     assert tiny_svd.config.object_latent.source == "keep"  # restored after the erase measurement
     png = diagnose.diagnostic_figure(tiny_svd, refs, tmp_path / "fig.png", list(refs), trajectory="reference")
     assert png.stat().st_size > 1000
