@@ -195,6 +195,6 @@ fi
 if has docs; then
   log "docs"
   $PY -m md3d.eval.results_doc run_dir="$RUN" out_md=docs/results.md out_json=docs/results.json \
-    notes=docs/results_notes.md
+    notes=docs/results_notes.md ${CARRY_FROM:+carry_from=$CARRY_FROM}   # rows of backbones not retrained
 fi
 log "done: $RUN"

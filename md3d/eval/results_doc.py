@@ -202,7 +202,8 @@ def markdown(rows: list[dict[str, Any]], notes: str = "") -> str:
     head = ("| Configuration | Trajectory | robot vs plan (px) ↓ | object vs plan (px) ↓ | robot vs reference (px) | "
             "object vs reference (px) | PSNR ↑ | SSIM ↑ | train steps |\n|---|---|---|---|---|---|---|---|---|\n")
     body = "".join(
-        f"| {r['config']} | {r['trajectory']} | {_fmt(r.get('traj_error_robot_vs_plan'))} | "
+        f"| {r['config']}{' †' if r.get('carried_from') else ''} | {r['trajectory']} | "
+        f"{_fmt(r.get('traj_error_robot_vs_plan'))} | "
         f"{_fmt(r.get('traj_error_object_vs_plan'))} | {_fmt(r['traj_error_robot'])} | "
         f"{_fmt(r['traj_error_object'])} | {_fmt(r['psnr'])} | {_fmt(r['ssim'], 3)} | "
         f"{_fmt(r.get('train_steps') or r.get('global_step'))} |\n" for r in rows)
@@ -210,12 +211,28 @@ def markdown(rows: list[dict[str, Any]], notes: str = "") -> str:
     goal = "".join(f"- {b}: counterfactual rows, edited / first frame against the plan: robot "
                    f"{_fmt(v.get('robot'))} (goal <= 0.5), object {_fmt(v.get('object'))} (goal <= 0.6)\n"
                    for b, v in ratios.items())
-    return head + body + ("\n" + goal if goal else "") + ("\n" + notes if notes else "")
+    carried = sorted({r["carried_from"] for r in rows if r.get("carried_from")})
+    mark = "".join(f"\n† carried over unchanged from {c} (that backbone was not retrained in this run).\n"
+                   for c in carried)
+    return head + body + mark + ("\n" + goal if goal else "") + ("\n" + notes if notes else "")
 
 
-def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_file: str | Path | None = None) -> None:
-    """Write the results page and JSON (and copy the per-frame plot, render the sample frames)."""
+def carried_rows(rows: list[dict[str, Any]], previous: str | Path | None) -> list[dict[str, Any]]:
+    """The rows of a previous results JSON for backbones this run did not train (marked `carried_from`),
+    so a run that retrains one backbone keeps the other's measured rows, labelled as such."""
+    if not previous or not Path(previous).is_file():
+        return []
+    present = {r["backbone"] for r in rows if r.get("backbone")}
+    old = json.loads(Path(previous).read_text())
+    return [{**r, "carried_from": str(previous)} for r in old if r.get("backbone") and r["backbone"] not in present]
+
+
+def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_file: str | Path | None = None,
+          carry_from: str | Path | None = None) -> None:
+    """Write the results page and JSON (and copy the per-frame plot, render the sample frames); rows of
+    backbones not in this run are carried over from `carry_from` (a previous results JSON)."""
     rows = collect(run_dir)
+    rows += carried_rows(rows, carry_from)
     docs = Path(out_md).parent
     docs.mkdir(parents=True, exist_ok=True)
     per_frame = Path(run_dir) / "eval" / "per_frame.png"
@@ -237,7 +254,7 @@ def _main() -> None:
 
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     write(args.get("run_dir", "runs/demo"), args.get("out_md", "docs/results.md"),
-          args.get("out_json", "docs/results.json"), args.get("notes"))
+          args.get("out_json", "docs/results.json"), args.get("notes"), args.get("carry_from"))
 
 
 if __name__ == "__main__":

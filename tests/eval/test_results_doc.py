@@ -66,3 +66,19 @@ def test_a_models_history_file_replaces_the_single_train_command(tmp_path):
     row = results_doc.collect(run)[0]
     assert row["trajectory"] == "other_object" and row["condition"] == "first_frame"
     assert "python train.py a && python train.py b" in row["command"] and "trajectory=other_object" in row["command"]
+
+
+def test_rows_of_a_backbone_not_in_this_run_are_carried_and_marked(tmp_path):
+    run = tmp_path / "run"
+    _eval_json(run / "eval", [{"method": "svd_edited", "episodes": 2, "psnr": 20.0, "ssim": 0.7,
+                               "traj_error_robot": 4.0, "traj_error_object": 3.0}])
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps([{"config": "svd_edited", "backbone": "svd", "trajectory": "reference"},
+                               {"config": "cogvideox_edited", "backbone": "cogvideox", "trajectory": "reference",
+                                "traj_error_robot": 13.0, "traj_error_object": 12.0, "psnr": 19.0, "ssim": 0.5}]))
+    rows = results_doc.collect(run)
+    extra = results_doc.carried_rows(rows, old)
+    assert [r["config"] for r in extra] == ["cogvideox_edited"] and extra[0]["carried_from"] == str(old)
+    md = results_doc.markdown(rows + extra)
+    assert "| cogvideox_edited † | reference |" in md and "carried over unchanged from" in md
+    assert results_doc.carried_rows(rows, None) == []
