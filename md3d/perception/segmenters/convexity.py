@@ -45,6 +45,7 @@ class ConvexitySegmenter:
         noise_baseline: float = 3.0,
         close_gaps: float = 1.0,
         close_flying: bool = False,
+        split_tops: bool = True,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -64,12 +65,13 @@ class ConvexitySegmenter:
         self.noise_baseline = float(noise_baseline)
         self.close_gaps = float(close_gaps)
         self.close_flying = bool(close_flying)
+        self.split_tops = bool(split_tops)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying)
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -141,6 +143,13 @@ class ConvexitySegmenter:
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
             labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
+        if self.split_tops:  # several tops joined through faces the cues cannot part: one object per top
+            up = plane.normal.astype(np.float32)
+            e1, e2 = (e.astype(np.float32) for e in plane.basis())
+            ground = np.stack([pts @ e1, pts @ e2], axis=-1)
+            labels = split_by_tops(labels, above, ground, normals @ up, depth,
+                                   z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
+                                   max(4, int(self.min_component * h * w)), fold, step=self.min_height)
         return labels
 
     def __call__(
@@ -281,7 +290,10 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
     counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
     if counted.sum() and high:
         lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
-        if ((around == lab) & counted).sum() >= share * counted.sum():
+        # and, with `ground`, the inside stands within the container's footprint (a box in front of a taller
+        # one borders it on one side only and stands beside it)
+        if ((around == lab) & counted).sum() >= share * counted.sum() and (
+                ground is None or _footprint_share(ground[mask], ground[labels == lab]) >= share):
             return lab
     if ground is None:
         return 0
@@ -346,3 +358,158 @@ def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
     out[1:] |= dy
     out[:-1] |= dy
     return out
+
+
+
+def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
+                  depth: np.ndarray, cell: float, min_pixels: int, ring: int, cos_top: float = 0.85,
+                  step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.5) -> np.ndarray:
+    """Labels (H, W) with every component that holds several tops split into one object per top.
+
+    Objects rest on the table, so each visible point stands on a column under one top surface. A component
+    whose upward-facing pieces (normal within acos(`cos_top`) of "up", at least `min_pixels` and `share` of
+    the component) are several tops is several objects joined through faces the sensor cannot part (flush
+    side faces, a ramp smeared between two cans). Tops are pieces at heights `step` x depth apart whose
+    footprints stand side by side (under `nested` of either inside the other's hull, as a bowl's bottom is
+    inside its rim), or the parts of one piece's footprint joined by a neck narrower than `neck` x its
+    widest part (two cans of one height in contact), unless the neck may be the outline of something
+    higher within `ring` px (an object stacked on it). Each pixel goes to the top whose footprint on the plane
+    (`ground`, (H, W, 2), rastered in cells of `cell`) is nearest, among the tops not lower than the pixel."""
+    from scipy.ndimage import find_objects, label
+
+    out = labels.copy()
+    nxt = int(labels.max()) + 1
+    for lab, sl in enumerate(find_objects(labels), start=1):
+        if sl is None:
+            continue
+        comp = labels[sl] == lab
+        size = int(comp.sum())
+        if size < 2 * min_pixels:
+            continue
+        tops, n = label(comp & (up_cos[sl] > cos_top), structure=np.ones((3, 3), dtype=bool))
+        counts = np.bincount(tops.reshape(-1), minlength=n + 1)
+        big = [tops == i for i in range(1, n + 1) if counts[i] >= max(min_pixels, share * size)]
+        if not big:
+            continue
+        hs, gs = heights[sl], ground[sl]
+        tol = step * float(np.median(depth[sl][comp]))
+        covered = [_stands_under(piece, sl, heights, tol, ring) for piece in big]
+        seeds = _top_seeds(big, covered, hs, gs, cell, tol, nested, neck, max(min_pixels, share * size))
+        if len(seeds) < 2:
+            continue
+        owner = _nearest_top(comp, seeds, hs, gs, cell, tol)
+        block = out[sl]
+        for k in range(1, len(seeds)):
+            block[comp & (owner == k)] = nxt
+            nxt += 1
+    return out
+
+
+def _top_seeds(pieces: list[np.ndarray], covered: list[bool], heights: np.ndarray, ground: np.ndarray,
+               cell: float, tol: float, nested: float, neck: float, min_pixels: float) -> list[np.ndarray]:
+    """The tops among upward-facing `pieces` (masks): pieces split at necks (unless `covered`: something
+    higher stands on or in front of it, whose outline makes the neck), then grouped where they are one top
+    (heights within `tol`, or one footprint inside the other's hull)."""
+    cores: list[np.ndarray] = []
+    for piece, cov in zip(pieces, covered, strict=True):
+        parts = [] if cov else _neck_parts(piece, ground, cell, neck, min_pixels / 4)
+        cores += parts if len(parts) > 1 else [piece]
+    if len(cores) < 2:
+        return cores
+    med = [float(np.median(heights[c])) for c in cores]
+    from_one = [next(j for j, p in enumerate(pieces) if (p & c).any()) for c in cores]
+    root = list(range(len(cores)))
+
+    def find(i: int, parent: list[int]) -> int:
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for a in range(len(cores)):
+        for b in range(a + 1, len(cores)):
+            if from_one[a] == from_one[b] or find(a, root) == find(b, root):
+                continue  # the parts of a piece cut at a neck stay apart
+            if abs(med[a] - med[b]) < tol or max(_footprint_share(ground[cores[a]], ground[cores[b]]),
+                                                 _footprint_share(ground[cores[b]], ground[cores[a]])) >= nested:
+                root[find(b, root)] = find(a, root)
+    groups: dict[int, np.ndarray] = {}
+    for i, c in enumerate(cores):
+        r = find(i, root)
+        groups[r] = groups[r] | c if r in groups else c
+    return list(groups.values())
+
+
+def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarray, tol: float, r: int,
+                  share: float = 0.1) -> bool:
+    """Whether more than `share` of the pixels within `r` px around `piece` (a mask in the box `sl` of the
+    image) stand higher than it by `tol`: an object on it or in front of it hides part of it."""
+    from scipy.ndimage import binary_dilation
+
+    h, w = heights.shape
+    v0, u0 = max(sl[0].start - r, 0), max(sl[1].start - r, 0)
+    big = (slice(v0, min(sl[0].stop + r, h)), slice(u0, min(sl[1].stop + r, w)))
+    m = np.zeros(heights[big].shape, dtype=bool)
+    m[sl[0].start - v0:sl[0].stop - v0, sl[1].start - u0:sl[1].stop - u0] = piece
+    ring = binary_dilation(m, iterations=r) & ~m
+    top = float(np.median(heights[big][m]))
+    return bool((heights[big][ring] > top + tol).mean() > share)
+
+
+def _raster(points: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Cell indices (two arrays) of in-plane points (..., 2) in a raster of `shape` from `lo`."""
+    idx = np.floor((points - lo) / cell).astype(np.int64)
+    return np.clip(idx[..., 0], 0, shape[0] - 1), np.clip(idx[..., 1], 0, shape[1] - 1)
+
+
+def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float, min_pixels: float,
+                levels: int = 8) -> list[np.ndarray]:
+    """The parts (masks) of a top whose footprint is two or more blobs joined by necks: at the lowest depth
+    (distance to the outline) where the footprint's deeper cells fall apart into blobs each at least 1 /
+    `neck` times deeper than that level (a neck, not a band as wide as the blob: a ring's arms do not
+    count), the blobs with at least `min_pixels` pixels."""
+    from scipy.ndimage import binary_closing, binary_fill_holes, distance_transform_edt, label, maximum
+
+    g = ground[piece]
+    lo = g.min(axis=0) - 3 * cell
+    shape = tuple(int(x) for x in np.floor((g.max(axis=0) - lo) / cell) + 4)
+    raster = np.zeros(shape, dtype=bool)
+    cells = _raster(g, lo, cell, shape)
+    raster[cells] = True
+    raster = binary_fill_holes(binary_closing(raster, iterations=2))  # pixels are sparser than cells at grazing views
+    inside = distance_transform_edt(raster)
+    for level in np.linspace(1.0, neck * float(inside.max()), levels):
+        blobs, n = label(inside > level)
+        if n < 2:
+            continue
+        deep = np.flatnonzero(np.asarray(maximum(inside, blobs, np.arange(1, n + 1))) * neck >= level) + 1
+        if len(deep) < 2:
+            continue
+        which = np.zeros(piece.shape, dtype=np.int64)
+        which[piece] = blobs[cells]
+        parts = [p for p in (which == i for i in deep) if p.sum() >= min_pixels]
+        if len(parts) >= 2:
+            return parts
+    return []
+
+
+def _nearest_top(comp: np.ndarray, seeds: list[np.ndarray], heights: np.ndarray, ground: np.ndarray,
+                 cell: float, tol: float) -> np.ndarray:
+    """Index of the seed (top) every pixel belongs to: the nearest footprint on the plane among the tops no
+    lower than the pixel (within `tol`); the seeds' own pixels stay theirs."""
+    from scipy.ndimage import distance_transform_edt
+
+    g = ground[comp]
+    lo = g.min(axis=0)
+    shape = tuple(int(x) for x in np.floor((g.max(axis=0) - lo) / cell) + 1)
+    cu, cv = _raster(ground, lo, cell, shape)
+    cost = np.full((len(seeds), *comp.shape), np.inf)
+    for k, seed in enumerate(seeds):
+        raster = np.ones(shape, dtype=bool)
+        raster[cu[seed], cv[seed]] = False
+        dist = distance_transform_edt(raster)[cu, cv]
+        top = float(np.percentile(heights[seed], 98)) + tol
+        cost[k] = np.where(heights <= top, dist, dist + 1e6)
+    owner = np.argmin(cost, axis=0)
+    for k, seed in enumerate(seeds):
+        owner[seed] = k
+    return owner
