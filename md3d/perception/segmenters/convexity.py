@@ -11,6 +11,9 @@ same frame only look it up.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+
 import numpy as np
 
 from md3d.errors import PerceptionError
@@ -393,7 +396,7 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
             continue
         hs, gs = heights[sl], ground[sl]
         tol = step * float(np.median(depth[sl][comp]))
-        covered = [_stands_under(piece, sl, heights, tol, ring) for piece in big]
+        covered = partial(_stands_under, sl=sl, heights=heights, tol=tol, r=ring)
         seeds = _top_seeds(big, covered, hs, gs, cell, tol, nested, neck, max(min_pixels, share * size))
         if len(seeds) < 2:
             continue
@@ -405,15 +408,16 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     return out
 
 
-def _top_seeds(pieces: list[np.ndarray], covered: list[bool], heights: np.ndarray, ground: np.ndarray,
-               cell: float, tol: float, nested: float, neck: float, min_pixels: float) -> list[np.ndarray]:
+def _top_seeds(pieces: list[np.ndarray], covered: Callable[[np.ndarray], bool], heights: np.ndarray,
+               ground: np.ndarray, cell: float, tol: float, nested: float, neck: float,
+               min_pixels: float) -> list[np.ndarray]:
     """The tops among upward-facing `pieces` (masks): pieces split at necks (unless `covered`: something
     higher stands on or in front of it, whose outline makes the neck), then grouped where they are one top
     (heights within `tol`, or one footprint inside the other's hull)."""
     cores: list[np.ndarray] = []
-    for piece, cov in zip(pieces, covered, strict=True):
-        parts = [] if cov else _neck_parts(piece, ground, cell, neck, min_pixels / 4)
-        cores += parts if len(parts) > 1 else [piece]
+    for piece in pieces:
+        parts = _neck_parts(piece, ground, cell, neck, min_pixels / 4)
+        cores += parts if len(parts) > 1 and not covered(piece) else [piece]
     if len(cores) < 2:
         return cores
     med = [float(np.median(heights[c])) for c in cores]
@@ -450,7 +454,7 @@ def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarra
     big = (slice(v0, min(sl[0].stop + r, h)), slice(u0, min(sl[1].stop + r, w)))
     m = np.zeros(heights[big].shape, dtype=bool)
     m[sl[0].start - v0:sl[0].stop - v0, sl[1].start - u0:sl[1].stop - u0] = piece
-    ring = binary_dilation(m, iterations=r) & ~m
+    ring = binary_dilation(m, structure=np.ones((2 * r + 1, 2 * r + 1), dtype=bool)) & ~m
     top = float(np.median(heights[big][m]))
     return bool((heights[big][ring] > top + tol).mean() > share)
 
@@ -475,7 +479,7 @@ def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float,
     raster = np.zeros(shape, dtype=bool)
     cells = _raster(g, lo, cell, shape)
     raster[cells] = True
-    raster = binary_fill_holes(binary_closing(raster, iterations=2))  # pixels are sparser than cells at grazing views
+    raster = binary_fill_holes(binary_closing(raster))  # pixels are sparser than cells at grazing views
     inside = distance_transform_edt(raster)
     for level in np.linspace(1.0, neck * float(inside.max()), levels):
         blobs, n = label(inside > level)
