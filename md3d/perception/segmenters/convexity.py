@@ -49,6 +49,7 @@ class ConvexitySegmenter:
         close_gaps: float = 1.0,
         close_flying: bool = False,
         split_tops: bool = True,
+        top_neck: float = 0.6,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -69,12 +70,13 @@ class ConvexitySegmenter:
         self.close_gaps = float(close_gaps)
         self.close_flying = bool(close_flying)
         self.split_tops = bool(split_tops)
+        self.top_neck = float(top_neck)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops)
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -152,7 +154,8 @@ class ConvexitySegmenter:
             ground = np.stack([pts @ e1, pts @ e2], axis=-1)
             labels = split_by_tops(labels, above, ground, normals @ up, depth,
                                    z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
-                                   max(4, int(self.min_component * h * w)), fold, step=self.min_height)
+                                   max(4, int(self.min_component * h * w)), fold, step=self.min_height,
+                                   neck=self.top_neck)
         return labels
 
     def __call__(
