@@ -369,7 +369,8 @@ def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
 
 def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
                   depth: np.ndarray, cell: float, min_pixels: int, ring: int, cos_top: float = 0.85,
-                  step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.5) -> np.ndarray:
+                  step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.6,
+                  min_radius: float = 0.01) -> np.ndarray:
     """Labels (H, W) with every component that holds several tops split into one object per top.
 
     Objects rest on the table, so each visible point stands on a column under one top surface. A component
@@ -378,7 +379,8 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     side faces, a ramp smeared between two cans). Tops are pieces at heights `step` x depth apart whose
     footprints stand side by side (under `nested` of either inside the other's hull, as a bowl's bottom is
     inside its rim), or the parts of one piece's footprint joined by a neck narrower than `neck` x its
-    widest part (two cans of one height in contact), unless the neck may be the outline of something
+    widest part (two cans of one height in contact; each part at least `min_radius` x depth deep: not
+    the uneven width of a thin rim), unless the neck may be the outline of something
     higher within `ring` px (an object stacked on it). Each pixel goes to the top whose footprint on the plane
     (`ground`, (H, W, 2), rastered in cells of `cell`) is nearest, among the tops not lower than the pixel."""
     from scipy.ndimage import find_objects, label
@@ -398,9 +400,11 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
         if not big:
             continue
         hs, gs = heights[sl], ground[sl]
-        tol = step * float(np.median(depth[sl][comp]))
+        z = float(np.median(depth[sl][comp]))
+        tol = step * z
         covered = partial(_stands_under, sl=sl, heights=heights, tol=tol, r=ring)
-        seeds = _top_seeds(big, covered, hs, gs, cell, tol, nested, neck, max(min_pixels, share * size))
+        seeds = _top_seeds(big, covered, hs, gs, cell, tol, nested, (neck, min_radius * z / cell),
+                           max(min_pixels, share * size))
         if len(seeds) < 2:
             continue
         owner = _nearest_top(comp, seeds, hs, gs, cell, tol)
@@ -412,14 +416,15 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
 
 
 def _top_seeds(pieces: list[np.ndarray], covered: Callable[[np.ndarray], bool], heights: np.ndarray,
-               ground: np.ndarray, cell: float, tol: float, nested: float, neck: float,
+               ground: np.ndarray, cell: float, tol: float, nested: float, neck: tuple[float, float],
                min_pixels: float) -> list[np.ndarray]:
-    """The tops among upward-facing `pieces` (masks): pieces split at necks (unless `covered`: something
+    """The tops among upward-facing `pieces` (masks): pieces split at necks (`neck`: the ratio and the least
+    depth in cells, see _neck_parts; not where `covered`: something
     higher stands on or in front of it, whose outline makes the neck), then grouped where they are one top
     (heights within `tol`, or one footprint inside the other's hull)."""
     cores: list[np.ndarray] = []
     for piece in pieces:
-        parts = _neck_parts(piece, ground, cell, neck, min_pixels / 4)
+        parts = _neck_parts(piece, ground, cell, *neck, min_pixels / 4)
         cores += parts if len(parts) > 1 and not covered(piece) else [piece]
     if len(cores) < 2:
         return cores
@@ -468,12 +473,12 @@ def _raster(points: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, i
     return np.clip(idx[..., 0], 0, shape[0] - 1), np.clip(idx[..., 1], 0, shape[1] - 1)
 
 
-def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float, min_pixels: float,
-                levels: int = 8) -> list[np.ndarray]:
+def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float, min_depth: float,
+                min_pixels: float, levels: int = 8) -> list[np.ndarray]:
     """The parts (masks) of a top whose footprint is two or more blobs joined by necks: at the lowest depth
     (distance to the outline) where the footprint's deeper cells fall apart into blobs each at least 1 /
     `neck` times deeper than that level (a neck, not a band as wide as the blob: a ring's arms do not
-    count), the blobs with at least `min_pixels` pixels."""
+    count) and at least `min_depth` cells deep, the blobs with at least `min_pixels` pixels."""
     from scipy.ndimage import binary_closing, binary_fill_holes, distance_transform_edt, label, maximum
 
     g = ground[piece]
@@ -488,7 +493,8 @@ def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float,
         blobs, n = label(inside > level)
         if n < 2:
             continue
-        deep = np.flatnonzero(np.asarray(maximum(inside, blobs, np.arange(1, n + 1))) * neck >= level) + 1
+        most = np.asarray(maximum(inside, blobs, np.arange(1, n + 1)))
+        deep = np.flatnonzero((most * neck >= level) & (most >= min_depth)) + 1
         if len(deep) < 2:
             continue
         which = np.zeros(piece.shape, dtype=np.int64)
