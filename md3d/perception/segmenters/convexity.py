@@ -418,37 +418,48 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
 def _top_seeds(pieces: list[np.ndarray], covered: Callable[[np.ndarray], bool], heights: np.ndarray,
                ground: np.ndarray, cell: float, tol: float, nested: float, neck: tuple[float, float],
                min_pixels: float) -> list[np.ndarray]:
-    """The tops among upward-facing `pieces` (masks): pieces split at necks (`neck`: the ratio and the least
-    depth in cells, see _neck_parts; not where `covered`: something
-    higher stands on or in front of it, whose outline makes the neck), then grouped where they are one top
-    (heights within `tol`, or one footprint inside the other's hull)."""
+    """The tops among upward-facing `pieces` (masks). Pieces at one height (within `tol`) are one candidate
+    top, cut into parts where its footprint falls apart or narrows at necks (`neck`: the ratio and the least
+    depth in cells, see _neck_parts), unless it is `covered` (something higher stands on or in front of it:
+    its outline makes the gaps and necks, as a box stacked on a wider one leaves a ring); tops at different
+    heights with one footprint inside the other's hull (`nested`: a bowl's bottom and rim) are one."""
+    med = [float(np.median(heights[p])) for p in pieces]
+    level = _groups(len(pieces), lambda a, b: abs(med[a] - med[b]) < tol)
     cores: list[np.ndarray] = []
-    for piece in pieces:
-        parts = _neck_parts(piece, ground, cell, *neck, min_pixels / 4)
-        cores += parts if len(parts) > 1 and not covered(piece) else [piece]
+    source: list[int] = []
+    for k, members in enumerate(level):
+        union = np.logical_or.reduce([pieces[i] for i in members])
+        parts = _neck_parts(union, ground, cell, *neck, min_pixels / 4)
+        parts = parts if len(parts) > 1 and not covered(union) else [union]
+        cores += parts
+        source += [k] * len(parts)
     if len(cores) < 2:
         return cores
-    med = [float(np.median(heights[c])) for c in cores]
-    from_one = [next(j for j, p in enumerate(pieces) if (p & c).any()) for c in cores]
-    root = list(range(len(cores)))
 
-    def find(i: int, parent: list[int]) -> int:
-        while parent[i] != i:
-            i = parent[i]
+    def one_top(a: int, b: int) -> bool:
+        return source[a] != source[b] and max(_footprint_share(ground[cores[a]], ground[cores[b]]),
+                                              _footprint_share(ground[cores[b]], ground[cores[a]])) >= nested
+
+    return [np.logical_or.reduce([cores[i] for i in members]) for members in _groups(len(cores), one_top)]
+
+
+def _groups(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
+    """The connected groups of items 0..n-1 under the pairwise relation `joined` (union-find)."""
+    root = list(range(n))
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            i = root[i]
         return i
 
-    for a in range(len(cores)):
-        for b in range(a + 1, len(cores)):
-            if from_one[a] == from_one[b] or find(a, root) == find(b, root):
-                continue  # the parts of a piece cut at a neck stay apart
-            if abs(med[a] - med[b]) < tol or max(_footprint_share(ground[cores[a]], ground[cores[b]]),
-                                                 _footprint_share(ground[cores[b]], ground[cores[a]])) >= nested:
-                root[find(b, root)] = find(a, root)
-    groups: dict[int, np.ndarray] = {}
-    for i, c in enumerate(cores):
-        r = find(i, root)
-        groups[r] = groups[r] | c if r in groups else c
-    return list(groups.values())
+    for a in range(n):
+        for b in range(a + 1, n):
+            if find(a) != find(b) and joined(a, b):
+                root[find(b)] = find(a)
+    out: dict[int, list[int]] = {}
+    for i in range(n):
+        out.setdefault(find(i), []).append(i)
+    return list(out.values())
 
 
 def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarray, tol: float, r: int,
@@ -487,7 +498,8 @@ def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float,
     raster = np.zeros(shape, dtype=bool)
     cells = _raster(g, lo, cell, shape)
     raster[cells] = True
-    raster = binary_fill_holes(binary_closing(raster))  # pixels are sparser than cells at grazing views
+    # pixels are sparser than cells at grazing views; pieces of one top parted by a crack of noisy normals
+    raster = binary_fill_holes(binary_closing(raster, iterations=2))
     inside = distance_transform_edt(raster)
     for level in np.linspace(1.0, neck * float(inside.max()), levels):
         blobs, n = label(inside > level)
