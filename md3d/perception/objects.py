@@ -182,13 +182,16 @@ def footprint_axis(ab: np.ndarray, percentile: float = 1.0) -> np.ndarray:
 
 
 def resting_height(
-    points: np.ndarray, others: np.ndarray, plane: Plane, tolerance: float, sectors: int = 8, min_sectors: int = 4
+    points: np.ndarray, others: np.ndarray, plane: Plane, tolerance: float, sectors: int = 8, min_sectors: int = 4,
+    inside: float = 0.5,
 ) -> float:
     """Height above `plane` of what the object (visible `points`) rests on: the table (0), or the top of
     another object it is stacked on. Stacked means its lowest visible points are well above the table and
-    other surfaces (`others`, points of other objects) at that height surround its footprint on at least
-    `min_sectors` of `sectors` sides, within `tolerance` in height (a box in front of a taller one covers
-    only the front)."""
+    one top among the other surfaces (`others`, upward-facing points of other objects) below them (a level
+    within `tolerance`; the highest such) surrounds its footprint on at least `min_sectors` of `sectors`
+    sides and holds `inside` of it in its hull: the object stands on that top, which runs on under it (a
+    box in front of a taller one covers only the front; cans in a cluster stand beside their neighbours).
+    Seen from straight above, the stacked object's sides are hidden, so its bottom is that top's height."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     oth = np.asarray(others, dtype=np.float64).reshape(-1, 3)
     h = plane.distance(pts)
@@ -196,18 +199,34 @@ def resting_height(
     if low < 2 * tolerance or len(oth) < sectors:
         return 0.0
     oh = plane.distance(oth)
-    ring = oth[np.abs(oh - low) < tolerance]
-    if len(ring) < sectors:
-        return 0.0
     e1, e2 = plane.basis()
     ab = np.stack([pts @ e1, pts @ e2], axis=1)
+    oab = np.stack([oth @ e1, oth @ e2], axis=1)
     centre = (ab.min(axis=0) + ab.max(axis=0)) / 2
     reach = 0.5 * float(np.max(ab.max(axis=0) - ab.min(axis=0)))
-    rel = np.stack([ring @ e1, ring @ e2], axis=1) - centre
-    dist = np.hypot(rel[:, 0], rel[:, 1])
-    near = dist < 1.5 * reach + tolerance
+    rel = oab - centre
+    near = (np.hypot(rel[:, 0], rel[:, 1]) < 1.5 * reach + tolerance) & (oh > 2 * tolerance) & (oh < low + tolerance)
     if near.sum() < sectors:
         return 0.0
-    angle = np.arctan2(rel[near, 1], rel[near, 0])
-    covered = np.unique(((angle + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors)
-    return low if len(covered) >= min_sectors else 0.0
+    sector = (((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) / (2 * np.pi) * sectors).astype(int) % sectors)
+    bins = np.floor(oh[near] / tolerance).astype(int)
+    for b in np.unique(bins)[::-1]:  # the highest top below the object first
+        ring = near & (np.abs(oh - (b + 0.5) * tolerance) < tolerance)
+        if ring.sum() >= sectors and len(np.unique(sector[ring])) >= min_sectors and \
+                footprint_share(ab, oab[ring]) >= inside:
+            return float(np.median(oh[ring]))
+    return 0.0
+
+
+def footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
+    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2), each subsampled to ~n
+    (the hull is triangulated from its vertices only: the same region, far cheaper)."""
+    from scipy.spatial import ConvexHull, Delaunay, QhullError
+
+    outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
+    inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
+    try:
+        tri = Delaunay(outer[ConvexHull(outer).vertices])
+    except (QhullError, ValueError):
+        return 0.0
+    return float((tri.find_simplex(inner) >= 0).mean())

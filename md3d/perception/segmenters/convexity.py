@@ -17,6 +17,7 @@ from functools import partial
 import numpy as np
 
 from md3d.errors import PerceptionError
+from md3d.perception.objects import footprint_share
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
 
@@ -299,14 +300,14 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
         # and, with `ground`, the inside stands within the container's footprint (a box in front of a taller
         # one borders it on one side only and stands beside it)
         if ((around == lab) & counted).sum() >= share * counted.sum() and (
-                ground is None or _footprint_share(ground[mask], ground[labels == lab]) >= share):
+                ground is None or footprint_share(ground[mask], ground[labels == lab]) >= share):
             return lab
     if ground is None:
         return 0
     low = float(np.median(heights[mask]))
     for i in sorted(ids, key=lambda i: -int((around == i).sum())):
         piece = labels == i
-        if float(np.percentile(heights[piece], 99)) > low and _footprint_share(ground[mask], ground[piece]) >= inside:
+        if float(np.percentile(heights[piece], 99)) > low and footprint_share(ground[mask], ground[piece]) >= inside:
             return int(i)
     return 0
 
@@ -322,23 +323,9 @@ def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, gr
     out = np.zeros_like(mask)
     for i in np.unique(labels[ring]):
         piece = labels == i
-        if i and float(np.median(heights[piece])) <= rim and _footprint_share(ground[piece], ground[mask]) >= inside:
+        if i and float(np.median(heights[piece])) <= rim and footprint_share(ground[piece], ground[mask]) >= inside:
             out |= piece
     return out
-
-
-def _footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
-    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2), each subsampled to ~n
-    (the hull is triangulated from its vertices only: the same region, far cheaper)."""
-    from scipy.spatial import ConvexHull, Delaunay, QhullError
-
-    outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
-    inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
-    try:
-        tri = Delaunay(outer[ConvexHull(outer).vertices])
-    except (QhullError, ValueError):
-        return 0.0
-    return float((tri.find_simplex(inner) >= 0).mean())
 
 
 def smooth_surface(normals: np.ndarray, step: int, cos_max: float) -> np.ndarray:
@@ -437,8 +424,8 @@ def _top_seeds(pieces: list[np.ndarray], covered: Callable[[np.ndarray], bool], 
         return cores
 
     def one_top(a: int, b: int) -> bool:
-        return source[a] != source[b] and max(_footprint_share(ground[cores[a]], ground[cores[b]]),
-                                              _footprint_share(ground[cores[b]], ground[cores[a]])) >= nested
+        return source[a] != source[b] and max(footprint_share(ground[cores[a]], ground[cores[b]]),
+                                              footprint_share(ground[cores[b]], ground[cores[a]])) >= nested
 
     return [np.logical_or.reduce([cores[i] for i in members]) for members in _groups(len(cores), one_top)]
 
