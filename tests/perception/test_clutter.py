@@ -276,3 +276,104 @@ def test_close_flying_is_part_of_the_label_map_cache_key():
     from md3d.perception.segmenters import ConvexitySegmenter
 
     assert ConvexitySegmenter(close_flying=True).params() != ConvexitySegmenter().params()
+
+
+def _tops_scene(h: int = 80, w: int = 120):
+    """Flat arrays for split_by_tops: in-plane coordinates = pixel position in mm, depth 1 m, nothing up."""
+    vv, uu = np.mgrid[:h, :w]
+    ground = np.stack([uu, vv], axis=-1).astype(np.float32) * 1e-3
+    return vv, uu, ground, np.zeros((h, w), np.float32), np.zeros((h, w), np.float32), np.ones((h, w), np.float32)
+
+
+def _split(labels, heights, ground, up_cos, depth):
+    from md3d.perception.segmenters.convexity import split_by_tops
+
+    return split_by_tops(labels, heights, ground, up_cos, depth, 1e-3, 50, 5)
+
+
+def test_boxes_of_two_heights_joined_by_a_flush_front_face_are_split_by_their_tops():
+    vv, uu, ground, heights, up_cos, depth = _tops_scene()
+    # Two box tops side by side (5 and 8 cm high) parted by the taller one's side face, one front face below
+    # both (flush: no fold, no depth step), all one component; the front face's points stand on the tops'
+    # front edge (v = 39) on the plane.
+    top, face = (vv >= 10) & (vv < 40) & (uu >= 10) & (uu < 90), (vv >= 40) & (vv < 60) & (uu >= 10) & (uu < 90)
+    tall = np.where(uu >= 50, 0.08, 0.05)
+    heights[top] = tall[top]
+    up_cos[top & ((uu < 48) | (uu >= 50))] = 1.0
+    heights[face] = (tall * (60 - vv) / 20)[face]
+    ground[face, 1] = 39e-3
+    labels = (top | face).astype(np.int32)
+    out = _split(labels, heights, ground, up_cos, depth)
+    left, right = labels.astype(bool) & (uu < 46), labels.astype(bool) & (uu >= 52)  # the side face: either
+    assert len(np.unique(out[left])) == 1 and len(np.unique(out[right])) == 1
+    assert out[left][0] != out[right][0] and out[left][0] > 0 and out[right][0] > 0
+
+
+def test_two_cans_of_one_height_are_cut_at_the_neck_of_their_tops():
+    vv, uu, ground, heights, up_cos, depth = _tops_scene()
+    # Two 2 cm discs in contact at one height, the gap between them smeared into a bridge, sides around them.
+    d1, d2 = np.hypot(uu - 35, vv - 40), np.hypot(uu - 75, vv - 40)
+    top = (d1 < 20) | (d2 < 20) | ((np.abs(vv - 40) < 5) & (np.abs(uu - 55) < 5))
+    side = ~top & ((d1 < 23) | (d2 < 23))
+    heights[top], up_cos[top], heights[side] = 0.07, 1.0, 0.035
+    labels = (top | side).astype(np.int32)
+    out = _split(labels, heights, ground, up_cos, depth)
+    a, b = out[(d1 < 15)], out[(d2 < 15)]
+    assert len(np.unique(a)) == 1 and len(np.unique(b)) == 1 and a[0] != b[0]
+    assert (out[(d1 < 23) & (uu < 50) & (labels > 0)] == a[0]).all()
+
+
+def test_a_bowl_and_a_stack_base_keep_their_tops_whole():
+    vv, uu, ground, heights, up_cos, depth = _tops_scene()
+    # A bowl: a rim of uneven width (one height) around a lower inner bottom; one component.
+    r = np.hypot(uu - 30, vv - 40)
+    rim = (r >= 17) & (r < np.where(uu < 30, 22, 19))
+    bottom = r < 10
+    wall = (r >= 10) & (r < 17)
+    heights[rim], heights[bottom], heights[wall] = 0.045, 0.01, 0.03
+    up_cos[rim | bottom] = 1.0
+    # A stack base: its top a U around the box standing on it (label 2, higher), open at the back.
+    base = (uu >= 60) & (uu < 115) & (vv >= 20) & (vv < 75)
+    stacked = (uu >= 70) & (uu < 105) & (vv < 55)
+    ring = base & ~stacked
+    heights[ring], up_cos[ring] = 0.04, 1.0
+    heights[stacked & (vv >= 5)], up_cos[stacked & (vv >= 5)] = 0.09, 1.0
+    labels = np.zeros(heights.shape, np.int32)
+    labels[rim | bottom | wall] = 1
+    labels[stacked & (vv >= 5)] = 2
+    labels[ring] = 3
+    assert (_split(labels, heights, ground, up_cos, depth) == labels).all()
+
+
+def test_a_box_stacked_on_another_seen_from_straight_above_rests_on_its_top():
+    from md3d.perception.objects import resting_height
+    from md3d.perception.plane import Plane
+
+    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
+    grid = np.stack(np.meshgrid(np.linspace(-0.05, 0.05, 41), np.linspace(-0.05, 0.05, 41)), -1).reshape(-1, 2)
+    top = np.c_[grid[np.abs(grid).max(1) < 0.025], np.full((np.abs(grid).max(1) < 0.025).sum(), 0.09)]
+    ring = grid[np.abs(grid).max(1) >= 0.03]
+    base = np.c_[ring, np.full(len(ring), 0.04)]
+    assert abs(resting_height(top, base, plane, 0.005) - 0.04) < 1e-6  # only its top face is seen
+    beside = base[base[:, 0] > 0.03]  # a lower box on one side only: the top rests on the table
+    assert resting_height(top, beside, plane, 0.005) == 0.0
+
+
+def test_a_box_in_front_of_a_taller_one_is_not_inside_it():
+    from md3d.perception.segmenters.convexity import object_mask
+
+    # Label 1: a low box; label 2: a taller box behind it, bordering it in the image on three sides. Its
+    # footprint on the table lies behind the low box's, so it is no container of it.
+    h, w = 40, 80
+    vv, uu = np.mgrid[:h, :w]
+    labels = np.zeros((h, w), np.int32)
+    labels[(vv < 20) & (uu < 80)] = 2
+    labels[(vv >= 20) & (vv < 30) & ((uu < 10) | (uu >= 70))] = 2
+    labels[(vv >= 20) & (vv < 30) & (uu >= 10) & (uu < 70)] = 1
+    heights = np.where(labels == 2, 0.08, np.where(labels == 1, 0.03, 0.0))
+    ground = np.stack([uu, vv], axis=-1).astype(np.float64) * 0.01
+    ground[labels == 2, 1] -= 0.4  # behind
+    depth = np.ones((h, w))
+    mask = object_mask(labels, (40, 25), 1, heights=heights, depth=depth, ground=ground)
+    assert (mask == (labels == 1)).all()
+    assert object_mask(labels, (40, 25), 1, heights=heights, depth=depth)[labels == 2].all()  # the old rule
