@@ -123,7 +123,8 @@ def perceive(
     )
     if mask.shape != valid.shape:
         raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {valid.shape} image")
-    on_object = _object_pixels(pm, valid, mask, plane, cfg.plane_band)
+    on_object = _one_body(_object_pixels(pm, valid, mask, plane, cfg.plane_band), valid, pm.points, clicks.object,
+                          3 * cfg.edge_threshold if cfg.edge_threshold else 0.09)
     if on_object.sum() < 3:
         raise PerceptionError(
             f"object: the click ({clicks.object[0]:g}, {clicks.object[1]:g}) segments nothing standing on the table"
@@ -211,6 +212,37 @@ def _object_pixels(pm: PointMap, valid: np.ndarray, mask: np.ndarray, plane: Pla
     # a top face seen at a grazing angle is all "flying" at low resolution, but stays at the top's height
     top = height >= float(np.percentile(height[inner], 90)) - band * pm.points[..., 2]
     return inner | (raised & (ring | top))
+
+
+def _one_body(pixels: np.ndarray, valid: np.ndarray, points: np.ndarray, click: tuple[float, float], gap: float,
+              n: int = 2000) -> np.ndarray:
+    """`pixels` minus the pieces (8-connected through `valid` pixels, not flying ones) that stand apart from
+    the clicked piece's body in 3D by more than `gap` x depth, and the flying pixels next to them: a mask
+    that leaked across a smeared occluding edge onto a surface behind (whose points would stretch the
+    footprint); pieces parted by a thin occluder in front stay."""
+    from scipy.ndimage import binary_dilation, label
+    from scipy.spatial import cKDTree
+
+    parts, k = label(pixels & valid, structure=np.ones((3, 3), dtype=bool))
+    if k < 2:
+        return pixels
+    sizes = np.bincount(parts.reshape(-1), minlength=k + 1)
+    sizes[0] = 0
+    vv, uu = np.nonzero(parts)
+    near = np.hypot(uu - click[0], vv - click[1]) <= 2
+    main = int(parts[vv[near], uu[near]][0]) if near.any() else int(np.argmax(sizes))
+    body = points[parts == main].astype(np.float64)
+    tree = cKDTree(body[:: max(1, len(body) // n)])
+    z = float(np.median(body[:, 2]))
+    keep = parts == main
+    for i in range(1, k + 1):
+        if i != main and sizes[i]:
+            piece = points[parts == i].astype(np.float64)
+            if float(tree.query(piece[:: max(1, len(piece) // n)])[0].min()) <= gap * z:
+                keep |= parts == i
+    if keep.sum() == (parts > 0).sum():
+        return pixels
+    return keep | (pixels & ~valid & binary_dilation(keep))
 
 
 def _surroundings(pm: PointMap, valid: np.ndarray, mask: np.ndarray, plane: Plane, band: float) -> np.ndarray:
