@@ -377,3 +377,19 @@ def test_a_box_in_front_of_a_taller_one_is_not_inside_it():
     mask = object_mask(labels, (40, 25), 1, heights=heights, depth=depth, ground=ground)
     assert (mask == (labels == 1)).all()
     assert object_mask(labels, (40, 25), 1, heights=heights, depth=depth)[labels == 2].all()  # the old rule
+
+
+def test_a_mask_leaked_onto_a_surface_behind_is_left_out_of_the_box():
+    from md3d.perception.scene import _one_body
+
+    # A 1 m deep object in columns 0-19 and 24-29 (a thin occluder in front at 20-23), and a piece of a
+    # surface 20 cm behind it in columns 32-39, joined to it through a column of flying pixels (30, 31).
+    h, w = 20, 40
+    vv, uu = np.mgrid[:h, :w]
+    z = np.where(uu < 30, 1.0, np.where(uu < 32, 1.1, 1.2))
+    points = np.stack([(uu - 20) * 1e-3 * z, (vv - 10) * 1e-3 * z, z], axis=-1).astype(np.float32)
+    pixels = (uu < 20) | (uu >= 24)
+    valid = (uu < 30) | (uu >= 32)
+    body = _one_body(pixels, valid, points, (5.0, 10.0), 0.09)
+    assert body[:, :20].all() and body[:, 24:30].all()
+    assert not body[:, 31:].any()  # the flying pixels next to the body (column 30) stay with it
