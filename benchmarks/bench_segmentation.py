@@ -13,6 +13,8 @@ Rows, all in this run on the same scenes and clicks (a click at each object's mo
   geometric  the old segmenter on the new plane, amodal box and workspace grid
   convexity  the new default: depth-jump + concave-fold label map
   +colour    the new segmenter with the optional colour-edge cue
+  true-mask  each object's exact visible mask through the same completion (plane, amodal box): the error
+             left when segmentation is perfect (not a method; it shows what the completion costs)
 Depth is sensor-like (blurred across edges, noise ~ z^2, mm steps) unless --exact-depth. Goal (issue 13):
 IoU >= 0.8 and centre error <= 1.5 cm for >= 90% of objects.
 """
@@ -37,6 +39,7 @@ ELEVATIONS = (30.0, 45.0, 60.0, 75.0, 85.0)
 GEOMETRIC = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
 CONVEXITY = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
 COLOUR = {**CONVEXITY, "colour_edge": 40.0}
+METHODS = ("old", "geometric", "convexity", "+colour", "true-mask")
 
 
 def legacy_box_centre(points: np.ndarray, plane) -> np.ndarray:  # noqa: ANN001 - md3d Plane
@@ -82,8 +85,20 @@ def legacy(scene, click):  # noqa: ANN001, ANN201 - (mask, centre)
     return mask, legacy_box_centre(pm.points[on].astype(np.float64), plane)
 
 
+class TruthMask:
+    """A segmenter that returns a fixed mask (an object's exact visible pixels), for the `true-mask` row."""
+
+    def __init__(self, mask: np.ndarray) -> None:
+        self.mask = mask
+
+    def __call__(self, image: np.ndarray, click: tuple[float, float], **_: object) -> np.ndarray:
+        """The fixed mask, whatever the click."""
+        return self.mask
+
+
 def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou, centre error m)
-    """IoU and centre error of every object of `scene` with `method` (old | geometric | convexity | +colour)."""
+    """IoU and centre error of every object of `scene` with `method` (old | geometric | convexity | +colour |
+    true-mask)."""
     from md3d.errors import PerceptionError
     from md3d.perception import perceive
 
@@ -98,7 +113,7 @@ def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou
             else:
                 est = perceive(scene.rgb, source, {"object": obj.click, "target": scene.table_click,
                                                    "gripper": scene.table_click, "gripper_height": 0.2},
-                               segmenter_cfg=seg)
+                               segmenter_cfg=TruthMask(truth) if method == "true-mask" else seg)
                 mask, centre = est.object_mask, est.object_centre
         except PerceptionError:
             rows.append((obj.layout, 0.0, np.inf))
@@ -248,11 +263,15 @@ def main() -> None:
     ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--exact-depth", action="store_true")
-    ap.add_argument("--methods", nargs="*", default=["old", "geometric", "convexity", "+colour"],
+    ap.add_argument("--methods", nargs="*", default=list(METHODS),
                     help="accuracy rows to run (none: only the occupancy and timing tables)")
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
 
+    unknown = sorted(set(args.methods) - set(METHODS))
+    if unknown:
+        print(f"error: --methods: unknown {unknown}; choose from {list(METHODS)}", file=sys.stderr)
+        raise SystemExit(2)
     if set(args.seeds) & set(args.heldout):
         print(f"error: --seeds and --heldout share seeds {sorted(set(args.seeds) & set(args.heldout))}",
               file=sys.stderr)
