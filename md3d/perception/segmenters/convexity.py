@@ -5,7 +5,8 @@ boundaries are pixels at a relative depth jump or at a concave fold, where surfa
 apart turn towards each other by more than `fold_deg` (the valley between two objects in contact, or
 between an object and one it stands on; convex edges of one object are no boundary). Objects are the
 connected components of foreground minus boundaries; boundary pixels then join the nearest component they
-are continuous with. The whole label map is computed once per frame and cached, so further clicks on the
+are continuous with (through measured surface before flying pixels), and a component holding several tops
+is one object per top (split_by_tops). The whole label map is computed once per frame and cached, so further clicks on the
 same frame only look it up.
 """
 
@@ -144,7 +145,10 @@ class ConvexitySegmenter:
                 keep = np.cumsum(~small) - 1
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
-        labels = grow_labels(labels.astype(np.int32), fg_all, depth, self.max_jump)
+        # Boundary pixels join components through measured surface first, flying pixels last: the far side
+        # of a sensor's ramp across an occluding edge joins the surface behind, not the occluder.
+        labels = grow_labels(grow_labels(labels.astype(np.int32), fg, depth, self.max_jump), fg_all, depth,
+                             self.max_jump)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
@@ -453,14 +457,14 @@ def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarra
                   share: float = 0.1) -> bool:
     """Whether more than `share` of the pixels within `r` px around `piece` (a mask in the box `sl` of the
     image) stand higher than it by `tol`: an object on it or in front of it hides part of it."""
-    from scipy.ndimage import binary_dilation
+    from scipy.ndimage import maximum_filter
 
     h, w = heights.shape
     v0, u0 = max(sl[0].start - r, 0), max(sl[1].start - r, 0)
     big = (slice(v0, min(sl[0].stop + r, h)), slice(u0, min(sl[1].stop + r, w)))
     m = np.zeros(heights[big].shape, dtype=bool)
     m[sl[0].start - v0:sl[0].stop - v0, sl[1].start - u0:sl[1].stop - u0] = piece
-    ring = binary_dilation(m, structure=np.ones((2 * r + 1, 2 * r + 1), dtype=bool)) & ~m
+    ring = maximum_filter(m.view(np.uint8), size=2 * r + 1).view(bool) & ~m  # separable: one square dilation
     top = float(np.median(heights[big][m]))
     return bool((heights[big][ring] > top + tol).mean() > share)
 
@@ -477,7 +481,13 @@ def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float,
     (distance to the outline) where the footprint's deeper cells fall apart into blobs each at least 1 /
     `neck` times deeper than that level (a neck, not a band as wide as the blob: a ring's arms do not
     count) and at least `min_depth` cells deep, the blobs with at least `min_pixels` pixels."""
-    from scipy.ndimage import binary_closing, binary_fill_holes, distance_transform_edt, label, maximum
+    from scipy.ndimage import (
+        distance_transform_edt,
+        label,
+        maximum,
+        maximum_filter,
+        minimum_filter,
+    )
 
     g = ground[piece]
     lo = g.min(axis=0) - 3 * cell
@@ -486,7 +496,11 @@ def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float,
     cells = _raster(g, lo, cell, shape)
     raster[cells] = True
     # pixels are sparser than cells at grazing views; pieces of one top parted by a crack of noisy normals
-    raster = binary_fill_holes(binary_closing(raster, iterations=2))
+    diamond = np.add.outer(np.abs(np.arange(-2, 3)), np.abs(np.arange(-2, 3))) <= 2  # a closing of radius 2
+    raster = minimum_filter(maximum_filter(raster.view(np.uint8), footprint=diamond), footprint=diamond).view(bool)
+    gaps, k = label(~raster)  # the holes: background pieces off the border (raster has a margin of 3 cells)
+    if k > 1:
+        raster |= gaps != gaps[0, 0]
     inside = distance_transform_edt(raster)
     for level in np.linspace(1.0, neck * float(inside.max()), levels):
         blobs, n = label(inside > level)
