@@ -393,3 +393,21 @@ def test_a_mask_leaked_onto_a_surface_behind_is_left_out_of_the_box():
     body = _one_body(pixels, valid, points, (5.0, 10.0), 0.09)
     assert body[:, :20].all() and body[:, 24:30].all()
     assert not body[:, 31:].any()  # the flying pixels next to the body (column 30) stay with it
+
+
+def test_the_far_side_of_a_smeared_edge_joins_the_surface_behind():
+    from md3d.perception.segmenters.convexity import grow_boundary
+
+    # One row: an occluder (label 1, depth 1.00) | two flying pixels of its smeared edge | four boundary
+    # pixels of the surface behind (unlabelled, depth 1.05) | that surface (label 2). Growing through the
+    # flying pixels at once, the occluder would reach the near boundary pixels first.
+    depth = np.array([[1.0] * 4 + [1.02, 1.04] + [1.05] * 8], dtype=np.float32)
+    labels = np.array([[1] * 4 + [0] * 6 + [2] * 4], dtype=np.int32)
+    every = np.ones_like(labels, dtype=bool)
+    measured = every.copy()
+    measured[0, 4:6] = False
+    out = grow_boundary(labels, measured, every, depth, 0.05)
+    assert (out[0, 6:] == 2).all() and (out[0, :4] == 1).all() and (out[0, 4:6] > 0).all()  # flying: either side
+    from md3d.perception._kernels import grow_labels
+
+    assert grow_labels(labels, every, depth, 0.05)[0, 6] == 1  # breadth first, the ramp lets the occluder in

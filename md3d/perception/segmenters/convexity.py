@@ -98,7 +98,7 @@ class ConvexitySegmenter:
                 key: str) -> np.ndarray:
         from scipy.ndimage import label
 
-        from md3d.perception._kernels import boundary_pixels, grow_labels
+        from md3d.perception._kernels import boundary_pixels
         from md3d.perception.surface import pixel_step, surface_normals
 
         h, w = valid.shape
@@ -145,10 +145,7 @@ class ConvexitySegmenter:
                 keep = np.cumsum(~small) - 1
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
-        # Boundary pixels join components through measured surface first, flying pixels last: the far side
-        # of a sensor's ramp across an occluding edge joins the surface behind, not the occluder.
-        labels = grow_labels(grow_labels(labels.astype(np.int32), fg, depth, self.max_jump), fg_all, depth,
-                             self.max_jump)
+        labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.max_jump)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
@@ -184,6 +181,16 @@ class ConvexitySegmenter:
             ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
         return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2], ground)
+
+
+def grow_boundary(labels: np.ndarray, measured: np.ndarray, every: np.ndarray, depth: np.ndarray,
+                  max_jump: float) -> np.ndarray:
+    """`labels` grown into the unlabelled foreground: first through `measured` pixels only, then through
+    `every` foreground pixel (flying ones too), so the far side of a sensor's ramp across an occluding edge
+    joins the surface behind it rather than the occluder that reaches it through the ramp."""
+    from md3d.perception._kernels import grow_labels
+
+    return grow_labels(grow_labels(labels, measured, depth, max_jump), every, depth, max_jump)
 
 
 def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
