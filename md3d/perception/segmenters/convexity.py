@@ -5,15 +5,20 @@ boundaries are pixels at a relative depth jump or at a concave fold, where surfa
 apart turn towards each other by more than `fold_deg` (the valley between two objects in contact, or
 between an object and one it stands on; convex edges of one object are no boundary). Objects are the
 connected components of foreground minus boundaries; boundary pixels then join the nearest component they
-are continuous with. The whole label map is computed once per frame and cached, so further clicks on the
+are continuous with (through measured surface before flying pixels), and a component holding several tops
+is one object per top (split_by_tops). The whole label map is computed once per frame and cached, so further clicks on the
 same frame only look it up.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from functools import partial
+
 import numpy as np
 
 from md3d.errors import PerceptionError
+from md3d.perception.objects import footprint_share
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
 
@@ -45,6 +50,8 @@ class ConvexitySegmenter:
         noise_baseline: float = 3.0,
         close_gaps: float = 1.0,
         close_flying: bool = False,
+        split_tops: bool = True,
+        top_neck: float = 0.6,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -64,12 +71,14 @@ class ConvexitySegmenter:
         self.noise_baseline = float(noise_baseline)
         self.close_gaps = float(close_gaps)
         self.close_flying = bool(close_flying)
+        self.split_tops = bool(split_tops)
+        self.top_neck = float(top_neck)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying)
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -89,7 +98,7 @@ class ConvexitySegmenter:
                 key: str) -> np.ndarray:
         from scipy.ndimage import label
 
-        from md3d.perception._kernels import boundary_pixels, grow_labels
+        from md3d.perception._kernels import boundary_pixels
         from md3d.perception.surface import pixel_step, surface_normals
 
         h, w = valid.shape
@@ -136,11 +145,19 @@ class ConvexitySegmenter:
                 keep = np.cumsum(~small) - 1
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
-        labels = grow_labels(labels.astype(np.int32), fg_all, depth, self.max_jump)
+        labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.max_jump)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
             labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
+        if self.split_tops:  # several tops joined through faces the cues cannot part: one object per top
+            up = plane.normal.astype(np.float32)
+            e1, e2 = (e.astype(np.float32) for e in plane.basis())
+            ground = np.stack([pts @ e1, pts @ e2], axis=-1)
+            labels = split_by_tops(labels, above, ground, normals @ up, depth,
+                                   z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
+                                   max(4, int(self.min_component * h * w)), fold, step=self.min_height,
+                                   neck=self.top_neck)
         return labels
 
     def __call__(
@@ -164,6 +181,16 @@ class ConvexitySegmenter:
             ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
         return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2], ground)
+
+
+def grow_boundary(labels: np.ndarray, measured: np.ndarray, every: np.ndarray, depth: np.ndarray,
+                  max_jump: float) -> np.ndarray:
+    """`labels` grown into the unlabelled foreground: first through `measured` pixels only, then through
+    `every` foreground pixel (flying ones too), so the far side of a sensor's ramp across an occluding edge
+    joins the surface behind it rather than the occluder that reaches it through the ramp."""
+    from md3d.perception._kernels import grow_labels
+
+    return grow_labels(grow_labels(labels, measured, depth, max_jump), every, depth, max_jump)
 
 
 def background_planes(support: Plane, planes: list[Plane] | None, share: float = 0.5) -> list[Plane]:
@@ -281,14 +308,17 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
     counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
     if counted.sum() and high:
         lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
-        if ((around == lab) & counted).sum() >= share * counted.sum():
+        # and, with `ground`, the inside stands within the container's footprint (a box in front of a taller
+        # one borders it on one side only and stands beside it)
+        if ((around == lab) & counted).sum() >= share * counted.sum() and (
+                ground is None or footprint_share(ground[mask], ground[labels == lab]) >= share):
             return lab
     if ground is None:
         return 0
     low = float(np.median(heights[mask]))
     for i in sorted(ids, key=lambda i: -int((around == i).sum())):
         piece = labels == i
-        if float(np.percentile(heights[piece], 99)) > low and _footprint_share(ground[mask], ground[piece]) >= inside:
+        if float(np.percentile(heights[piece], 99)) > low and footprint_share(ground[mask], ground[piece]) >= inside:
             return int(i)
     return 0
 
@@ -304,23 +334,9 @@ def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, gr
     out = np.zeros_like(mask)
     for i in np.unique(labels[ring]):
         piece = labels == i
-        if i and float(np.median(heights[piece])) <= rim and _footprint_share(ground[piece], ground[mask]) >= inside:
+        if i and float(np.median(heights[piece])) <= rim and footprint_share(ground[piece], ground[mask]) >= inside:
             out |= piece
     return out
-
-
-def _footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> float:
-    """Share of in-plane points `inner` (N, 2) inside the convex hull of `outer` (M, 2), each subsampled to ~n
-    (the hull is triangulated from its vertices only: the same region, far cheaper)."""
-    from scipy.spatial import ConvexHull, Delaunay, QhullError
-
-    outer = outer[:: max(1, len(outer) // n)].astype(np.float64)
-    inner = inner[:: max(1, len(inner) // n)].astype(np.float64)
-    try:
-        tri = Delaunay(outer[ConvexHull(outer).vertices])
-    except (QhullError, ValueError):
-        return 0.0
-    return float((tri.find_simplex(inner) >= 0).mean())
 
 
 def smooth_surface(normals: np.ndarray, step: int, cos_max: float) -> np.ndarray:
@@ -346,3 +362,187 @@ def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
     out[1:] |= dy
     out[:-1] |= dy
     return out
+
+
+
+def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
+                  depth: np.ndarray, cell: float, min_pixels: int, ring: int, cos_top: float = 0.85,
+                  step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.6,
+                  min_radius: float = 0.01) -> np.ndarray:
+    """Labels (H, W) with every component that holds several tops split into one object per top.
+
+    Objects rest on the table, so each visible point stands on a column under one top surface. A component
+    whose upward-facing pieces (normal within acos(`cos_top`) of "up", at least `min_pixels` and `share` of
+    the component) are several tops is several objects joined through faces the sensor cannot part (flush
+    side faces, a ramp smeared between two cans). Tops are pieces at heights `step` x depth apart whose
+    footprints stand side by side (under `nested` of either inside the other's hull, as a bowl's bottom is
+    inside its rim), or the parts of one piece's footprint joined by a neck narrower than `neck` x its
+    widest part (two cans of one height in contact; each part at least `min_radius` x depth deep: not
+    the uneven width of a thin rim), unless the neck may be the outline of something
+    higher within `ring` px (an object stacked on it). Each pixel goes to the top whose footprint on the plane
+    (`ground`, (H, W, 2), rastered in cells of `cell`) is nearest, among the tops not lower than the pixel."""
+    from scipy.ndimage import find_objects, label
+
+    out = labels.copy()
+    nxt = int(labels.max()) + 1
+    for lab, sl in enumerate(find_objects(labels), start=1):
+        if sl is None:
+            continue
+        comp = labels[sl] == lab
+        size = int(comp.sum())
+        if size < 2 * min_pixels:
+            continue
+        tops, n = label(comp & (up_cos[sl] > cos_top), structure=np.ones((3, 3), dtype=bool))
+        counts = np.bincount(tops.reshape(-1), minlength=n + 1)
+        big = [tops == i for i in range(1, n + 1) if counts[i] >= max(min_pixels, share * size)]
+        if not big:
+            continue
+        hs, gs = heights[sl], ground[sl]
+        z = float(np.median(depth[sl][comp]))
+        tol = step * z
+        covered = partial(_stands_under, sl=sl, heights=heights, tol=tol, r=ring)
+        seeds = _top_seeds(big, covered, hs, gs, cell, tol, nested, (neck, min_radius * z / cell),
+                           max(min_pixels, share * size))
+        if len(seeds) < 2:
+            continue
+        owner = _nearest_top(comp, seeds, hs, gs, cell, tol)
+        block = out[sl]
+        for k in range(1, len(seeds)):
+            block[comp & (owner == k)] = nxt
+            nxt += 1
+    return out
+
+
+def _top_seeds(pieces: list[np.ndarray], covered: Callable[[np.ndarray], bool], heights: np.ndarray,
+               ground: np.ndarray, cell: float, tol: float, nested: float, neck: tuple[float, float],
+               min_pixels: float) -> list[np.ndarray]:
+    """The tops among upward-facing `pieces` (masks). Pieces at one height (within `tol`) are one candidate
+    top, cut into parts where its footprint falls apart or narrows at necks (`neck`: the ratio and the least
+    depth in cells, see _neck_parts), unless it is `covered` (something higher stands on or in front of it:
+    its outline makes the gaps and necks, as a box stacked on a wider one leaves a ring); tops at different
+    heights with one footprint inside the other's hull (`nested`: a bowl's bottom and rim) are one."""
+    med = [float(np.median(heights[p])) for p in pieces]
+    level = _groups(len(pieces), lambda a, b: abs(med[a] - med[b]) < tol)
+    cores: list[np.ndarray] = []
+    source: list[int] = []
+    for k, members in enumerate(level):
+        union = np.logical_or.reduce([pieces[i] for i in members])
+        parts = _neck_parts(union, ground, cell, *neck, min_pixels / 4)
+        parts = parts if len(parts) > 1 and not covered(union) else [union]
+        cores += parts
+        source += [k] * len(parts)
+    if len(cores) < 2:
+        return cores
+
+    def one_top(a: int, b: int) -> bool:
+        return source[a] != source[b] and max(footprint_share(ground[cores[a]], ground[cores[b]]),
+                                              footprint_share(ground[cores[b]], ground[cores[a]])) >= nested
+
+    return [np.logical_or.reduce([cores[i] for i in members]) for members in _groups(len(cores), one_top)]
+
+
+def _groups(n: int, joined: Callable[[int, int], bool]) -> list[list[int]]:
+    """The connected groups of items 0..n-1 under the pairwise relation `joined` (union-find)."""
+    root = list(range(n))
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            i = root[i]
+        return i
+
+    for a in range(n):
+        for b in range(a + 1, n):
+            if find(a) != find(b) and joined(a, b):
+                root[find(b)] = find(a)
+    out: dict[int, list[int]] = {}
+    for i in range(n):
+        out.setdefault(find(i), []).append(i)
+    return list(out.values())
+
+
+def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarray, tol: float, r: int,
+                  share: float = 0.1) -> bool:
+    """Whether more than `share` of the pixels within `r` px around `piece` (a mask in the box `sl` of the
+    image) stand higher than it by `tol`: an object on it or in front of it hides part of it."""
+    from scipy.ndimage import maximum_filter
+
+    h, w = heights.shape
+    v0, u0 = max(sl[0].start - r, 0), max(sl[1].start - r, 0)
+    big = (slice(v0, min(sl[0].stop + r, h)), slice(u0, min(sl[1].stop + r, w)))
+    m = np.zeros(heights[big].shape, dtype=bool)
+    m[sl[0].start - v0:sl[0].stop - v0, sl[1].start - u0:sl[1].stop - u0] = piece
+    ring = maximum_filter(m.view(np.uint8), size=2 * r + 1).view(bool) & ~m  # separable: one square dilation
+    top = float(np.median(heights[big][m]))
+    return bool((heights[big][ring] > top + tol).mean() > share)
+
+
+def _raster(points: np.ndarray, lo: np.ndarray, cell: float, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Cell indices (two arrays) of in-plane points (..., 2) in a raster of `shape` from `lo`."""
+    idx = np.floor((points - lo) / cell).astype(np.int64)
+    return np.clip(idx[..., 0], 0, shape[0] - 1), np.clip(idx[..., 1], 0, shape[1] - 1)
+
+
+def _neck_parts(piece: np.ndarray, ground: np.ndarray, cell: float, neck: float, min_depth: float,
+                min_pixels: float, levels: int = 8) -> list[np.ndarray]:
+    """The parts (masks) of a top whose footprint is two or more blobs joined by necks: at the lowest depth
+    (distance to the outline) where the footprint's deeper cells fall apart into blobs each at least 1 /
+    `neck` times deeper than that level (a neck, not a band as wide as the blob: a ring's arms do not
+    count) and at least `min_depth` cells deep, the blobs with at least `min_pixels` pixels."""
+    from scipy.ndimage import (
+        distance_transform_edt,
+        label,
+        maximum,
+        maximum_filter,
+        minimum_filter,
+    )
+
+    g = ground[piece]
+    lo = g.min(axis=0) - 3 * cell
+    shape = tuple(int(x) for x in np.floor((g.max(axis=0) - lo) / cell) + 4)
+    raster = np.zeros(shape, dtype=bool)
+    cells = _raster(g, lo, cell, shape)
+    raster[cells] = True
+    # pixels are sparser than cells at grazing views; pieces of one top parted by a crack of noisy normals
+    diamond = np.add.outer(np.abs(np.arange(-2, 3)), np.abs(np.arange(-2, 3))) <= 2  # a closing of radius 2
+    raster = minimum_filter(maximum_filter(raster.view(np.uint8), footprint=diamond), footprint=diamond).view(bool)
+    gaps, k = label(~raster)  # the holes: background pieces off the border (raster has a margin of 3 cells)
+    if k > 1:
+        raster |= gaps != gaps[0, 0]
+    inside = distance_transform_edt(raster)
+    for level in np.linspace(1.0, neck * float(inside.max()), levels):
+        blobs, n = label(inside > level)
+        if n < 2:
+            continue
+        most = np.asarray(maximum(inside, blobs, np.arange(1, n + 1)))
+        deep = np.flatnonzero((most * neck >= level) & (most >= min_depth)) + 1
+        if len(deep) < 2:
+            continue
+        which = np.zeros(piece.shape, dtype=np.int64)
+        which[piece] = blobs[cells]
+        parts = [p for p in (which == i for i in deep) if p.sum() >= min_pixels]
+        if len(parts) >= 2:
+            return parts
+    return []
+
+
+def _nearest_top(comp: np.ndarray, seeds: list[np.ndarray], heights: np.ndarray, ground: np.ndarray,
+                 cell: float, tol: float) -> np.ndarray:
+    """Index of the seed (top) every pixel belongs to: the nearest footprint on the plane among the tops no
+    lower than the pixel (within `tol`); the seeds' own pixels stay theirs."""
+    from scipy.ndimage import distance_transform_edt
+
+    g = ground[comp]
+    lo = g.min(axis=0)
+    shape = tuple(int(x) for x in np.floor((g.max(axis=0) - lo) / cell) + 1)
+    cu, cv = _raster(ground, lo, cell, shape)
+    cost = np.full((len(seeds), *comp.shape), np.inf)
+    for k, seed in enumerate(seeds):
+        raster = np.ones(shape, dtype=bool)
+        raster[cu[seed], cv[seed]] = False
+        dist = distance_transform_edt(raster)[cu, cv]
+        top = float(np.percentile(heights[seed], 98)) + tol
+        cost[k] = np.where(heights <= top, dist, dist + 1e6)
+    owner = np.argmin(cost, axis=0)
+    for k, seed in enumerate(seeds):
+        owner[seed] = k
+    return owner
