@@ -6,24 +6,12 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from md3d.eval import diagnose, generate
 
 from .disc_world import make_episode
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@pytest.fixture(scope="module")
-def tiny_svd():
-    from hydra import compose, initialize_config_dir
-
-    from md3d.models import load_backbone
-
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["backbone=svd_tiny"])
-    return load_backbone(cfg.backbone)
 
 
 def test_reference_video_scores_its_own_tracks_and_a_frozen_video_leaves_a_ghost():

@@ -16,17 +16,6 @@ from .disc_world import make_episode
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="module")
-def tiny_svd():
-    from hydra import compose, initialize_config_dir
-
-    from md3d.models import load_backbone
-
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["backbone=svd_tiny"])
-    return load_backbone(cfg.backbone)
-
-
 def test_generated_folders_are_what_evaluate_reads(tiny_svd, tmp_path):
     eps = [make_episode(f"disc-{i}", num_frames=5, seed=i) for i in range(2)]
     summary = generate.generate_for_references(tiny_svd, eps, tmp_path, num_inference_steps=2, progress=False)
