@@ -21,9 +21,10 @@ Each measurement isolates one hypothesis (docs/results.md, "Why the object was l
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -76,7 +77,7 @@ def start_ghost(frames: np.ndarray, ep: Episode, tracks: Tracks, plan_uv: np.nda
         return float("nan")
     yy, xx = np.mgrid[: frames.shape[1], : frames.shape[2]]
     near = (xx - start[0]) ** 2 + (yy - start[1]) ** 2 <= radius_px**2
-    hits = [tracker._colour_mask(frames[t], np.asarray(rgb, np.float32))[near].sum() >= tracker.min_pixels
+    hits = [tracker.colour_mask(frames[t], np.asarray(rgb, np.float32))[near].sum() >= tracker.min_pixels
             for t in np.nonzero(moved)[0]]
     return float(np.mean(hits))
 
@@ -120,7 +121,7 @@ def colour_match(frame: np.ndarray, ep: Episode) -> float:
         from md3d.eval.pipeline import resize_video
 
         frame = resize_video(frame[None], mask.shape)[0]
-    return float(ColorTracker()._colour_mask(frame, np.asarray(rgb, np.float32))[mask].mean())
+    return float(ColorTracker().colour_mask(frame, np.asarray(rgb, np.float32))[mask].mean())
 
 
 def tracker_floor(ep: Episode) -> dict[str, float]:
@@ -170,12 +171,34 @@ def region_losses(module: Any, ep: Episode, draws: int = 8) -> dict[str, float]:
     return out
 
 
-def _with_source(module: Any, source: str) -> Any:
-    """The module with `object_latent.source` set (the condition only; weights unchanged)."""
+@contextlib.contextmanager
+def object_source(module: Any, source: str) -> Iterator[Any]:
+    """`module` with `object_latent.source` set to `source` (the condition only; weights unchanged),
+    restored on exit."""
     from md3d.latent_edit import ObjectLatentConfig
 
-    module.config = dataclasses.replace(module.config, object_latent=ObjectLatentConfig(source))
-    return module
+    original = module.config
+    module.config = dataclasses.replace(original, object_latent=ObjectLatentConfig(source))
+    try:
+        yield module
+    finally:
+        module.config = original
+
+
+def decoded_conditions(module: Any, ep: Episode, tracks: Tracks, seed: int = 0) -> dict[str, np.ndarray]:
+    """The decoded condition of `ep` with `tracks` for each `object_latent.source` (keep, erase)."""
+    from md3d.eval.generate import decode_condition
+
+    out = {}
+    for source in ("keep", "erase"):
+        with object_source(module, source):
+            out[source] = decode_condition(module, ep, tracks, seed)
+    return out
+
+
+def generated_for(gens: Mapping[str, Generated], ep: Episode) -> Generated | None:
+    """The generated video of `gens` that answers reference `ep` (by `match_key`), or None."""
+    return next((g for k, g in gens.items() if match_key(k, {ep.key: ep}) == ep.key), None)
 
 
 def _mean(rows: list[dict], key: str) -> float:
@@ -187,9 +210,6 @@ def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple
              generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0) -> dict[str, Any]:
     """Every measurement of the module docstring, per trajectory kind; per-episode rows and means.
     `generated` videos (name -> key -> video) were made with the first kind's tracks and are scored there."""
-    from md3d.data.episode import Episode  # noqa: F401  (typing only)
-    from md3d.eval.generate import decode_condition
-
     out: dict[str, Any] = {"trajectories": {}, "tracker_floor": {}}
     floors = [tracker_floor(ep) for ep in references.values()]
     out["tracker_floor"] = {k: _mean(floors, k) for k in ("carried", "free")}
@@ -201,7 +221,6 @@ def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple
     out["vae_roundtrip"] = {k: _mean(vae, k) for k in vae[0]} if vae else {}
     losses = [region_losses(module, ep) for ep in references.values()]
     out["region_loss"] = {k: _mean(losses, k) for k in ("parts", "rest", "share")}
-    original = module.config.object_latent.source
     for kind in trajectories:
         rows = []
         for ep in references.values():
@@ -211,18 +230,16 @@ def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple
                 rows.append({"key": ep.key, "skipped": str(exc)})
                 continue
             row: dict[str, Any] = {"key": ep.key, **dataclasses.asdict(cell_stats(module, ep, tracks))}
-            for source in ("keep", "erase"):
-                video = decode_condition(_with_source(module, source), ep, tracks, seed)
+            for source, video in decoded_conditions(module, ep, tracks, seed).items():
                 stats = video_stats(video, ep, tracks)
                 row.update({f"condition_{source}_{k}": v for k, v in dataclasses.asdict(stats).items()})
             for name, gens in (generated or {}).items() if kind == trajectories[0] else ():
-                key = next((k for k in gens if match_key(k, {ep.key: ep}) == ep.key), None)
-                if key is None:
+                gen = generated_for(gens, ep)
+                if gen is None:
                     continue
-                stats = video_stats(gens[key].frames, ep, tracks)
+                stats = video_stats(gen.frames, ep, tracks)
                 row.update({f"{name}_{k}": v for k, v in dataclasses.asdict(stats).items()})
             rows.append(row)
-        _with_source(module, original)
         keys = sorted({k for r in rows for k, v in r.items() if isinstance(v, (int, float))})
         out["trajectories"][kind] = {"episodes": rows, "mean": {k: _mean(rows, k) for k in keys}}
     return out
@@ -281,35 +298,31 @@ def diagnostic_figure(module: Any, references: Mapping[str, Episode], path: str 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from md3d.eval.generate import decode_condition
     from md3d.eval.pipeline import queries_for
     from md3d.geometry import project
     from md3d.viz.overlay import draw_tracks
 
     white, yellow, red = (255, 255, 255), (255, 230, 0), (255, 40, 40)
     rows: list[tuple[str, np.ndarray]] = []
-    original = module.config.object_latent.source
     for key in keys:
         ep = references[key]
         tracks = episode_tracks(ep, trajectory)
-        plan = {"robot": project(np.asarray(tracks.gripper), ep.K)[0], "object": project(np.asarray(tracks.object), ep.K)[0]}
-        ep_q = dataclasses.replace(ep, meta={**ep.meta})
+        plan = {"robot": project(np.asarray(tracks.gripper), ep.K)[0], "object": project_object(ep, tracks)}
         videos = [("plan", np.repeat(ep.frames[:1], ep.num_frames, axis=0))]
-        videos += [(f"condition ({s})", decode_condition(_with_source(module, s), ep, tracks, seed)) for s in ("keep", "erase")]
+        videos += [(f"condition ({s})", v) for s, v in decoded_conditions(module, ep, tracks, seed).items()]
         for name, gens in (generated or {}).items():
-            k = next((g for g in gens if match_key(g, {ep.key: ep}) == ep.key), None)
-            if k is not None:
-                videos.append((name, gens[k].frames[: ep.num_frames]))
+            gen = generated_for(gens, ep)
+            if gen is not None:
+                videos.append((name, gen.frames[: ep.num_frames]))
         for name, frames in videos:
             if name == "plan":
                 drawn = draw_tracks(frames, [plan["robot"], plan["object"]], [white, yellow], radius=1)
             else:
-                obj = ColorTracker().track(frames, [q for q in queries_for(ep_q, plan) if q.name == "object"])["object"]
+                obj = ColorTracker().track(frames, [q for q in queries_for(ep, plan) if q.name == "object"])["object"]
                 drawn = draw_tracks(frames, [plan["object"], obj.uv], [yellow, red], radius=1,
                                     filled=[True, obj.visible])
             strip = np.concatenate(list(drawn[::2]), axis=1)
             rows.append((f"{key[-6:]}: {name}", np.kron(strip, np.ones((scale, scale, 1), np.uint8))))
-    _with_source(module, original)
     fig, axes = plt.subplots(len(rows), 1, figsize=(rows[0][1].shape[1] / 80, 1.05 * len(rows) * rows[0][1].shape[0] / 80))
     for ax, (label, img) in zip(np.atleast_1d(axes), rows, strict=True):
         ax.imshow(img)

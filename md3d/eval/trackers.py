@@ -87,7 +87,8 @@ class ColorTracker:
         self.band = int(band)
         self.max_area_ratio = float(max_area_ratio)
 
-    def _colour_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+    def colour_mask(self, frame: np.ndarray, rgb: np.ndarray) -> np.ndarray:
+        """(H, W) bool: the pixels of `frame` that match colour `rgb` under this tracker's test."""
         f = frame.astype(np.float32)
         if self.space == "rgb":
             return np.linalg.norm(f - rgb, axis=-1) <= self.tolerance
@@ -142,7 +143,7 @@ class ColorTracker:
             offset: np.ndarray | None = None
             area0: float | None = None
             for t, frame in enumerate(frames):
-                cents, sizes = self._blob_points(self._colour_mask(frame, rgb), self.points.get(q.name, "centroid"))
+                cents, sizes = self._blob_points(self.colour_mask(frame, rgb), self.points.get(q.name, "centroid"))
                 expected = prev if offset is None else prev - offset
                 if offset is not None and len(cents):
                     # A blob much larger than the part was in frame 0 is a same-coloured region, not the part.
