@@ -143,10 +143,9 @@ def latent_vectors(first_latent: torch.Tensor, cond: TrajectoryCondition, spatia
 
 
 def _paint_plan(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
-                vectors: LatentVectors) -> tuple[list[tuple[torch.Tensor, torch.Tensor]], torch.Tensor, torch.Tensor]:
+                vectors: LatentVectors) -> list[tuple[torch.Tensor, torch.Tensor]]:
     """What to paint, in order: (cells (T, h, w) with frame 0 empty, values (T, C)) for the erased start
-    (if any), the object and the gripper; each later layer's cells are removed from the earlier ones.
-    Also the object and gripper cell masks."""
+    (if any), the object and the gripper; each later layer's cells are removed from the earlier ones."""
     if first_latent.ndim != 3:
         raise InputError(f"first-frame latent: expected (C, h, w), got {tuple(first_latent.shape)}")
     c, h, w = first_latent.shape
@@ -171,7 +170,7 @@ def _paint_plan(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_f
         layers.append((src_m, vectors.source_fill.to(device=dev, dtype=dt).expand(t, c)))
     layers.append((obj_m, vectors.object_vector.to(device=dev, dtype=dt).expand(t, c)))
     layers.append((grip_m, grip_v))
-    return layers, obj_m, grip_m
+    return layers
 
 
 def build_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, spatial_factor: int,
@@ -181,8 +180,8 @@ def build_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondition, s
     `cond.K` is at image resolution; circles are rasterised at the latent's (h, w) after dividing by
     `spatial_factor`. The gripper colour is `gripper_vector + (closed_bias if closed[t] else open_bias)`.
     """
-    layers, obj_m, _ = _paint_plan(first_latent, cond, spatial_factor, vectors)
-    out = first_latent.unsqueeze(0).repeat(obj_m.shape[0], 1, 1, 1)
+    layers = _paint_plan(first_latent, cond, spatial_factor, vectors)
+    out = first_latent.unsqueeze(0).repeat(cond.num_frames, 1, 1, 1)
     cells = out.permute(0, 2, 3, 1)  # a (T, h, w, C) view: paint whole channel vectors per masked cell
     for mask, values in layers:
         ti, yi, xi = mask.nonzero(as_tuple=True)
@@ -197,8 +196,8 @@ def build_pooled_edited_latent(first_latent: torch.Tensor, cond: TrajectoryCondi
     Every later frame differs from the first-frame latent only in painted cells, so each pooled frame is
     the first latent plus the mean over its `temporal_factor` frames of (painted - first) in those cells.
     """
-    layers, obj_m, _ = _paint_plan(first_latent, cond, spatial_factor, vectors)
-    t = obj_m.shape[0]
+    layers = _paint_plan(first_latent, cond, spatial_factor, vectors)
+    t = cond.num_frames
     if (t - 1) % temporal_factor:
         raise InputError(f"CogVideoX needs 1 + {temporal_factor}k frames, got {t}")
     c, h, w = first_latent.shape
