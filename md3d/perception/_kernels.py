@@ -284,3 +284,52 @@ def content_hash(words: np.ndarray) -> np.uint64:
     for i in range(words.shape[0]):
         h = (h ^ np.uint64(words[i])) * prime
     return h
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_depth_owner(labels: np.ndarray, depth: np.ndarray, mixed: np.ndarray, clean: np.ndarray,
+                        foreground: np.ndarray, radius: int) -> np.ndarray:
+    """Owner (H, W) int32 of every `mixed` pixel (a sensor's blend of the surfaces meeting at a depth edge):
+    the surface whose depth it is nearest, among the surfaces of the `clean` pixels within `radius` px, each
+    judged by its nearest such pixel: a label of `labels` for `foreground` pixels, -1 for the background
+    (table or wall). A mixed pixel with no clean pixel around keeps its label; other pixels keep theirs."""
+    h, w = labels.shape
+    out = labels.copy()
+    cand = np.empty(16, dtype=np.int64)
+    best_d2 = np.empty(16, dtype=np.int64)
+    best_z = np.empty(16, dtype=np.float32)
+    for v in range(h):
+        for u in range(w):
+            if not mixed[v, u]:
+                continue
+            n = 0
+            for qv in range(max(v - radius, 0), min(v + radius + 1, h)):
+                for qu in range(max(u - radius, 0), min(u + radius + 1, w)):
+                    if not clean[qv, qu]:
+                        continue
+                    lab = labels[qv, qu] if foreground[qv, qu] else -1
+                    if lab == 0:
+                        continue
+                    d2 = (qv - v) * (qv - v) + (qu - u) * (qu - u)
+                    k = 0
+                    while k < n and cand[k] != lab:
+                        k += 1
+                    if k == n:
+                        if n == 16:
+                            continue
+                        cand[n] = lab
+                        best_d2[n] = d2
+                        best_z[n] = depth[qv, qu]
+                        n += 1
+                    elif d2 < best_d2[k]:
+                        best_d2[k] = d2
+                        best_z[k] = depth[qv, qu]
+            if n == 0:
+                continue
+            z = depth[v, u]
+            k_best = 0
+            for k in range(1, n):
+                if abs(best_z[k] - z) < abs(best_z[k_best] - z):
+                    k_best = k
+            out[v, u] = cand[k_best]
+    return out

@@ -52,6 +52,7 @@ class ConvexitySegmenter:
         close_flying: bool = False,
         split_tops: bool = True,
         top_neck: float = 0.6,
+        mixed_radius: float = 4.0,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -73,12 +74,14 @@ class ConvexitySegmenter:
         self.close_flying = bool(close_flying)
         self.split_tops = bool(split_tops)
         self.top_neck = float(top_neck)
+        self.mixed_radius = float(mixed_radius)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck)
+                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck,
+                self.mixed_radius)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -146,6 +149,14 @@ class ConvexitySegmenter:
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
         labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.max_jump)
+        if self.mixed_radius > 0:  # edge pixels to the surface whose depth they are nearest (the table too)
+            from md3d.perception._kernels import nearest_depth_owner
+
+            background = measured & valid & ~fg_all
+            owner = nearest_depth_owner(labels, depth, fg_all & ~valid, valid & (fg | background), fg,
+                                        pixel_step(w, self.mixed_radius))
+            fg_all = fg_all & (owner >= 0)
+            labels = np.maximum(owner, 0).astype(np.int32)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
@@ -261,6 +272,13 @@ def _bbox(mask: np.ndarray, pad: int = 1) -> tuple[slice, slice]:
             slice(max(uu.min() - pad, 0), min(uu.max() + pad + 1, w)))
 
 
+def _sub_box(mask: np.ndarray, sl: tuple[slice, slice]) -> tuple[slice, slice]:
+    """The image box of the pixels of `mask`, a mask of the image box `sl`."""
+    vv, uu = np.nonzero(mask)
+    v0, u0 = sl[0].start or 0, sl[1].start or 0
+    return slice(v0 + vv.min(), v0 + vv.max() + 1), slice(u0 + uu.min(), u0 + uu.max() + 1)
+
+
 def _holes(mask: np.ndarray) -> np.ndarray:
     """Pixels enclosed by `mask` (its holes), computed on its bounding box."""
     from scipy.ndimage import binary_fill_holes
@@ -368,7 +386,7 @@ def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
 def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
                   depth: np.ndarray, cell: float, min_pixels: int, ring: int, cos_top: float = 0.85,
                   step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.6,
-                  min_radius: float = 0.01) -> np.ndarray:
+                  min_radius: float = 0.01, rounds: int = 3) -> np.ndarray:
     """Labels (H, W) with every component that holds several tops split into one object per top.
 
     Objects rest on the table, so each visible point stands on a column under one top surface. A component
@@ -385,10 +403,10 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
 
     out = labels.copy()
     nxt = int(labels.max()) + 1
-    for lab, sl in enumerate(find_objects(labels), start=1):
-        if sl is None:
-            continue
-        comp = labels[sl] == lab
+    queue = [(lab, sl, 0) for lab, sl in enumerate(find_objects(labels), start=1) if sl is not None]
+    while queue:
+        lab, sl, depth_round = queue.pop()
+        comp = out[sl] == lab
         size = int(comp.sum())
         if size < 2 * min_pixels:
             continue
@@ -407,9 +425,13 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
             continue
         owner = _nearest_top(comp, seeds, hs, gs, cell, tol)
         block = out[sl]
+        parts = [lab]
         for k in range(1, len(seeds)):
             block[comp & (owner == k)] = nxt
+            parts.append(nxt)
             nxt += 1
+        if depth_round + 1 < rounds:  # each part again: a top too small for the whole may be one of a part's
+            queue += [(p, _sub_box(block == p, sl), depth_round + 1) for p in parts if (block == p).any()]
     return out
 
 
