@@ -169,6 +169,8 @@ class ConvexitySegmenter:
                                    z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
                                    max(4, int(self.min_component * h * w)), fold, step=self.min_height,
                                    neck=self.top_neck)
+            labels = merge_occluded_tops(labels, pts, plane, normals @ up, depth,
+                                         max(4, int(self.min_component * h * w)), fold, step=self.min_height)
         return labels
 
     def __call__(
@@ -568,3 +570,65 @@ def _nearest_top(comp: np.ndarray, seeds: list[np.ndarray], heights: np.ndarray,
     for k, seed in enumerate(seeds):
         owner[seed] = k
     return owner
+
+
+def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, plane: Plane, up_cos: np.ndarray,
+                        depth: np.ndarray, min_pixels: int, ring: int, cos_top: float = 0.85,
+                        step: float = 0.006) -> np.ndarray:
+    """Labels (H, W) with the pieces of one top that an object standing on it cut apart joined again.
+
+    A box stacked on a wider one hides the middle of the base's top, and the fold along the stacked box's
+    foot leaves the visible ring of it in pieces: objects of their own, each with a top at the base's
+    height. Labels whose upward-facing pieces (normal within acos(`cos_top`) of up, at least `min_pixels`)
+    stand at one height (`step` x depth) and come within `ring` px of one higher object are one object when
+    that object rests on them together (resting_height: their tops surround it and hold its footprint, it
+    does not reach down to the table), as the neck rule of split_by_tops leaves such a top whole."""
+    from scipy.ndimage import find_objects, maximum_filter
+
+    from md3d.perception.objects import resting_height
+
+    h, w = labels.shape
+    n = int(labels.max())
+    if n < 3:
+        return labels
+    heights = plane.distance(points.reshape(-1, 3)).reshape(h, w)
+    top_px = (up_cos > cos_top) & (labels > 0)
+    counts = np.bincount(labels[top_px], minlength=n + 1)
+    tops = [i for i in range(1, n + 1) if counts[i] >= min_pixels]
+    if len(tops) < 3:
+        return labels
+    level = np.full(n + 1, np.nan)
+    for i in tops:
+        level[i] = float(np.median(heights[top_px & (labels == i)]))
+    root = np.arange(n + 1)
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            i = root[i]
+        return int(i)
+
+    boxes = find_objects(labels)
+    for c in sorted(tops, key=lambda i: -level[i]):
+        sl = boxes[c - 1]
+        big = (slice(max(sl[0].start - ring, 0), min(sl[0].stop + ring, h)),
+               slice(max(sl[1].start - ring, 0), min(sl[1].stop + ring, w)))
+        lab = labels[big]
+        own = lab == c
+        tol = step * float(np.median(depth[big][own]))
+        near = maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
+        lower = [int(b) for b in np.unique(lab[near]) if b and level[b] < level[c] - tol]
+        for b0 in lower:
+            group = [b for b in lower if abs(level[b] - level[b0]) < tol and find(b) != find(b0)]
+            if not group:
+                continue
+            group.append(b0)
+            under = np.isin(labels, group) & top_px
+            rest = resting_height(points[labels == c].astype(np.float64), points[under].astype(np.float64),
+                                  plane, tol)
+            if rest > 0 and abs(rest - level[b0]) < tol:
+                for b in group:
+                    root[find(b)] = find(b0)
+    if (root == np.arange(n + 1)).all():
+        return labels
+    final = np.array([find(i) for i in range(n + 1)], dtype=np.int32)
+    return final[labels]
