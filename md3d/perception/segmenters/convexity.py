@@ -171,6 +171,9 @@ class ConvexitySegmenter:
                                    neck=self.top_neck)
             labels = merge_occluded_tops(labels, pts, plane, normals @ up, depth,
                                          max(4, int(self.min_component * h * w)), fold, step=self.min_height)
+            labels = merge_topless(labels, above, ground, normals @ up, depth,
+                                   max(4, int(self.min_component * h * w)), fold,
+                                   z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0), step=self.min_height)
         return labels
 
     def __call__(
@@ -632,3 +635,60 @@ def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, plane: Plane, up
         return labels
     final = np.array([find(i) for i in range(n + 1)], dtype=np.int32)
     return final[labels]
+
+
+def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
+                  depth: np.ndarray, min_pixels: int, ring: int, cell: float, cos_top: float = 0.85,
+                  step: float = 0.006, reach: float = 0.01) -> np.ndarray:
+    """Labels (H, W) with every piece that has no top of its own (a side face the cues cut off, no
+    upward-facing part of `min_pixels`) joined to the object whose top stands over it.
+
+    Objects rest on the table, so a visible side stands under a top: the piece joins the labelled neighbour
+    (within `ring` px) whose top is no lower than the piece (within `step` x depth) and whose top's footprint
+    on the plane (`ground`, rastered in cells of `cell`) its points lie nearest, if the median distance is
+    within `reach` x depth; a piece with no such neighbour stays an object of its own."""
+    from scipy.ndimage import distance_transform_edt, find_objects, maximum_filter
+
+    h, w = labels.shape
+    n = int(labels.max())
+    if n < 2:
+        return labels
+    top_px = (up_cos > cos_top) & (labels > 0)
+    counts = np.bincount(labels[top_px], minlength=n + 1)
+    sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
+    boxes = find_objects(labels)
+    final = np.arange(n + 1, dtype=np.int32)
+    for a in range(1, n + 1):
+        if counts[a] >= min_pixels or sizes[a] < min_pixels or boxes[a - 1] is None:
+            continue
+        sl = boxes[a - 1]
+        big = (slice(max(sl[0].start - ring, 0), min(sl[0].stop + ring, h)),
+               slice(max(sl[1].start - ring, 0), min(sl[1].stop + ring, w)))
+        own = labels[big] == a
+        near = maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
+        z = float(np.median(depth[big][own]))
+        tol, limit = step * z, reach * z / cell
+        piece = ground[big][own]
+        top = float(np.percentile(heights[big][own], 95))
+        best, best_d = 0, np.inf
+        for c in np.unique(labels[big][near]):
+            c = int(c)
+            if c == 0 or counts[c] < min_pixels:
+                continue
+            crown = top_px & (labels == c)
+            if float(np.percentile(heights[crown], 98)) < top - tol:
+                continue
+            g = ground[crown]
+            lo = np.minimum(g.min(axis=0), piece.min(axis=0)) - cell
+            shape = tuple(int(x) for x in np.floor((np.maximum(g.max(axis=0), piece.max(axis=0)) - lo) / cell) + 2)
+            if shape[0] * shape[1] > 4_000_000:
+                continue
+            raster = np.ones(shape, dtype=bool)
+            raster[_raster(g, lo, cell, shape)] = False
+            d = float(np.median(distance_transform_edt(raster)[_raster(piece, lo, cell, shape)]))
+            if d < best_d:
+                best, best_d = c, d
+        if best and best_d <= limit:
+            final[a] = best
+    return final[labels]  # targets have tops, so no piece joins a piece that was joined on
+
