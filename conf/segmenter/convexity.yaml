@@ -11,6 +11,8 @@ concavity: 0.2          # how strongly the normals must converge across the fold
 grazing_deg: 75.0       # boundary: surfaces seen at more than this incidence (a sensor's ramp across an edge)
 split_tops: true        # a component holding several tops (heights apart, or one height cut at a neck) is one object per top
 top_neck: 0.6           # a top's footprint is cut where it narrows below this share of its parts' depth (two cans in contact)
+top_share: 0.01         # a top must hold this share of its component (and min_component) to count
+mixed_radius: 4.0       # pixels (at 640 px width) searched for the surfaces an edge pixel may belong to (0 = off)
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
 close_gaps: 1.0         # pixels (at 640 px width) of gap between boundary pieces bridged (morphological closing)
 close_flying: false     # flying (edge-mixture) pixels count as boundary pieces for that closing (dev seeds: 77.8% vs 80.8%)

@@ -52,6 +52,7 @@ class ConvexitySegmenter:
         close_flying: bool = False,
         split_tops: bool = True,
         top_neck: float = 0.6,
+        top_share: float = 0.01,
         mixed_radius: float = 4.0,
     ) -> None:
         self.min_height = float(min_height)
@@ -74,6 +75,7 @@ class ConvexitySegmenter:
         self.close_flying = bool(close_flying)
         self.split_tops = bool(split_tops)
         self.top_neck = float(top_neck)
+        self.top_share = float(top_share)
         self.mixed_radius = float(mixed_radius)
 
     def params(self) -> tuple:
@@ -81,7 +83,7 @@ class ConvexitySegmenter:
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
                 self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck,
-                self.mixed_radius)
+                self.top_share, self.mixed_radius)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -168,7 +170,7 @@ class ConvexitySegmenter:
             labels = split_by_tops(labels, above, ground, normals @ up, depth,
                                    z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
                                    max(4, int(self.min_component * h * w)), fold, step=self.min_height,
-                                   neck=self.top_neck)
+                                   share=self.top_share, neck=self.top_neck)
             labels = merge_occluded_tops(labels, pts, plane, normals @ up, depth,
                                          max(4, int(self.min_component * h * w)), fold, step=self.min_height)
             labels = merge_topless(labels, above, ground, normals @ up, depth,
@@ -390,7 +392,7 @@ def colour_edges(image: np.ndarray, threshold: float) -> np.ndarray:
 
 def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, up_cos: np.ndarray,
                   depth: np.ndarray, cell: float, min_pixels: int, ring: int, cos_top: float = 0.85,
-                  step: float = 0.006, share: float = 0.03, nested: float = 0.5, neck: float = 0.6,
+                  step: float = 0.006, share: float = 0.01, nested: float = 0.5, neck: float = 0.6,
                   min_radius: float = 0.01, rounds: int = 3) -> np.ndarray:
     """Labels (H, W) with every component that holds several tops split into one object per top.
 
