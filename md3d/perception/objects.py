@@ -230,3 +230,103 @@ def footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> floa
     except (QhullError, ValueError):
         return 0.0
     return float((tri.find_simplex(inner) >= 0).mean())
+
+
+def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: float = 0.0,
+              max_rms: float = 0.06, min_arc_deg: float = 90.0) -> ObjectBox | None:
+    """The box of a sphere or an upright cylinder resting on `plane` (or on a top `bottom` above it) that its
+    visible points (N, 3) fit, or None when neither explains them: the completion of a round object whose
+    far side is hidden (by itself, or by a neighbour), which the visible footprint's box would pull towards
+    the camera. A fit counts when its residual is under `max_rms` x its radius (or three times the sensor's
+    noise, `noise` x depth^2), its radius is at most the visible extent, the points it is fitted
+    to span `min_arc_deg` around its centre (a cylinder: the side points, which lie on a circle, while a
+    box's two faces do not), and a sphere rests on what is below it and shows its top (a bowl is a
+    sphere's lower cap)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    if len(pts) < 30:
+        return None
+    pts = pts[:: max(1, len(pts) // 4000)]
+    up = plane.normal
+    e1, e2 = plane.basis()
+    ab = np.stack([pts @ e1, pts @ e2], axis=1)
+    h = plane.distance(pts)
+    extent = float(np.max(np.percentile(ab, 98, axis=0) - np.percentile(ab, 2, axis=0)))
+    floor = 3.0 * noise * float(np.median(pts[:, 2])) ** 2
+    top = float(np.percentile(h, 99))
+    axes = np.stack([e1, e2, up])
+
+    sphere = _fit_sphere(pts)
+    if sphere is not None:
+        c, r, rms = sphere
+        hc = float(plane.distance(c[None])[0])
+        rests = abs(hc - bottom - r) < 0.15 * r
+        crown = float(np.mean(h > hc + 0.3 * r))  # a ball shows its top; a bowl (a sphere's lower cap) does not
+        if rms < max(max_rms * r, floor) and rests and crown > 0.2 and r <= extent and \
+                _arc_deg(ab - np.array([c @ e1, c @ e2])) >= min_arc_deg:
+            return ObjectBox(centre=c, sides=np.full(3, 2 * r), axes=axes)
+
+    side = h < bottom + 0.85 * (top - bottom)  # below the top face's rim
+    if side.sum() >= 20:
+        circle = _fit_circle(ab[side])
+        if circle is not None:
+            c2, r, rms = circle
+            inside = np.hypot(*(ab - c2).T) <= r + max(0.1 * r, floor)
+            if rms < max(max_rms * r, floor) and r <= extent and inside.mean() > 0.98 and \
+                    _arc_deg(ab[side] - c2) >= min_arc_deg:
+                origin = plane.project(np.zeros(3))
+                centre = (origin + (c2[0] - origin @ e1) * e1 + (c2[1] - origin @ e2) * e2
+                          + ((top + bottom) / 2) * up)
+                return ObjectBox(centre=centre, sides=np.array([2 * r, 2 * r, top - bottom]), axes=axes)
+    return None
+
+
+def _fit_sphere(pts: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+    """Centre, radius and residual rms of the least-squares sphere through points (N, 3), refit on the
+    points within 2.5 rms of the first fit; None when degenerate."""
+    keep = np.ones(len(pts), dtype=bool)
+    out = None
+    for _ in range(2):
+        p = pts[keep]
+        if len(p) < 10:
+            return out
+        a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
+        sol, *_ = np.linalg.lstsq(a, (p**2).sum(axis=1), rcond=None)
+        c = sol[:3]
+        r2 = float(sol[3] + c @ c)
+        if r2 <= 0:
+            return None
+        r = float(np.sqrt(r2))
+        res = np.linalg.norm(pts - c, axis=1) - r
+        rms = float(np.sqrt(np.mean(res[keep] ** 2)))
+        out = (c, r, rms)
+        keep = np.abs(res) <= 2.5 * rms + 1e-12
+    return out
+
+
+def _fit_circle(ab: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+    """Centre (2,), radius and residual rms of the least-squares circle through points (N, 2), refit on the
+    points within 2.5 rms of the first fit; None when degenerate."""
+    keep = np.ones(len(ab), dtype=bool)
+    out = None
+    for _ in range(2):
+        p = ab[keep]
+        if len(p) < 10:
+            return out
+        a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
+        sol, *_ = np.linalg.lstsq(a, (p**2).sum(axis=1), rcond=None)
+        c = sol[:2]
+        r2 = float(sol[2] + c @ c)
+        if r2 <= 0:
+            return None
+        r = float(np.sqrt(r2))
+        res = np.hypot(*(ab - c).T) - r
+        rms = float(np.sqrt(np.mean(res[keep] ** 2)))
+        out = (c, r, rms)
+        keep = np.abs(res) <= 2.5 * rms + 1e-12
+    return out
+
+
+def _arc_deg(rel: np.ndarray, bins: int = 72) -> float:
+    """Degrees of the circle around the origin that in-plane offsets (N, 2) cover, in 5-degree bins."""
+    ang = np.floor((np.arctan2(rel[:, 1], rel[:, 0]) + np.pi) / (2 * np.pi) * bins).astype(int) % bins
+    return 360.0 * len(np.unique(ang)) / bins

@@ -39,6 +39,7 @@ class GridConfig:
     up_hint: tuple[float, float, float] = (0.0, -1.0, 0.0)  # tie-breaker between two common orientations
     up_tie_ratio: float = 0.6  # ... when the runner-up has at least this share of the most common one
     clear_gripper: bool = True  # remove the clicked gripper's (and arm's) voxels from the obstacles
+    round_fit: bool = True  # a sphere or upright cylinder that fits the object's points gives its box
     poisson_depth: int = 8
     poisson_density_quantile: float = 0.05
     seed: int = 0

@@ -14,7 +14,7 @@ import numpy as np
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception.filtering import filter_pointmap
-from md3d.perception.objects import Clicks, object_box, resting_height, surface_point
+from md3d.perception.objects import Clicks, object_box, resting_height, round_box, surface_point
 from md3d.perception.occupancy import (
     GridConfig,
     complete_to_plane,
@@ -136,6 +136,8 @@ def perceive(
     bottom = resting_height(obj_pts, _surroundings(pm, valid, mask, plane, cfg.plane_band), plane,
                             cfg.plane_band * float(np.median(obj_pts[:, 2])))
     box = object_box(obj_pts, plane, bottom=bottom)
+    if cfg.round_fit:  # a ball or a can: its visible surface fixes the whole, however much of it is hidden
+        box = round_box(pm.points[on_object & valid], plane, bottom, plane.noise) or box
     rest = Plane(plane.normal, plane.offset - bottom)  # the object is solid down to what it stands on
     t["completion"] = time.perf_counter() - t0
 
