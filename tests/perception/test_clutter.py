@@ -411,3 +411,133 @@ def test_the_far_side_of_a_smeared_edge_joins_the_surface_behind():
     from md3d.perception._kernels import grow_labels
 
     assert grow_labels(labels, every, depth, 0.05)[0, 6] == 1  # breadth first, the ramp lets the occluder in
+
+
+def test_edge_pixels_go_to_the_surface_whose_depth_they_are_nearest():
+    from md3d.perception._kernels import nearest_depth_owner
+
+    # One row: an object (label 1, 1.00 m) | three pixels of its smeared edge | the table (1.10 m). The edge
+    # pixels were all grown into the object; each goes to the surface whose depth it is nearest.
+    depth = np.array([[1.0] * 4 + [1.02, 1.05, 1.08] + [1.1] * 4], dtype=np.float32)
+    labels = np.array([[1] * 7 + [0] * 4], dtype=np.int32)
+    mixed = np.zeros_like(labels, dtype=bool)
+    mixed[0, 4:7] = True
+    foreground = np.array([[True] * 7 + [False] * 4])
+    out = nearest_depth_owner(labels, depth, mixed, ~mixed, foreground, 4)
+    assert out[0].tolist() == [1] * 4 + [1, 1, -1] + [0] * 4  # -1: the background (table or wall)
+    lone = nearest_depth_owner(labels, depth, mixed, np.zeros_like(mixed), foreground, 4)
+    assert (lone == labels).all()  # no clean pixel around: labels stay
+
+
+def test_a_small_top_of_a_part_is_split_off_when_the_part_is_looked_at_again():
+    from md3d.perception.segmenters.convexity import split_by_tops
+
+    vv, uu, ground, heights, up_cos, depth = _tops_scene(80, 160)
+    # One component: a big top (4 cm), a second big top (8 cm), and a small top (6 cm) that holds under
+    # `share` of the whole component but more of the part it falls in once the big tops are parted.
+    big1 = (vv >= 5) & (vv < 75) & (uu >= 5) & (uu < 70)
+    big2 = (vv >= 5) & (vv < 75) & (uu >= 90) & (uu < 155)
+    small = (vv >= 30) & (vv < 38) & (uu >= 72) & (uu < 88)
+    face = (vv >= 5) & (vv < 75) & (uu >= 70) & (uu < 90) & ~small
+    heights[big1], heights[big2], heights[small], heights[face] = 0.04, 0.08, 0.06, 0.03
+    up_cos[big1 | big2 | small] = 1.0
+    labels = (big1 | big2 | small | face).astype(np.int32)
+    share = 1.2 * small.sum() / labels.sum()
+    once = split_by_tops(labels, heights, ground, up_cos, depth, 1e-3, 50, 5, share=share, rounds=1)
+    again = split_by_tops(labels, heights, ground, up_cos, depth, 1e-3, 50, 5, share=share)
+    assert len(np.unique(once[labels > 0])) == 2
+    assert len(np.unique(again[labels > 0])) == 3
+    assert len(np.unique(again[small])) == 1 and again[small][0] not in (again[big1][0], again[big2][0])
+
+
+def _stack(base_right_level: float = 0.04, stacked_foot: float = 0.04):
+    """Labels of a base's top cut in two (labels 1, 3) by a box standing on it (label 2), or beside them."""
+    vv, uu, ground, heights, up_cos, depth = _tops_scene(80, 120)
+    base = (uu >= 10) & (uu < 110) & (vv >= 10) & (vv < 70)
+    stacked = (uu >= 40) & (uu < 80) & (vv >= 5) & (vv < 75)
+    left, right = base & ~stacked & (uu < 40), base & ~stacked & (uu >= 80)
+    heights[left], heights[right], up_cos[left | right] = 0.04, base_right_level, 1.0
+    heights[stacked], up_cos[stacked] = 0.09, 1.0
+    side = stacked & (vv >= 50)  # its front face, down to where it stands
+    heights[side], up_cos[side] = stacked_foot + (0.09 - stacked_foot) * (74 - vv[side]) / 24.0, 0.0
+    labels = np.zeros(heights.shape, np.int32)
+    labels[left], labels[stacked], labels[right] = 1, 2, 3
+    points = np.concatenate([ground, heights[..., None]], axis=-1)
+    return labels, points, heights, up_cos, depth
+
+
+def test_the_pieces_of_a_top_cut_by_a_box_standing_on_it_are_one_object():
+    from md3d.perception.plane import Plane
+    from md3d.perception.segmenters.convexity import merge_occluded_tops
+
+    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
+    labels, points, heights, up_cos, depth = _stack()
+    out = merge_occluded_tops(labels, points, heights, plane, up_cos, depth, 50, 5)
+    assert out[labels == 1][0] == out[labels == 3][0] and len(np.unique(out[labels == 1])) == 1
+    assert (out[labels == 2] != out[labels == 1][0]).all()
+    # A box that reaches down to the table stands beside the two, not on them; two tops of other heights
+    # are two objects.
+    for level, foot in ((0.04, 0.0), (0.06, 0.04)):
+        labels, points, heights, up_cos, depth = _stack(level, foot)
+        assert (merge_occluded_tops(labels, points, heights, plane, up_cos, depth, 50, 5) == labels).all()
+
+
+def test_a_side_face_cut_off_from_its_top_joins_the_object_whose_top_stands_over_it():
+    from md3d.perception.segmenters.convexity import merge_topless
+
+    vv, uu, ground, heights, up_cos, depth = _tops_scene(80, 120)
+    top = (uu >= 10) & (uu < 50) & (vv >= 10) & (vv < 40)  # label 1: a 6 cm box's top
+    face = (uu >= 10) & (uu < 50) & (vv >= 42) & (vv < 60)  # label 2: its front face, cut off by a crack
+    other = (uu >= 70) & (uu < 110) & (vv >= 10) & (vv < 60)  # label 3: a lower box farther on
+    heights[top], up_cos[top] = 0.06, 1.0
+    heights[face] = 0.06 * (60 - vv[face]) / 18.0
+    ground[face, 1] = 39e-3  # the face stands on the top's front edge
+    heights[other], up_cos[other] = 0.03, 1.0
+    labels = np.zeros(heights.shape, np.int32)
+    labels[top], labels[face], labels[other] = 1, 2, 3
+    out = merge_topless(labels, heights, ground, up_cos, depth, 50, 5, 1e-3)
+    assert (out[face] == 1).all() and (out[top] == 1).all() and (out[other] == 3).all()
+    ground[face, 1] = 0.2  # a face whose points stand far from any top stays an object of its own
+    assert (merge_topless(labels, heights, ground, up_cos, depth, 50, 5, 1e-3)[face] == 2).all()
+
+
+def _visible(points, normals, eye):
+    """The points of a closed surface whose normals face `eye`."""
+    return points[np.einsum("ij,ij->i", normals, eye - points) > 0]
+
+
+def test_round_objects_are_completed_from_their_visible_side():
+    from md3d.perception.objects import object_box, round_box
+    from md3d.perception.plane import Plane
+
+    rng = np.random.default_rng(0)
+    plane = Plane(np.array([0.0, 0.0, 1.0]), 0.0)
+    eye = np.array([-0.6, 0.0, 0.4])  # 34 deg above the table
+    d = rng.normal(size=(20000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    ball_c = np.array([0.0, 0.0, 0.03])
+    ball = _visible(ball_c + 0.03 * d, d, eye)
+    ball = ball[ball[:, 1] < 0.01]  # and a neighbour hides part of it
+    box = round_box(ball, plane)
+    assert box is not None and np.linalg.norm(box.centre - ball_c) < 1e-3 and abs(box.sides[0] - 0.06) < 2e-3
+    assert np.linalg.norm(object_box(ball, plane).centre - ball_c) > 5e-3  # the visible footprint's box
+
+    t = rng.uniform(0, 2 * np.pi, 6000)
+    z = rng.uniform(0, 0.08, 6000)
+    ring = np.c_[0.1 + 0.025 * np.cos(t), 0.025 * np.sin(t), z]
+    side = _visible(ring, np.c_[np.cos(t), np.sin(t), np.zeros_like(t)], eye)
+    rr, tt = 0.025 * np.sqrt(rng.uniform(0, 1, 3000)), rng.uniform(0, 2 * np.pi, 3000)
+    lid = np.c_[0.1 + rr * np.cos(tt), rr * np.sin(tt), np.full(3000, 0.08)]
+    can = np.concatenate([side, lid])
+    can = can[can[:, 1] > -0.012]  # partly hidden
+    box = round_box(can, plane)
+    assert box is not None and np.linalg.norm(box.centre - [0.1, 0.0, 0.04]) < 1.5e-3
+
+    g = rng.uniform(-1, 1, (8000, 3)) * [0.04, 0.03, 0.025] + [0.0, 0.0, 0.025]  # a box's visible faces
+    faces = np.concatenate([np.c_[g[:3000, :2], np.full(3000, 0.05)],
+                            np.c_[np.full(2500, -0.04), g[3000:5500, 1:]],
+                            np.c_[g[5500:, 0], np.full(2500, -0.03), g[5500:, 2]]])
+    assert round_box(faces, plane) is None
+    low = d[:, 2] < 0
+    bowl = np.array([0.0, 0.0, 0.06]) + 0.04 * d[low]  # a bowl: a sphere's lower cap, its inside seen
+    assert round_box(_visible(bowl, -d[low], eye + [0, 0, 0.3]), plane) is None  # no ball: it shows no top

@@ -164,18 +164,18 @@ class ConvexitySegmenter:
             offset = int(labels.max())
             labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
         if self.split_tops:  # several tops joined through faces the cues cannot part: one object per top
-            up = plane.normal.astype(np.float32)
+            up_cos = normals @ plane.normal.astype(np.float32)
             e1, e2 = (e.astype(np.float32) for e in plane.basis())
             ground = np.stack([pts @ e1, pts @ e2], axis=-1)
-            labels = split_by_tops(labels, above, ground, normals @ up, depth,
-                                   z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0),
-                                   max(4, int(self.min_component * h * w)), fold, step=self.min_height,
-                                   share=self.top_share, neck=self.top_neck)
-            labels = merge_occluded_tops(labels, pts, plane, normals @ up, depth,
-                                         max(4, int(self.min_component * h * w)), fold, step=self.min_height)
-            labels = merge_topless(labels, above, ground, normals @ up, depth,
-                                   max(4, int(self.min_component * h * w)), fold,
-                                   z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0), step=self.min_height)
+            cell = z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0)
+            min_pixels = max(4, int(self.min_component * h * w))
+            labels = split_by_tops(labels, above, ground, up_cos, depth, cell, min_pixels, fold,
+                                   step=self.min_height, share=self.top_share, neck=self.top_neck)
+            # and the other way: pieces of one top cut by what stands on it, sides cut off from their top
+            labels = merge_occluded_tops(labels, pts, above, plane, up_cos, depth, min_pixels, fold,
+                                         step=self.min_height)
+            labels = merge_topless(labels, above, ground, up_cos, depth, min_pixels, fold, cell,
+                                   step=self.min_height)
         return labels
 
     def __call__(
@@ -495,9 +495,8 @@ def _stands_under(piece: np.ndarray, sl: tuple[slice, slice], heights: np.ndarra
     image) stand higher than it by `tol`: an object on it or in front of it hides part of it."""
     from scipy.ndimage import maximum_filter
 
-    h, w = heights.shape
-    v0, u0 = max(sl[0].start - r, 0), max(sl[1].start - r, 0)
-    big = (slice(v0, min(sl[0].stop + r, h)), slice(u0, min(sl[1].stop + r, w)))
+    big = _pad(sl, r, heights.shape)
+    v0, u0 = big[0].start, big[1].start
     m = np.zeros(heights[big].shape, dtype=bool)
     m[sl[0].start - v0:sl[0].stop - v0, sl[1].start - u0:sl[1].stop - u0] = piece
     ring = maximum_filter(m.view(np.uint8), size=2 * r + 1).view(bool) & ~m  # separable: one square dilation
@@ -577,34 +576,59 @@ def _nearest_top(comp: np.ndarray, seeds: list[np.ndarray], heights: np.ndarray,
     return owner
 
 
-def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, plane: Plane, up_cos: np.ndarray,
-                        depth: np.ndarray, min_pixels: int, ring: int, cos_top: float = 0.85,
+def _pad(sl: tuple[slice, slice], r: int, shape: tuple[int, ...]) -> tuple[slice, slice]:
+    """The image box `sl` grown by `r` px on every side, clipped to an image of `shape`."""
+    return (slice(max(sl[0].start - r, 0), min(sl[0].stop + r, shape[0])),
+            slice(max(sl[1].start - r, 0), min(sl[1].stop + r, shape[1])))
+
+
+class _Pieces:
+    """Per-label lookups of a label map by bounding box (each label's pixels without a full-image pass)."""
+
+    def __init__(self, labels: np.ndarray, top_px: np.ndarray) -> None:
+        from scipy.ndimage import find_objects
+
+        self.labels, self.top_px = labels, top_px
+        self.n = int(labels.max())
+        self.boxes = find_objects(labels, max_label=self.n)
+        self.counts = np.bincount(labels[top_px], minlength=self.n + 1)  # upward-facing pixels per label
+
+    def mask(self, i: int, top: bool = False) -> tuple[tuple[slice, slice], np.ndarray]:
+        """The box of label `i` and its pixels (only the upward-facing ones with `top`) in that box."""
+        sl = self.boxes[i - 1]
+        m = self.labels[sl] == i
+        return sl, (m & self.top_px[sl]) if top else m
+
+    def values(self, arr: np.ndarray, i: int, top: bool = False) -> np.ndarray:
+        """`arr` (H, W, ...) at the pixels of label `i` (its upward-facing ones with `top`)."""
+        sl, m = self.mask(i, top)
+        return arr[sl][m]
+
+
+def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, heights: np.ndarray, plane: Plane,
+                        up_cos: np.ndarray, depth: np.ndarray, min_pixels: int, ring: int, cos_top: float = 0.85,
                         step: float = 0.006) -> np.ndarray:
     """Labels (H, W) with the pieces of one top that an object standing on it cut apart joined again.
 
     A box stacked on a wider one hides the middle of the base's top, and the fold along the stacked box's
     foot leaves the visible ring of it in pieces: objects of their own, each with a top at the base's
     height. Labels whose upward-facing pieces (normal within acos(`cos_top`) of up, at least `min_pixels`)
-    stand at one height (`step` x depth) and come within `ring` px of one higher object are one object when
-    that object rests on them together (resting_height: their tops surround it and hold its footprint, it
-    does not reach down to the table), as the neck rule of split_by_tops leaves such a top whole."""
-    from scipy.ndimage import find_objects, maximum_filter
+    stand at one height (`step` x depth; `heights` above `plane`) and come within `ring` px of one higher
+    object are one object when that object rests on them together (resting_height: their tops surround it
+    and hold its footprint, it does not reach down to the table), as the neck rule of split_by_tops leaves
+    such a top whole."""
+    from scipy.ndimage import maximum_filter
 
     from md3d.perception.objects import resting_height
 
-    h, w = labels.shape
-    n = int(labels.max())
-    if n < 3:
-        return labels
-    heights = plane.distance(points.reshape(-1, 3)).reshape(h, w)
-    top_px = (up_cos > cos_top) & (labels > 0)
-    counts = np.bincount(labels[top_px], minlength=n + 1)
-    tops = [i for i in range(1, n + 1) if counts[i] >= min_pixels]
+    pieces = _Pieces(labels, (up_cos > cos_top) & (labels > 0))
+    n = pieces.n
+    tops = [i for i in range(1, n + 1) if pieces.counts[i] >= min_pixels]
     if len(tops) < 3:
         return labels
     level = np.full(n + 1, np.nan)
     for i in tops:
-        level[i] = float(np.median(heights[top_px & (labels == i)]))
+        level[i] = float(np.median(pieces.values(heights, i, top=True)))
     root = np.arange(n + 1)
 
     def find(i: int) -> int:
@@ -612,11 +636,8 @@ def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, plane: Plane, up
             i = root[i]
         return int(i)
 
-    boxes = find_objects(labels)
     for c in sorted(tops, key=lambda i: -level[i]):
-        sl = boxes[c - 1]
-        big = (slice(max(sl[0].start - ring, 0), min(sl[0].stop + ring, h)),
-               slice(max(sl[1].start - ring, 0), min(sl[1].stop + ring, w)))
+        big = _pad(pieces.boxes[c - 1], ring, labels.shape)
         lab = labels[big]
         own = lab == c
         tol = step * float(np.median(depth[big][own]))
@@ -627,9 +648,8 @@ def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, plane: Plane, up
             if not group:
                 continue
             group.append(b0)
-            under = np.isin(labels, group) & top_px
-            rest = resting_height(points[labels == c].astype(np.float64), points[under].astype(np.float64),
-                                  plane, tol)
+            under = np.concatenate([pieces.values(points, b, top=True) for b in group]).astype(np.float64)
+            rest = resting_height(pieces.values(points, c).astype(np.float64), under, plane, tol)
             if rest > 0 and abs(rest - level[b0]) < tol:
                 for b in group:
                     root[find(b)] = find(b0)
@@ -649,24 +669,20 @@ def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     (within `ring` px) whose top is no lower than the piece (within `step` x depth) and whose top's footprint
     on the plane (`ground`, rastered in cells of `cell`) its points lie nearest, if the median distance is
     within `reach` x depth; a piece with no such neighbour stays an object of its own."""
-    from scipy.ndimage import distance_transform_edt, find_objects, maximum_filter
+    from scipy.ndimage import distance_transform_edt, maximum_filter
 
-    h, w = labels.shape
-    n = int(labels.max())
+    pieces = _Pieces(labels, (up_cos > cos_top) & (labels > 0))
+    n = pieces.n
     if n < 2:
         return labels
-    top_px = (up_cos > cos_top) & (labels > 0)
-    counts = np.bincount(labels[top_px], minlength=n + 1)
-    sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
-    boxes = find_objects(labels)
     final = np.arange(n + 1, dtype=np.int32)
     for a in range(1, n + 1):
-        if counts[a] >= min_pixels or sizes[a] < min_pixels or boxes[a - 1] is None:
+        if pieces.counts[a] >= min_pixels or pieces.boxes[a - 1] is None:
             continue
-        sl = boxes[a - 1]
-        big = (slice(max(sl[0].start - ring, 0), min(sl[0].stop + ring, h)),
-               slice(max(sl[1].start - ring, 0), min(sl[1].stop + ring, w)))
+        big = _pad(pieces.boxes[a - 1], ring, labels.shape)
         own = labels[big] == a
+        if own.sum() < min_pixels:
+            continue
         near = maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
         z = float(np.median(depth[big][own]))
         tol, limit = step * z, reach * z / cell
@@ -675,12 +691,11 @@ def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
         best, best_d = 0, np.inf
         for c in np.unique(labels[big][near]):
             c = int(c)
-            if c == 0 or counts[c] < min_pixels:
+            if c == 0 or pieces.counts[c] < min_pixels:
                 continue
-            crown = top_px & (labels == c)
-            if float(np.percentile(heights[crown], 98)) < top - tol:
+            if float(np.percentile(pieces.values(heights, c, top=True), 98)) < top - tol:
                 continue
-            g = ground[crown]
+            g = pieces.values(ground, c, top=True)
             lo = np.minimum(g.min(axis=0), piece.min(axis=0)) - cell
             shape = tuple(int(x) for x in np.floor((np.maximum(g.max(axis=0), piece.max(axis=0)) - lo) / cell) + 2)
             if shape[0] * shape[1] > 4_000_000:
@@ -693,4 +708,3 @@ def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
         if best and best_d <= limit:
             final[a] = best
     return final[labels]  # targets have tops, so no piece joins a piece that was joined on
-
