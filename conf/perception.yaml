@@ -47,6 +47,7 @@ grid:                   # md3d.perception.GridConfig; lengths in voxels
   up_hint: [0.0, -1.0, 0.0]   # tie-breaker only: when two orientations are about as common
   up_tie_ratio: 0.6
   clear_gripper: true   # with a gripper click: its connected component (gripper + arm) is not an obstacle
+  round_fit: true       # a sphere or upright cylinder fitting the object's visible points gives its centre and size
   poisson_depth: 8
   poisson_density_quantile: 0.05
   seed: 0

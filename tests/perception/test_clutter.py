@@ -541,3 +541,21 @@ def test_round_objects_are_completed_from_their_visible_side():
     low = d[:, 2] < 0
     bowl = np.array([0.0, 0.0, 0.06]) + 0.04 * d[low]  # a bowl: a sphere's lower cap, its inside seen
     assert round_box(_visible(bowl, -d[low], eye + [0, 0, 0.3]), plane) is None  # no ball: it shows no top
+
+
+def test_round_fit_centres_a_ball_and_a_can_in_the_pipeline():
+    pytest.importorskip("open3d")
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    scene = cluttered_scene(0, 45.0, SIZE)
+    src = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
+    for obj in scene.objects:
+        if obj.name not in ("ball", "can"):
+            continue
+        clicks = {"object": obj.click, "target": scene.table_click, "gripper": scene.table_click,
+                  "gripper_height": 0.2}
+        fitted = perceive(scene.rgb, src, clicks)
+        footprint = perceive(scene.rgb, src, clicks, {"round_fit": False})
+        err = np.linalg.norm(fitted.object_centre - obj.centre)
+        assert err < 2e-3 and err < 0.5 * np.linalg.norm(footprint.object_centre - obj.centre), obj.name
+        assert fitted.object_sides[0] == pytest.approx(fitted.object_sides[1])  # round: one diameter

@@ -5,9 +5,11 @@ boundaries are pixels at a relative depth jump or at a concave fold, where surfa
 apart turn towards each other by more than `fold_deg` (the valley between two objects in contact, or
 between an object and one it stands on; convex edges of one object are no boundary). Objects are the
 connected components of foreground minus boundaries; boundary pixels then join the nearest component they
-are continuous with (through measured surface before flying pixels), and a component holding several tops
-is one object per top (split_by_tops). The whole label map is computed once per frame and cached, so further clicks on the
-same frame only look it up.
+are continuous with (through measured surface before flying pixels), and a pixel at a depth edge goes to the
+surface (the table too) whose depth it is nearest. A component holding several tops is one object per top
+(split_by_tops); pieces of one top cut apart by an object resting on it (merge_occluded_tops) and side faces
+cut off from their top (merge_topless) are joined again. The whole label map is computed once per frame and
+cached, so further clicks on the same frame only look it up.
 """
 
 from __future__ import annotations
@@ -405,7 +407,8 @@ def split_by_tops(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     widest part (two cans of one height in contact; each part at least `min_radius` x depth deep: not
     the uneven width of a thin rim), unless the neck may be the outline of something
     higher within `ring` px (an object stacked on it). Each pixel goes to the top whose footprint on the plane
-    (`ground`, (H, W, 2), rastered in cells of `cell`) is nearest, among the tops not lower than the pixel."""
+    (`ground`, (H, W, 2), rastered in cells of `cell`) is nearest, among the tops not lower than the pixel.
+    Each part is split again, up to `rounds` deep: a top under `share` of the whole may hold it of a part."""
     from scipy.ndimage import find_objects, label
 
     out = labels.copy()
