@@ -255,7 +255,7 @@ def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: floa
     top = float(np.percentile(h, 99))
     axes = np.stack([e1, e2, up])
 
-    sphere = _fit_sphere(pts)
+    sphere = _fit_round(pts)
     if sphere is not None:
         c, r, rms = sphere
         hc = float(plane.distance(c[None])[0])
@@ -267,7 +267,7 @@ def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: floa
 
     side = h < bottom + 0.85 * (top - bottom)  # below the top face's rim
     if side.sum() >= 20:
-        circle = _fit_circle(ab[side])
+        circle = _fit_round(ab[side])
         if circle is not None:
             c2, r, rms = circle
             inside = np.hypot(*(ab - c2).T) <= r + max(0.1 * r, floor)
@@ -280,9 +280,9 @@ def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: floa
     return None
 
 
-def _fit_sphere(pts: np.ndarray) -> tuple[np.ndarray, float, float] | None:
-    """Centre, radius and residual rms of the least-squares sphere through points (N, 3), refit on the
-    points within 2.5 rms of the first fit; None when degenerate."""
+def _fit_round(pts: np.ndarray) -> tuple[np.ndarray, float, float] | None:
+    """Centre, radius and residual rms of the least-squares sphere (points (N, 3)) or circle ((N, 2))
+    through the points, refit on those within 2.5 rms of the first fit; None when degenerate."""
     keep = np.ones(len(pts), dtype=bool)
     out = None
     for _ in range(2):
@@ -291,35 +291,12 @@ def _fit_sphere(pts: np.ndarray) -> tuple[np.ndarray, float, float] | None:
             return out
         a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
         sol, *_ = np.linalg.lstsq(a, (p**2).sum(axis=1), rcond=None)
-        c = sol[:3]
-        r2 = float(sol[3] + c @ c)
+        c = sol[:-1]
+        r2 = float(sol[-1] + c @ c)
         if r2 <= 0:
             return None
         r = float(np.sqrt(r2))
         res = np.linalg.norm(pts - c, axis=1) - r
-        rms = float(np.sqrt(np.mean(res[keep] ** 2)))
-        out = (c, r, rms)
-        keep = np.abs(res) <= 2.5 * rms + 1e-12
-    return out
-
-
-def _fit_circle(ab: np.ndarray) -> tuple[np.ndarray, float, float] | None:
-    """Centre (2,), radius and residual rms of the least-squares circle through points (N, 2), refit on the
-    points within 2.5 rms of the first fit; None when degenerate."""
-    keep = np.ones(len(ab), dtype=bool)
-    out = None
-    for _ in range(2):
-        p = ab[keep]
-        if len(p) < 10:
-            return out
-        a = np.concatenate([2 * p, np.ones((len(p), 1))], axis=1)
-        sol, *_ = np.linalg.lstsq(a, (p**2).sum(axis=1), rcond=None)
-        c = sol[:2]
-        r2 = float(sol[2] + c @ c)
-        if r2 <= 0:
-            return None
-        r = float(np.sqrt(r2))
-        res = np.hypot(*(ab - c).T) - r
         rms = float(np.sqrt(np.mean(res[keep] ** 2)))
         out = (c, r, rms)
         keep = np.abs(res) <= 2.5 * rms + 1e-12
