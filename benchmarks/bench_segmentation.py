@@ -130,7 +130,7 @@ def summary(rows) -> str:  # noqa: ANN001
     good = (iou >= 0.8) & (err <= 0.015)
     med_err = float(np.median(err))
     return (f"{len(rows)} | {np.median(iou):.3f} | {100 * med_err:.2f} | {100 * (iou >= 0.8).mean():.0f}% | "
-            f"{100 * (err <= 0.015).mean():.0f}% | {100 * good.mean():.0f}%")
+            f"{100 * (err <= 0.015).mean():.0f}% | {100 * good.mean():.1f}% ({int(good.sum())}/{len(rows)})")
 
 
 def stage_times(scene, repeats: int) -> dict[str, float]:  # noqa: ANN001
