@@ -2,7 +2,7 @@
 per-object mask IoU and centre error, old perception vs new, and per-stage timings at 1280x720 on one thread.
 
     python benchmarks/bench_segmentation.py [--seeds 0 1] [--heldout 2 3 4 5] [--size 720 1280] [--repeats 5]
-                                            [--exact-depth]
+                                            [--exact-depth] [--holes]
 
 Scene seeds are split: `--seeds` (0, 1) are the development set the segmenter was tuned on, `--heldout`
 (2..5) were never looked at while changing code; both sets are reported, the held-out one is the number.
@@ -15,7 +15,8 @@ Rows, all in this run on the same scenes and clicks (a click at each object's mo
   +colour    the new segmenter with the optional colour-edge cue
   true-mask  each object's exact visible mask through the same completion (plane, amodal box): the error
              left when segmentation is perfect (not a method; it shows what the completion costs)
-Depth is sensor-like (blurred across edges, noise ~ z^2, mm steps) unless --exact-depth. Goal (issue 13):
+Depth is sensor-like (blurred across edges, noise ~ z^2, mm steps) unless --exact-depth; --holes adds a
+structured-light sensor's missing pixels (grazing surfaces, projector shadows, speckles). Goal (issue 13):
 IoU >= 0.8 and centre error <= 1.5 cm for >= 90% of objects.
 """
 
@@ -263,6 +264,7 @@ def main() -> None:
     ap.add_argument("--size", type=int, nargs=2, default=(720, 1280), metavar=("H", "W"))
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--exact-depth", action="store_true")
+    ap.add_argument("--holes", action="store_true", help="missing depth at grazing surfaces, shadows, speckles")
     ap.add_argument("--methods", nargs="*", default=list(METHODS),
                     help="accuracy rows to run (none: only the occupancy and timing tables)")
     args = ap.parse_args()
@@ -277,15 +279,16 @@ def main() -> None:
               file=sys.stderr)
         raise SystemExit(2)
     size = tuple(args.size)
-    kind = "exact" if args.exact_depth else "sensor-like"
+    kind = ("exact" if args.exact_depth else "sensor-like") + (" depth with holes" if args.holes else " depth")
     sets = [("development", args.seeds), ("held-out", args.heldout)]
     scenes = {}
     for title, seeds in sets:
         if not seeds:
             continue
         print(f"\n## {title} seeds {seeds}: cluttered synthetic tables at {size[1]}x{size[0]}, elevations "
-              f"{list(ELEVATIONS)}, {kind} depth\n", flush=True)
-        scenes[title] = [cluttered_scene(s, el, size, sensor=not args.exact_depth) for s in seeds for el in ELEVATIONS]
+              f"{list(ELEVATIONS)}, {kind}\n", flush=True)
+        scenes[title] = [cluttered_scene(s, el, size, sensor=not args.exact_depth, holes=args.holes)
+                         for s in seeds for el in ELEVATIONS]
         accuracy(scenes[title], args.methods)
     if not scenes:
         print("error: no seeds to run (--seeds and --heldout both empty)", file=sys.stderr)

@@ -13,6 +13,8 @@ split_tops: true        # a component holding several tops (heights apart, or on
 top_neck: 0.6           # a top's footprint is cut where it narrows below this share of its parts' depth (two cans in contact)
 top_share: 0.01         # a top must hold this share of its component (and min_component) to count
 mixed_radius: 4.0       # pixels (at 640 px width) searched for the surfaces an edge pixel may belong to (0 = off)
+hole_radius: 8.0        # pixels (at 640 px width) around the mask where pixels without depth may join it by colour (0 = off)
+hole_colour: 30.0       # ... if their colour is within this (0..255, largest channel) of the mask's nearest pixel
 colour_edge: null       # optional colour cue: a 0..255 colour step that is a boundary too (null = off)
 close_gaps: 1.0         # pixels (at 640 px width) of gap between boundary pieces bridged (morphological closing)
 close_flying: false     # flying (edge-mixture) pixels count as boundary pieces for that closing (dev seeds: 77.8% vs 80.8%)

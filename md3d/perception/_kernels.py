@@ -287,20 +287,22 @@ def content_hash(words: np.ndarray) -> np.uint64:
 
 
 @numba.njit(cache=True, nogil=True)
-def nearest_depth_owner(labels: np.ndarray, depth: np.ndarray, mixed: np.ndarray, clean: np.ndarray,
-                        foreground: np.ndarray, radius: int) -> np.ndarray:
-    """Owner (H, W) int32 of every `mixed` pixel (a sensor's blend of the surfaces meeting at a depth edge):
-    the surface whose depth it is nearest, among the surfaces of the `clean` pixels within `radius` px, each
-    judged by its nearest such pixel: a label of `labels` for `foreground` pixels, -1 for the background
-    (table or wall). A mixed pixel with no clean pixel around keeps its label; other pixels keep theirs."""
+def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.ndarray, clean: np.ndarray,
+                          foreground: np.ndarray, radius: int, max_dist: float) -> np.ndarray:
+    """Owner (H, W) int32 of every `pending` pixel: the surface whose `values` (H, W, C: depth, or colour)
+    it is nearest (largest channel difference), among the surfaces of the `clean` pixels within `radius`
+    px, each judged by its nearest such pixel: a label of `labels` for `foreground` pixels, -1 for the
+    background (table or wall). A pending pixel with no clean pixel around, or none within `max_dist`,
+    keeps its label; other pixels keep theirs."""
     h, w = labels.shape
+    c = values.shape[2]
     out = labels.copy()
     cand = np.empty(16, dtype=np.int64)
     best_d2 = np.empty(16, dtype=np.int64)
-    best_z = np.empty(16, dtype=np.float32)
+    best_at = np.empty(16, dtype=np.int64)
     for v in range(h):
         for u in range(w):
-            if not mixed[v, u]:
+            if not pending[v, u]:
                 continue
             n = 0
             for qv in range(max(v - radius, 0), min(v + radius + 1, h)):
@@ -319,17 +321,19 @@ def nearest_depth_owner(labels: np.ndarray, depth: np.ndarray, mixed: np.ndarray
                             continue
                         cand[n] = lab
                         best_d2[n] = d2
-                        best_z[n] = depth[qv, qu]
+                        best_at[n] = qv * w + qu
                         n += 1
                     elif d2 < best_d2[k]:
                         best_d2[k] = d2
-                        best_z[k] = depth[qv, qu]
-            if n == 0:
-                continue
-            z = depth[v, u]
-            k_best = 0
-            for k in range(1, n):
-                if abs(best_z[k] - z) < abs(best_z[k_best] - z):
-                    k_best = k
-            out[v, u] = cand[k_best]
+                        best_at[k] = qv * w + qu
+            best, best_dist = -2, max_dist
+            for k in range(n):
+                qv, qu = best_at[k] // w, best_at[k] % w
+                dist = 0.0
+                for ch in range(c):
+                    dist = max(dist, abs(values[qv, qu, ch] - values[v, u, ch]))
+                if dist < best_dist or (best == -2 and dist <= best_dist):
+                    best, best_dist = cand[k], dist
+            if best != -2:
+                out[v, u] = best
     return out

@@ -150,6 +150,30 @@ def degrade_depth(depth: np.ndarray, rng: np.random.Generator, blur: int = 1, no
     return np.where(depth > 0, out, 0.0).astype(np.float32)
 
 
+def drop_depth(depth: np.ndarray, exact: np.ndarray, K: np.ndarray, rng: np.random.Generator,
+               grazing_deg: float = 78.0, shadow: float = 2.0, speckle: float = 0.003) -> np.ndarray:
+    """`depth` with the holes of a structured-light sensor (0 = no depth), judged on the `exact` depth:
+    surfaces seen at more than `grazing_deg` incidence (80% of their pixels), the projector's shadow on
+    the far side of each occluding edge (`shadow` px at 640 px width, right of anything 3% nearer: the
+    projector sits to the camera's left), and random speckles (`speckle` of the pixels, in 3x3 blobs)."""
+    from scipy.ndimage import binary_dilation
+
+    h, w = exact.shape
+    vv, uu = np.mgrid[:h, :w]
+    z = exact.astype(np.float64)
+    pts = np.stack([(uu - K[0, 2]) / K[0, 0] * z, (vv - K[1, 2]) / K[1, 1] * z, z], axis=-1)
+    n = np.cross(np.gradient(pts, axis=1), np.gradient(pts, axis=0))
+    n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-12)
+    cos = np.abs((n * pts).sum(-1)) / np.maximum(np.linalg.norm(pts, axis=-1), 1e-12)
+    drop = (cos < np.cos(np.deg2rad(grazing_deg))) & (rng.random((h, w)) < 0.8)
+    nearest_left = np.full((h, w), np.inf)
+    for k in range(1, max(1, int(round(shadow * w / 640))) + 1):
+        nearest_left[:, k:] = np.minimum(nearest_left[:, k:], np.where(z[:, :-k] > 0, z[:, :-k], np.inf))
+    drop |= (z > 0) & (nearest_left < 0.97 * z)
+    drop |= binary_dilation(rng.random((h, w)) < speckle / 9)
+    return np.where(drop, 0.0, depth).astype(depth.dtype)
+
+
 def _interior_pixel(mask: np.ndarray) -> tuple[int, int]:
     """The mask pixel farthest from its outline (a natural click)."""
     from scipy.ndimage import distance_transform_edt
@@ -161,11 +185,12 @@ def _interior_pixel(mask: np.ndarray) -> tuple[int, int]:
 
 def cluttered_scene(
     seed: int, elevation_deg: float, image_size: tuple[int, int] = (720, 1280), sensor: bool = True,
-    min_pixels: float = 3e-4,
+    min_pixels: float = 3e-4, holes: bool = False,
 ) -> ClutterScene:
     """A cluttered table seen from `elevation_deg` above the horizon, with exact instance ids.
 
-    Objects with fewer visible pixels than `min_pixels` x image area are left out of `objects`.
+    Objects with fewer visible pixels than `min_pixels` x image area are left out of `objects`. With
+    `holes`, the depth also has a structured-light sensor's missing pixels (drop_depth).
     """
     from md3d.data.render import SceneRenderer, part_instance_id
 
@@ -199,6 +224,9 @@ def cluttered_scene(
                                   layout, _interior_pixel(mask), int(mask.sum())))
     table = (frame.instance == part_instance_id(0))
     depth = degrade_depth(frame.depth, rng) if sensor else frame.depth
+    if holes:  # its own generator: the scene and the other degradations stay those of the same seed
+        depth = drop_depth(depth, frame.depth, camera.K,
+                           np.random.default_rng([seed, int(round(elevation_deg * 10)), 1]))
     return ClutterScene(
         name=f"seed {seed} el {elevation_deg:g}", elevation_deg=float(elevation_deg), rgb=frame.rgb, depth=depth,
         exact_depth=frame.depth, K=camera.K, instance=frame.instance, objects=truths,

@@ -414,19 +414,33 @@ def test_the_far_side_of_a_smeared_edge_joins_the_surface_behind():
 
 
 def test_edge_pixels_go_to_the_surface_whose_depth_they_are_nearest():
-    from md3d.perception._kernels import nearest_depth_owner
+    from md3d.perception._kernels import nearest_surface_owner
 
     # One row: an object (label 1, 1.00 m) | three pixels of its smeared edge | the table (1.10 m). The edge
     # pixels were all grown into the object; each goes to the surface whose depth it is nearest.
-    depth = np.array([[1.0] * 4 + [1.02, 1.05, 1.08] + [1.1] * 4], dtype=np.float32)
+    depth = np.array([[1.0] * 4 + [1.02, 1.05, 1.08] + [1.1] * 4], dtype=np.float32)[..., None]
     labels = np.array([[1] * 7 + [0] * 4], dtype=np.int32)
-    mixed = np.zeros_like(labels, dtype=bool)
+    mixed = np.zeros(labels.shape, dtype=bool)
     mixed[0, 4:7] = True
     foreground = np.array([[True] * 7 + [False] * 4])
-    out = nearest_depth_owner(labels, depth, mixed, ~mixed, foreground, 4)
+    out = nearest_surface_owner(labels, depth, mixed, ~mixed, foreground, 4, np.inf)
     assert out[0].tolist() == [1] * 4 + [1, 1, -1] + [0] * 4  # -1: the background (table or wall)
-    lone = nearest_depth_owner(labels, depth, mixed, np.zeros_like(mixed), foreground, 4)
+    lone = nearest_surface_owner(labels, depth, mixed, np.zeros_like(mixed), foreground, 4, np.inf)
     assert (lone == labels).all()  # no clean pixel around: labels stay
+
+
+def test_pixels_without_depth_join_the_surface_of_their_colour():
+    from md3d.perception._kernels import nearest_surface_owner
+
+    # One row: a red object (label 1) | four pixels without depth: red, red, grey, blue | the grey table.
+    red, grey, blue = [200.0, 30, 30], [120.0, 120, 120], [30.0, 30, 200]
+    colour = np.array([[red] * 3 + [red, red, grey, blue] + [grey] * 3], dtype=np.float32)
+    labels = np.array([[1] * 3 + [0] * 7], dtype=np.int32)
+    hole = np.zeros(labels.shape, dtype=bool)
+    hole[0, 3:7] = True
+    foreground = np.array([[True] * 3 + [False] * 7])
+    out = nearest_surface_owner(labels, colour, hole, ~hole, foreground, 5, 30.0)
+    assert out[0, 3:7].tolist() == [1, 1, -1, 0]  # blue resembles neither: it keeps no label
 
 
 def test_a_small_top_of_a_part_is_split_off_when_the_part_is_looked_at_again():

@@ -56,6 +56,8 @@ class ConvexitySegmenter:
         top_neck: float = 0.6,
         top_share: float = 0.01,
         mixed_radius: float = 4.0,
+        hole_radius: float = 8.0,
+        hole_colour: float = 30.0,
     ) -> None:
         self.min_height = float(min_height)
         self.max_jump = float(max_jump)
@@ -79,13 +81,15 @@ class ConvexitySegmenter:
         self.top_neck = float(top_neck)
         self.top_share = float(top_share)
         self.mixed_radius = float(mixed_radius)
+        self.hole_radius = float(hole_radius)
+        self.hole_colour = float(hole_colour)
 
     def params(self) -> tuple:
         """The settings the label map depends on (part of its cache key)."""
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
                 self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck,
-                self.top_share, self.mixed_radius)
+                self.top_share, self.mixed_radius, self.hole_radius, self.hole_colour)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -154,11 +158,11 @@ class ConvexitySegmenter:
                 labels = keep[labels].astype(np.int32)
         labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.max_jump)
         if self.mixed_radius > 0:  # edge pixels to the surface whose depth they are nearest (the table too)
-            from md3d.perception._kernels import nearest_depth_owner
+            from md3d.perception._kernels import nearest_surface_owner
 
-            background = measured & valid & ~fg_all
-            owner = nearest_depth_owner(labels, depth, fg_all & ~valid, valid & (fg | background), fg,
-                                        pixel_step(w, self.mixed_radius))
+            clean = valid & (fg | (measured & ~fg_all))
+            owner = nearest_surface_owner(labels, depth[..., None], fg_all & ~valid, clean, fg,
+                                          pixel_step(w, self.mixed_radius), np.inf)
             fg_all = fg_all & (owner >= 0)
             labels = np.maximum(owner, 0).astype(np.int32)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
@@ -199,8 +203,34 @@ class ConvexitySegmenter:
             heights = plane.distance(pointmap.points)
             e1, e2 = plane.basis()
             ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
-        return object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
+        mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2], ground)
+        if self.hole_radius > 0 and not pointmap.valid.all():
+            mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
+                                pixel_radius(labels.shape[1], self.hole_radius), self.hole_colour)
+            if box is not None:
+                from md3d.perception.segmenters.geometric import _box_mask
+
+                mask &= _box_mask(box, mask.shape)
+        return mask
+
+
+def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measured: np.ndarray,
+                valid: np.ndarray, radius: int, max_colour: float) -> np.ndarray:
+    """Pixels without depth (grazing or dark surfaces, a projector's shadow) next to `mask` whose colour is
+    nearest that of the mask's objects, among the surfaces within `radius` px (the table too, judged by its
+    nearest clean pixel), and within `max_colour` (0..255, largest channel) of it: they widen the mask, never
+    the 3D (they have no points)."""
+    from md3d.perception._kernels import nearest_surface_owner
+
+    h, w = mask.shape
+    sl = _pad(_bbox(mask, 0), radius, mask.shape)
+    lab, ok = labels[sl], measured[sl]
+    owner = nearest_surface_owner(lab, np.asarray(image[sl], dtype=np.float32), ~ok, valid[sl], lab > 0, radius,
+                                  max_colour)
+    out = np.zeros_like(mask)
+    out[sl] = ~ok & np.isin(owner, np.unique(lab[mask[sl] & ok]))
+    return out
 
 
 def grow_boundary(labels: np.ndarray, measured: np.ndarray, every: np.ndarray, depth: np.ndarray,
