@@ -9,7 +9,8 @@ are continuous with (through measured surface before flying pixels), and a pixel
 surface (the table too) whose depth it is nearest. A component holding several tops is one object per top
 (split_by_tops); pieces of one top cut apart by an object resting on it (merge_occluded_tops) and side faces
 cut off from their top (merge_topless) are joined again. The whole label map is computed once per frame and
-cached, so further clicks on the same frame only look it up.
+cached, so further clicks on the same frame only look it up; the clicked mask then takes the pixels without
+depth next to it that share its colour (colour_fill).
 """
 
 from __future__ import annotations
