@@ -64,6 +64,7 @@ def legacy_box_centre(points: np.ndarray, plane) -> np.ndarray:  # noqa: ANN001 
 
 def legacy(scene, click):  # noqa: ANN001, ANN201 - (mask, centre)
     """The previous default pipeline's mask and object centre for one click."""
+    from md3d.errors import PerceptionError
     from md3d.perception.filtering import filter_pointmap
     from md3d.perception.occupancy import GridConfig, scene_frame
     from md3d.perception.plane import choose_support_plane, fit_planes
@@ -83,6 +84,8 @@ def legacy(scene, click):  # noqa: ANN001, ANN201 - (mask, centre)
     mask = GeometricSegmenter()(scene.rgb, click, pointmap=pm, valid=valid, plane=plane, voxel_size=vs,
                                 planes=planes)
     on = mask & valid & (plane.distance(pm.points) > 0.5 * vs)
+    if not on.any():
+        raise PerceptionError("old: nothing above the plane in the mask")
     return mask, legacy_box_centre(pm.points[on].astype(np.float64), plane)
 
 
@@ -100,7 +103,7 @@ class TruthMask:
 def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou, centre error m)
     """IoU and centre error of every object of `scene` with `method` (old | geometric | convexity | +colour |
     true-mask)."""
-    from md3d.errors import PerceptionError
+    from md3d.errors import InputError, PerceptionError
     from md3d.perception import perceive
 
     source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": scene.depth, "K": scene.K}
@@ -116,7 +119,7 @@ def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou
                                                    "gripper": scene.table_click, "gripper_height": 0.2},
                                segmenter_cfg=TruthMask(truth) if method == "true-mask" else seg)
                 mask, centre = est.object_mask, est.object_centre
-        except PerceptionError:
+        except (PerceptionError, InputError):  # e.g. the click on a hole of the depth (--holes): a miss
             rows.append((obj.layout, 0.0, np.inf))
             continue
         iou = float((mask & truth).sum() / max((mask | truth).sum(), 1))
