@@ -96,6 +96,21 @@ def tum() -> dict:
     }
 
 
+@pytest.fixture(scope="session")
+def icl() -> dict:
+    """The first frame of the ICL-like living-room sequence: its image and a `scene=depth` config (mm depth,
+    Open3D camera JSON)."""
+    root = DATA / "rgbd"
+    if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
+        pytest.skip(f"ICL-like sequence not found under {root}")
+    from md3d.io import read_image
+
+    return {
+        "image": read_image(root / "icl_like_seq" / "color" / "00000.jpg"),
+        "cfg": depth_cfg(root / "icl_like_seq" / "depth" / "00000.png", root / "camera_primesense.json", 1000.0),
+    }
+
+
 def depth_cfg(depth, K, scale: float = 1.0) -> dict:
     """A `scene=depth` config for arrays or files."""
     return {"_target_": "md3d.perception.sources.DepthSource", "depth": depth, "intrinsics": K, "depth_scale": scale}

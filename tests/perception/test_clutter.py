@@ -199,19 +199,11 @@ def test_tum_objects_get_a_compact_mask_a_centre_on_them_and_centimetre_voxels(t
     assert s.grid.voxel_size <= 0.02
 
 
-def test_icl_chair_grid_and_centre():
+def test_icl_chair_grid_and_centre(icl):
     from md3d.geometry import project
-    from md3d.io import read_image
 
-    from .conftest import DATA
-
-    root = DATA / "rgbd"
-    if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
-        pytest.skip(f"ICL-like sequence not found under {root}")
-    image = read_image(root / "icl_like_seq" / "color" / "00000.jpg")
-    cfg = depth_cfg(root / "icl_like_seq" / "depth" / "00000.png", root / "camera_primesense.json", 1000.0)
-    s = perceive(image, cfg, {"object": (470, 262), "target": (420, 420), "gripper": (300, 400),
-                              "gripper_height": 0.3})
+    s = perceive(icl["image"], icl["cfg"], {"object": (470, 262), "target": (420, 420), "gripper": (300, 400),
+                                            "gripper_height": 0.3})
     uv, _ = project(s.object_centre[None], s.K)
     u, v = uv[0]
     assert 400 < u < 610 and 230 < v < 380  # on the chair

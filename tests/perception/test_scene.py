@@ -182,17 +182,8 @@ def test_synthetic_demo_scene_matches_its_ground_truth():
     assert kept.grid.occupied[tuple(kept.grid.voxel_index(kept.gripper_start))]
 
 
-def test_icl_living_room_chair_from_millimetre_depth_and_open3d_json():
-    from .conftest import DATA
-
-    root = DATA / "rgbd"
-    if not (root / "icl_like_seq" / "depth" / "00000.png").is_file():
-        pytest.skip(f"ICL-like sequence not found under {root}")
-    from md3d.io import read_image
-
-    image = read_image(root / "icl_like_seq" / "color" / "00000.jpg")
-    cfg = depth_cfg(root / "icl_like_seq" / "depth" / "00000.png", root / "camera_primesense.json", 1000.0)
-    s = perceive(image, cfg, {"object": (470, 262), "target": (250, 420), "gripper_xyz": [0.0, 0.0, 1.0]})
+def test_icl_living_room_chair_from_millimetre_depth_and_open3d_json(icl):
+    s = perceive(icl["image"], icl["cfg"], {"object": (470, 262), "target": (250, 420), "gripper_xyz": [0.0, 0.0, 1.0]})
     assert s.plane.normal @ np.array([0.0, -1.0, 0.0]) > 0.95  # the floor; the camera is held level
     m = s.object_mask
     assert m[250:280, 440:580].mean() > 0.8  # the chair's seat (hand-checked in the image)
