@@ -90,7 +90,7 @@ class ConvexitySegmenter:
         return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
                 self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
                 self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck,
-                self.top_share, self.mixed_radius, self.hole_radius, self.hole_colour)
+                self.top_share, self.mixed_radius)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -161,8 +161,7 @@ class ConvexitySegmenter:
         if self.mixed_radius > 0:  # edge pixels to the surface whose depth they are nearest (the table too)
             from md3d.perception._kernels import nearest_surface_owner
 
-            clean = valid & (fg | (measured & ~fg_all))
-            owner = nearest_surface_owner(labels, depth[..., None], fg_all & ~valid, clean, fg,
+            owner = nearest_surface_owner(labels, depth[..., None], fg_all & ~valid, valid & measured, fg,
                                           pixel_step(w, self.mixed_radius), np.inf)
             fg_all = fg_all & (owner >= 0)
             labels = np.maximum(owner, 0).astype(np.int32)
@@ -224,8 +223,7 @@ def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measure
     the 3D (they have no points)."""
     from md3d.perception._kernels import nearest_surface_owner
 
-    h, w = mask.shape
-    sl = _pad(_bbox(mask, 0), radius, mask.shape)
+    sl = _bbox(mask, radius)
     lab, ok = labels[sl], measured[sl]
     owner = nearest_surface_owner(lab, np.asarray(image[sl], dtype=np.float32), ~ok, valid[sl], lab > 0, radius,
                                   max_colour)
@@ -638,6 +636,15 @@ class _Pieces:
         sl, m = self.mask(i, top)
         return arr[sl][m]
 
+    def around(self, i: int, ring: int) -> tuple[tuple[slice, slice], np.ndarray, np.ndarray]:
+        """The box of label `i` grown by `ring` px, its pixels in that box and the pixels within `ring` px
+        around them."""
+        from scipy.ndimage import maximum_filter
+
+        big = _pad(self.boxes[i - 1], ring, self.labels.shape)
+        own = self.labels[big] == i
+        return big, own, maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
+
 
 def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, heights: np.ndarray, plane: Plane,
                         up_cos: np.ndarray, depth: np.ndarray, min_pixels: int, ring: int, cos_top: float = 0.85,
@@ -651,8 +658,6 @@ def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, heights: np.ndar
     object are one object when that object rests on them together (resting_height: their tops surround it
     and hold its footprint, it does not reach down to the table), as the neck rule of split_by_tops leaves
     such a top whole."""
-    from scipy.ndimage import maximum_filter
-
     from md3d.perception.objects import resting_height
 
     pieces = _Pieces(labels, (up_cos > cos_top) & (labels > 0))
@@ -671,12 +676,9 @@ def merge_occluded_tops(labels: np.ndarray, points: np.ndarray, heights: np.ndar
         return int(i)
 
     for c in sorted(tops, key=lambda i: -level[i]):
-        big = _pad(pieces.boxes[c - 1], ring, labels.shape)
-        lab = labels[big]
-        own = lab == c
+        big, own, near = pieces.around(c, ring)
         tol = step * float(np.median(depth[big][own]))
-        near = maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
-        lower = [int(b) for b in np.unique(lab[near]) if b and level[b] < level[c] - tol]
+        lower = [int(b) for b in np.unique(labels[big][near]) if b and level[b] < level[c] - tol]
         for b0 in lower:
             group = [b for b in lower if abs(level[b] - level[b0]) < tol and find(b) != find(b0)]
             if not group:
@@ -703,7 +705,7 @@ def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     (within `ring` px) whose top is no lower than the piece (within `step` x depth) and whose top's footprint
     on the plane (`ground`, rastered in cells of `cell`) its points lie nearest, if the median distance is
     within `reach` x depth; a piece with no such neighbour stays an object of its own."""
-    from scipy.ndimage import distance_transform_edt, maximum_filter
+    from scipy.ndimage import distance_transform_edt
 
     pieces = _Pieces(labels, (up_cos > cos_top) & (labels > 0))
     n = pieces.n
@@ -713,11 +715,9 @@ def merge_topless(labels: np.ndarray, heights: np.ndarray, ground: np.ndarray, u
     for a in range(1, n + 1):
         if pieces.counts[a] >= min_pixels or pieces.boxes[a - 1] is None:
             continue
-        big = _pad(pieces.boxes[a - 1], ring, labels.shape)
-        own = labels[big] == a
+        big, own, near = pieces.around(a, ring)
         if own.sum() < min_pixels:
             continue
-        near = maximum_filter(own.view(np.uint8), size=2 * ring + 1).view(bool) & ~own
         z = float(np.median(depth[big][own]))
         tol, limit = step * z, reach * z / cell
         piece = ground[big][own]
