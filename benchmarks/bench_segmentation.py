@@ -3,6 +3,7 @@ per-object mask IoU and centre error, old perception vs new, and per-stage timin
 
     python benchmarks/bench_segmentation.py [--seeds 0 1] [--heldout 2 3 4 5] [--size 720 1280] [--repeats 5]
                                             [--exact-depth] [--holes]
+    python benchmarks/bench_segmentation.py --real DIR [--dev-frames NAME ...] [--sam-dir DIR] [--overlays OUT]
 
 Scene seeds are split: `--seeds` (0, 1) are the development set the segmenter was tuned on, `--heldout`
 (2..5) were never looked at while changing code; both sets are reported, the held-out one is the number.
@@ -18,6 +19,15 @@ Rows, all in this run on the same scenes and clicks (a click at each object's mo
 Depth is sensor-like (blurred across edges, noise ~ z^2, mm steps) unless --exact-depth; --holes adds a
 structured-light sensor's missing pixels (grazing surfaces, projector shadows, speckles). Goal (issue 13):
 IoU >= 0.8 and centre error <= 1.5 cm for >= 90% of objects.
+
+With --real DIR the benchmark runs on real labelled RGB-D frames instead (md3d.perception.benchmark_real:
+each sub-folder holds color.png, depth.npy, K.json, labels.png, optionally gt.json centres): per object the
+one-click IoU, whether the mask takes most of another object (a merge), the centre error where gt.json has
+one, and the time per frame, in rows per source and per frame split (`--dev-frames`: the frames changes
+were judged on; the rest are held out); then the interactive protocol of click-based segmentation (next
+click at the most interior pixel of the largest error region, up to 10 clicks): NoC@85 / NoC@90 (clicks
+to reach that IoU, 10 when never) and the share never reached. Goals (issue 22): one-click IoU >= 0.8 for
+>= 80% of objects, <= 1 merge per 20 objects, NoC@85 <= 2.0, median centre error <= 1.5 cm.
 """
 
 from __future__ import annotations
@@ -41,6 +51,12 @@ GEOMETRIC = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
 CONVEXITY = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
 COLOUR = {**CONVEXITY, "colour_edge": 40.0}
 METHODS = ("old", "geometric", "convexity", "+colour", "true-mask")
+REAL_METHODS = ("old", "convexity", "true-mask")
+# Frames of ../shared/data/real_clutter the segmenter was tuned on (whole scenes / sequences, so no near
+# duplicate of a development frame is held out); every other frame is held out.
+DEV_FRAMES = ("ycbv0001_000001", "ycbv0001_000020", "ycbv0049_000001", "ycbv0049_000020",
+              "ocid_20180824-132610", "ocid_20180824-132633", "ocid_20180824-135326", "ocid_20180824-135533")
+MAX_CLICKS = 10
 
 
 def legacy_box_centre(points: np.ndarray, plane) -> np.ndarray:  # noqa: ANN001 - md3d Plane
@@ -257,6 +273,196 @@ def accuracy(scenes: list, methods: list[str]) -> dict:
     return results
 
 
+def real_inputs(frame, click):  # noqa: ANN001, ANN201 - (PointMap, valid, support plane, planes)
+    """What perceive hands its segmenter for a click on a real frame: point map, filtered pixels, planes."""
+    from md3d.perception.filtering import filter_pointmap
+    from md3d.perception.objects import surface_point
+    from md3d.perception.occupancy import GridConfig
+    from md3d.perception.plane import support_plane
+    from md3d.perception.pointmap import PointMap
+
+    cfg = GridConfig()
+    pm = PointMap.from_depth(frame.depth, frame.K)
+    valid = filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence)
+    plane, planes = support_plane(pm, valid, cfg, above=surface_point(pm.points, valid, click, "object"),
+                                  click=click)
+    return pm, valid, plane, planes
+
+
+def real_segmenter(method: str, sam_dir: str | None):  # noqa: ANN201
+    """The segmenter config of a real-frame row."""
+    if method == "sam":
+        return {"_target_": "md3d.perception.segmenters.SamSegmenter", "model_dir": sam_dir}
+    return CONVEXITY
+
+
+def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
+    """Per object of a real frame: (label, IoU, merged labels, centre error m or nan, seconds), one click."""
+    from md3d.errors import InputError, PerceptionError
+    from md3d.perception import perceive
+    from md3d.perception.benchmark_real import iou, merged_into
+    from md3d.perception.surface import clear_cache
+
+    source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": frame.depth, "K": frame.K}
+    clear_cache()  # the first object of a frame pays for its label map
+    rows = []
+    for obj in frame.objects:
+        truth = frame.labels == obj.label
+        t0 = time.perf_counter()
+        try:
+            if method == "old":
+                mask, centre = legacy(frame, obj.click)
+            else:
+                seg = TruthMask(truth) if method == "true-mask" else real_segmenter(method, sam_dir)
+                est = perceive(frame.rgb, source, {"object": obj.click, "target": obj.click, "gripper": obj.click,
+                                                   "gripper_height": 0.2}, segmenter_cfg=seg)
+                mask, centre = est.object_mask, est.object_centre
+        except (PerceptionError, InputError):
+            mask, centre = np.zeros_like(truth), None
+        dt = time.perf_counter() - t0
+        err = np.nan if obj.centre is None else (np.inf if centre is None else
+                                                 float(np.linalg.norm(centre - obj.centre)))
+        rows.append((obj.label, iou(mask, truth), merged_into(mask, frame.labels, obj.label), err, dt, mask))
+    return rows
+
+
+def interactive_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
+    """Per object of a real frame: the IoU after each of up to MAX_CLICKS protocol clicks and the seconds of
+    every click after the first (the label map cached)."""
+    from md3d.errors import InputError, PerceptionError
+    from md3d.perception.benchmark_real import iou, next_click
+    from md3d.perception.pointmap import build
+    from md3d.perception.surface import clear_cache
+
+    seg = build(real_segmenter(method, sam_dir), "segmenter")
+    clear_cache()
+    out = []
+    for obj in frame.objects:
+        truth = frame.labels == obj.label
+        try:
+            pm, valid, plane, planes = real_inputs(frame, obj.click)
+        except InputError:  # no depth under the first click
+            out.append(([0.0] * MAX_CLICKS, []))
+            continue
+        points: list[tuple[int, int, int]] = []
+        mask = np.zeros_like(truth)
+        ious, times = [], []
+        for k in range(MAX_CLICKS):
+            if k:
+                nxt = next_click(mask, truth)
+                if nxt is None:
+                    ious += [ious[-1]] * (MAX_CLICKS - k)
+                    break
+                points.append(nxt)
+            t0 = time.perf_counter()
+            try:
+                mask = np.asarray(seg(frame.rgb, obj.click, pointmap=pm, valid=valid, plane=plane, voxel_size=None,
+                                      planes=planes, points=points or None), dtype=bool)
+            except PerceptionError:
+                mask = np.zeros_like(truth)
+            if k:
+                times.append(time.perf_counter() - t0)
+            ious.append(iou(mask, truth))
+        out.append((ious, times))
+    return out
+
+
+def _real_cells(rows) -> str:  # noqa: ANN001
+    """Table cells of one-click rows: objects, median IoU, IoU >= 0.8, merges, centre error, time."""
+    ious = np.array([r[1] for r in rows])
+    merges = sum(len(r[2]) > 0 for r in rows)
+    errs = np.array([r[3] for r in rows if not np.isnan(r[3])])
+    centre = (f"{100 * np.median(errs):.2f} | {100 * (errs <= 0.015).mean():.0f}%" if len(errs) else "- | -")
+    return (f"{len(rows)} | {np.median(ious):.3f} | {100 * (ious >= 0.8).mean():.0f}% "
+            f"({int((ious >= 0.8).sum())}) | {merges} | {centre}")
+
+
+def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
+                   verbose: bool) -> None:
+    """Print the one-click and interactive tables on the real frames under `root`."""
+    from md3d.perception.benchmark_real import clicks_to_reach, load_frames
+
+    frames = load_frames(root)
+    groups = {}
+    for f in frames:
+        groups.setdefault(f.source, []).append(f.name)
+    groups["development"] = [f.name for f in frames if f.name in dev]
+    groups["held-out"] = [f.name for f in frames if f.name not in dev]
+    groups["all"] = [f.name for f in frames]
+    groups = {g: set(names) for g, names in groups.items() if names}
+    n_obj = sum(len(f.objects) for f in frames)
+    print(f"\n## real frames: {len(frames)} frames, {n_obj} objects ({root}), one click at each object's most "
+          "interior pixel\n")
+    print("| method | frames | objects | median IoU | IoU>=0.8 | merges | median centre err cm | err<=1.5cm | "
+          "ms first click | ms later click |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
+    for method in methods:
+        per = {f.name: evaluate_real(f, method, sam_dir) for f in frames}
+        if verbose:
+            for f in frames:
+                for obj, r in zip(f.objects, per[f.name], strict=True):
+                    print(f"  {method} {f.name} #{obj.label} click {obj.click} IoU {r[1]:.2f} merged {r[2]} "
+                          f"centre {100 * r[3]:.1f} cm", flush=True)
+        if overlays:
+            save_overlays(frames, per, method, overlays)
+        for g, names in groups.items():
+            rows = [r for n in sorted(names) for r in per[n]]
+            first = [per[n][0][4] for n in names if per[n]]
+            later = [r[4] for n in names for r in per[n][1:]]
+            print(f"| {method} | {g} | {_real_cells(rows)} | {1000 * np.median(first):.0f} | "
+                  f"{1000 * np.median(later) if later else float('nan'):.0f} |", flush=True)
+
+    inter = [m for m in ("convexity", "sam") if m in methods]
+    if not inter:
+        return
+    print(f"\nInteractive protocol (next click at the most interior pixel of the largest error region, up to "
+          f"{MAX_CLICKS} clicks):\n")
+    print("| method | frames | objects | NoC@85 | NoC@90 | never 85 | never 90 | mIoU 1 click | mIoU 3 clicks | "
+          "mIoU 5 clicks | ms further click |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
+    for method in inter:
+        per = {f.name: interactive_real(f, method, sam_dir) for f in frames}
+        if verbose:
+            for f in frames:
+                for obj, (ious, _) in zip(f.objects, per[f.name], strict=True):
+                    print(f"  {method} {f.name} #{obj.label} " + " ".join(f"{x:.2f}" for x in ious), flush=True)
+        for g, names in groups.items():
+            runs = [r for n in sorted(names) for r in per[n]]
+            curves = np.array([r[0] for r in runs])
+            times = [t for r in runs for t in r[1]]
+            n85 = [clicks_to_reach(list(c), 0.85, MAX_CLICKS) for c in curves]
+            n90 = [clicks_to_reach(list(c), 0.90, MAX_CLICKS) for c in curves]
+            never85 = np.mean([c.max() < 0.85 for c in curves])
+            never90 = np.mean([c.max() < 0.90 for c in curves])
+            print(f"| {method} | {g} | {len(runs)} | {np.mean(n85):.2f} | {np.mean(n90):.2f} | {100 * never85:.0f}% | "
+                  f"{100 * never90:.0f}% | {curves[:, 0].mean():.3f} | {curves[:, 2].mean():.3f} | "
+                  f"{curves[:, 4].mean():.3f} | {1000 * np.median(times) if times else float('nan'):.0f} |",
+                  flush=True)
+
+
+def save_overlays(frames, per, method: str, out: str) -> None:  # noqa: ANN001
+    """One PNG per frame and method: every object's one-click mask outlined (green: IoU >= 0.8, red: not)
+    over the image, the true outlines in white and the clicks marked."""
+    from scipy.ndimage import binary_erosion
+
+    from md3d.io import write_image
+
+    Path(out).mkdir(parents=True, exist_ok=True)
+    for f in frames:
+        img = f.rgb.copy()
+        for obj, r in zip(f.objects, per[f.name], strict=True):
+            truth = f.labels == obj.label
+            img[truth & ~binary_erosion(truth)] = (255, 255, 255)
+            mask = r[5]
+            colour = (0, 220, 0) if r[1] >= 0.8 else (255, 0, 0)
+            edge = mask & ~binary_erosion(mask, iterations=2)
+            img[edge] = colour
+            img[mask & ~edge] = (0.6 * img[mask & ~edge] + 0.4 * np.array(colour)).astype(np.uint8)
+            u, v = obj.click
+            img[max(v - 2, 0):v + 3, max(u - 2, 0):u + 3] = (255, 255, 0)
+        write_image(Path(out) / f"{f.name}_{method}.png", img)
+
+
 def main() -> None:
     """Print the accuracy tables (per method, per elevation, per layout) on the development and held-out
     seeds, occupancy quality and stage timings."""
@@ -270,8 +476,28 @@ def main() -> None:
     ap.add_argument("--holes", action="store_true", help="missing depth at grazing surfaces, shadows, speckles")
     ap.add_argument("--methods", nargs="*", default=list(METHODS),
                     help="accuracy rows to run (none: only the occupancy and timing tables)")
+    ap.add_argument("--real", metavar="DIR", help="real labelled frames (see the module text) instead of synthetic")
+    ap.add_argument("--dev-frames", nargs="*", default=list(DEV_FRAMES),
+                    help="--real: names of the development frames (the rest are held out)")
+    ap.add_argument("--sam-dir", help="--real: also a `sam` row, SAM loaded from this folder")
+    ap.add_argument("--overlays", metavar="OUT", help="--real: write one overlay PNG per frame and method here")
+    ap.add_argument("--verbose", action="store_true", help="--real: one line per object")
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
+
+    if args.real:
+        from md3d.errors import InputError
+
+        methods = [m for m in args.methods if m in REAL_METHODS] if args.methods != list(METHODS) else \
+            list(REAL_METHODS)
+        if args.sam_dir:
+            methods.append("sam")
+        try:
+            real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose)
+        except InputError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            raise SystemExit(2) from None
+        return
 
     unknown = sorted(set(args.methods) - set(METHODS))
     if unknown:

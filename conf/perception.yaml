@@ -17,6 +17,7 @@ gripper_height: null    # with gripper=[u,v] a click on the TABLE below the grip
                         # height along the table normal (metres; scene units for up-to-scale sources)
 grasp: null             # [u, v] optional affordance click (default: the object's centre)
 box: null               # [u0, v0, u1, v1] optional box around the object
+object_points: null     # [[u, v, 1], [u, v, 0], ...] further clicks fixing the mask: 1 on the object, 0 not on it
 out_dir: outputs/perception
 overwrite: false        # replace an earlier md3d output in out_dir (a folder with other files is never replaced)
 limits:                 # inputs that cannot fit in memory are refused up front; raise a limit here

@@ -12,6 +12,7 @@ from md3d.errors import InputError, PerceptionError
 from md3d.perception.plane import Plane
 
 Pixel = tuple[float, float]
+Prompt = tuple[float, float, int]  # (u, v, 1 = on the object / 0 = not on it)
 
 
 @dataclass(frozen=True)
@@ -27,6 +28,8 @@ class Clicks:
     # With `gripper_height`, `gripper` is a click on the table below the gripper and the start is that
     # surface point raised this far along the support-plane normal (metres, or scene units up to scale).
     gripper_height: float | None = None
+    # Further clicks that correct the object's mask: (u, v, 1) on the object, (u, v, 0) not on it.
+    object_points: tuple[Prompt, ...] | None = None
 
     @classmethod
     def from_any(cls, clicks: Clicks | Mapping[str, Any], image_shape: Sequence[int]) -> Clicks:
@@ -61,17 +64,40 @@ class Clicks:
                 raise InputError("gripper_height: needs gripper=[u,v], a click on the table below the gripper")
             if data.get("gripper_xyz") is not None:
                 raise InputError("gripper_height: give either gripper_xyz or gripper=[u,v] with gripper_height")
-        return cls(box=box, gripper_xyz=xyz, gripper_height=lift, **pix)  # type: ignore[arg-type]
+        points = object_points(data.get("object_points"), w, h)
+        return cls(box=box, gripper_xyz=xyz, gripper_height=lift, object_points=points,  # type: ignore[arg-type]
+                   **pix)
 
-    def as_dict(self) -> dict[str, list[float] | float | None]:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-friendly form."""
-        return {
+        out: dict[str, Any] = {
             k: (None if v is None else float(v) if np.isscalar(v) else [float(x) for x in v])
-            for k, v in self.__dict__.items()
+            for k, v in self.__dict__.items() if k != "object_points"
         }
+        out["object_points"] = None if self.object_points is None else [[float(u), float(v), int(p)]
+                                                                         for u, v, p in self.object_points]
+        return out
 
 
-CLICK_FIELDS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box", "gripper_height")
+CLICK_FIELDS = ("object", "target", "gripper", "grasp", "gripper_xyz", "box", "gripper_height", "object_points")
+
+
+def object_points(value: Any, w: int, h: int) -> tuple[Prompt, ...] | None:
+    """Validated `object_points` [[u, v, 1 | 0], ...] inside a `w` x `h` image (None or [] = none)."""
+    if value is None:
+        return None
+    if isinstance(value, np.ndarray):
+        value = value.tolist()
+    if isinstance(value, (str, bytes)) or not isinstance(value, Sequence):
+        raise InputError(f"object_points: expected a list of [u, v, 1|0], got {value!r}")
+    out = []
+    for item in value:
+        u, v, positive = _numbers(item, "object_points", 3)
+        if positive not in (0.0, 1.0):
+            raise InputError(f"object_points: the third value is 1 (on the object) or 0 (not on it), got {item!r}")
+        _pixel((u, v), "object_points", w, h)
+        out.append((u, v, int(positive)))
+    return tuple(out) or None
 
 
 def _numbers(value: Any, name: str, n: int) -> list[float]:

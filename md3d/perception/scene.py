@@ -116,9 +116,10 @@ def perceive(
 
     t0 = time.perf_counter()
     segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
+    prompts = {} if clicks.object_points is None else {"points": clicks.object_points}
     mask = np.asarray(
         segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs0, box=clicks.box,
-                  planes=planes),
+                  planes=planes, **prompts),
         dtype=bool,
     )
     if mask.shape != valid.shape:

@@ -1,7 +1,7 @@
 """Batch synthesis: many jobs from a jobs.jsonl, resumable, failures recorded, episodes written as shards.
 
 Each line of the jobs file is one JSON object with the single-run keys (image, prompt, object, target,
-gripper, grasp, gripper_xyz, box, seed, trajectory, num_frames) and optionally a per-job point-map source:
+gripper, grasp, gripper_xyz, box, object_points, seed, trajectory, num_frames) and optionally a per-job point-map source:
 `depth`, `intrinsics`, `depth_scale` (merged into `scene`, switching to scene=depth when the configured
 source has no depth) or a whole `scene` mapping; `id` names the job folder. Relative paths are relative to
 the jobs file. A job's folder appears only when the job has finished (atomic rename), and its done.json
@@ -32,8 +32,8 @@ from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
 from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, clean_stale, read_marker, write_marker, write_text_atomic
 
-JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "seed",
-            "trajectory", "num_frames")
+JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "object_points",
+            "seed", "trajectory", "num_frames")
 SCENE_KEYS = ("depth", "intrinsics", "depth_scale")
 PATH_KEYS = ("image", "trajectory", "depth")
 DEPTH_SOURCE = {"_target_": "md3d.perception.sources.DepthSource", "depth": None, "intrinsics": None,

@@ -42,12 +42,27 @@ def test_cli_writes_every_output(files, box_scene):
     assert not any(p.name.startswith(".") for p in files.iterdir())  # no temp folder left behind
 
 
+def test_cli_takes_object_points_and_a_box(files, box_scene):
+    (u, v), (tu, tv) = box_scene.object_px, box_scene.target_px
+    out = files / "prompted"
+    r = _cli(f"image={files / 'rgb.png'}", "scene=depth", f"scene.depth={files / 'depth.npy'}",
+             f"scene.intrinsics={files / 'K.npy'}", f"object=[{u},{v}]", f"target=[{tu},{tv}]",
+             f"object_points=[[{u},{v - 2},1],[{tu},{tv},0]]", f"box=[{u - 30},{v - 30},{u + 30},{v + 30}]",
+             "gripper_xyz=[0.1,-0.3,0.9]", "grid.shape=[32,32,32]", f"out_dir={out}")
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "scene.json").read_text())
+    assert meta["clicks"]["object_points"] == [[u, v - 2, 1], [tu, tv, 0]]
+    assert meta["clicks"]["box"] == [u - 30, v - 30, u + 30, v + 30]
+
+
 @pytest.mark.parametrize(
     "extra, match",
     [
         (["scene.depth={d}/depth.npy", "scene.intrinsics={d}/K.npy", "object=[900,10]"],
          "object: click (900, 10) is outside the 160x120 image"),
         (["scene=vggt", "scene.checkpoint=/nonexistent/vggt"], "pip install git+https://github.com/facebookresearch/vggt"),
+        (["scene.depth={d}/depth.npy", "scene.intrinsics={d}/K.npy", "object_points=[[1,2,5]]"],
+         "object_points: the third value is 1 (on the object) or 0 (not on it)"),
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(files, box_scene, extra, match):

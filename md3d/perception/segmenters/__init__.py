@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -16,7 +17,10 @@ __all__ = ["Segmenter", "ConvexitySegmenter", "GeometricSegmenter", "SamSegmente
 
 @runtime_checkable
 class Segmenter(Protocol):
-    """Returns the (H, W) bool mask of the object under `click` = (u, v); raises PerceptionError if none."""
+    """Returns the (H, W) bool mask of the object under `click` = (u, v); raises PerceptionError if none.
+
+    `points` are further prompts (u, v, 1 | 0) that correct the mask: on the object / not on it (perceive
+    passes them only when the clicks have `object_points`)."""
 
     def __call__(
         self,
@@ -29,6 +33,7 @@ class Segmenter(Protocol):
         voxel_size: float,
         box: tuple[float, float, float, float] | None = None,
         planes: list[Plane] | None = None,
+        points: Sequence[tuple[float, float, int]] | None = None,
     ) -> np.ndarray:
         """Mask of the clicked object; `planes` are the scene's dominant planes (support, walls) if known."""
         ...

@@ -15,7 +15,7 @@ depth next to it that share its colour (colour_fill).
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from functools import partial
 
 import numpy as np
@@ -24,6 +24,9 @@ from md3d.errors import PerceptionError
 from md3d.perception.objects import footprint_share
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
+from md3d.perception.segmenters.prompts import apply_prompts
+
+PROMPT_REACH = 40.0  # px (at 640 px width): the largest colour region a positive prompt off every label adds
 
 
 class ConvexitySegmenter:
@@ -195,8 +198,10 @@ class ConvexitySegmenter:
         voxel_size: float | None = None,
         box: tuple[float, float, float, float] | None = None,
         planes: list[Plane] | None = None,
+        points: Sequence[tuple[float, float, int]] | None = None,
     ) -> np.ndarray:
-        """Mask (H, W) of the object under `click`; PerceptionError if the click is on the table."""
+        """Mask (H, W) of the object under `click`, corrected by the prompts `points` (u, v, 1 | 0; see
+        segmenters.prompts); PerceptionError if the click is on the table."""
         labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
         heights = ground = None
         if self.container_merge:
@@ -205,9 +210,16 @@ class ConvexitySegmenter:
             ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2], ground)
-        if self.hole_radius > 0 and not pointmap.valid.all():
+        if points:
+            mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
+                                 pixel_radius(labels.shape[1], self.click_radius),
+                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour)
+        if self.hole_radius > 0 and not pointmap.valid.all() and mask.any():
             mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
                                 pixel_radius(labels.shape[1], self.hole_radius), self.hole_colour)
+            if points:  # the negative prompts hold against the fill too
+                mask = apply_prompts(mask, labels, click, [p for p in points if not p[2]], pointmap.points, image,
+                                     pixel_radius(labels.shape[1], self.click_radius), 0, self.hole_colour)
             if box is not None:
                 from md3d.perception.segmenters.geometric import _box_mask
 

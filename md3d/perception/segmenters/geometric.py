@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from md3d.errors import PerceptionError
+from md3d.errors import InputError, PerceptionError
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
 
@@ -42,8 +44,11 @@ class GeometricSegmenter:
         voxel_size: float,
         box: tuple[float, float, float, float] | None = None,
         planes: list[Plane] | None = None,
+        points: Sequence[tuple[float, float, int]] | None = None,
     ) -> np.ndarray:
         """Mask (H, W) of the component under `click`; PerceptionError if the click is on the plane."""
+        if points:
+            raise InputError("object_points: segmenter=geometric takes one click; use segmenter=convexity or sam")
         from scipy.sparse import coo_matrix
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree

@@ -1,0 +1,130 @@
+"""Click-to-fix prompts on a label map: positive points join their pieces, negative ones split off or drop theirs.
+
+A positive point (u, v, 1) adds the label under it (or the nearest one within the click radius); on a
+pixel no label holds (a part the sensor saw as table, or no depth) it adds the connected pixels of about its
+colour around it. A negative point (u, v, 0) drops the label under it, unless a positive prompt (the first
+click included) lies in the same label: then that label is split between the prompts by the shortest
+path over its surface (3D steps, dearer across folds of the normals), and only the pixels nearer a
+positive prompt stay. A negative point on mask pixels no label holds (a filled hole or a colour fill)
+drops the connected piece of them it is on. Everything works from the frame's cached label map.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+Prompt = tuple[float, float, int]
+
+
+def label_near(labels: np.ndarray, u: int, v: int, radius: int) -> int:
+    """The label at (u, v), else the nearest label within `radius` px, else 0."""
+    lab = int(labels[v, u])
+    if lab:
+        return lab
+    h, w = labels.shape
+    v0, v1, u0, u1 = max(v - radius, 0), min(v + radius + 1, h), max(u - radius, 0), min(u + radius + 1, w)
+    vv, uu = np.nonzero(labels[v0:v1, u0:u1])
+    if not len(vv):
+        return 0
+    i = int(np.argmin((vv + v0 - v) ** 2 + (uu + u0 - u) ** 2))
+    return int(labels[vv[i] + v0, uu[i] + u0])
+
+
+def apply_prompts(mask: np.ndarray, labels: np.ndarray, click: tuple[float, float], points: Sequence[Prompt],
+                  points3d: np.ndarray, image: np.ndarray, radius: int, reach: int, max_colour: float) -> np.ndarray:
+    """`mask` (the first click's object) corrected by `points`; `reach` px bounds a colour region's size."""
+    mask = mask.copy()
+    pix = [(int(round(u)), int(round(v)), int(p)) for u, v, p in points]
+    first = (int(round(click[0])), int(round(click[1])))
+    positives = [first] + [(u, v) for u, v, p in pix if p]
+    for u, v in positives[1:]:
+        lab = label_near(labels, u, v, radius)
+        if lab:
+            mask |= labels == lab
+        elif not mask[v, u]:
+            mask |= colour_region(image, labels == 0, u, v, reach, max_colour)
+    for u, v, p in pix:
+        if p or not mask[v, u]:
+            continue
+        lab = int(labels[v, u])
+        if lab == 0:  # a fill of pixels without a label: drop the piece the point is on
+            from scipy.ndimage import label
+
+            parts, _ = label(mask & (labels == 0))
+            mask &= parts != parts[v, u]
+            continue
+        piece = labels == lab
+        keep_seeds = [(a, b) for a, b in positives if piece[b, a] or label_near(labels, a, b, radius) == lab]
+        if not keep_seeds:
+            mask &= ~piece
+            continue
+        negatives = [(a, b) for a, b, q in pix if not q and piece[b, a]]
+        mask &= ~piece | split_piece(piece, points3d, keep_seeds, negatives)
+    return mask
+
+
+def colour_region(image: np.ndarray, free: np.ndarray, u: int, v: int, reach: int, max_colour: float) -> np.ndarray:
+    """The pixels of `free` connected to (u, v) within `reach` px whose colour is within `max_colour`
+    (0..255, largest channel) of the median colour around (u, v)."""
+    from scipy.ndimage import label
+
+    h, w = free.shape
+    sl = (slice(max(v - reach, 0), min(v + reach + 1, h)), slice(max(u - reach, 0), min(u + reach + 1, w)))
+    img = np.asarray(image[sl], dtype=np.float32)
+    vc, uc = v - sl[0].start, u - sl[1].start
+    ref = np.median(img[max(vc - 1, 0):vc + 2, max(uc - 1, 0):uc + 2].reshape(-1, 3), axis=0)
+    near = free[sl] & (np.abs(img - ref).max(axis=2) <= max_colour)
+    near[vc, uc] = True
+    parts, _ = label(near)
+    out = np.zeros_like(free)
+    out[sl] = parts == parts[vc, uc]
+    return out
+
+
+def split_piece(piece: np.ndarray, points3d: np.ndarray, keep: Sequence[tuple[int, int]],
+                drop: Sequence[tuple[int, int]], fold_cost: float = 20.0) -> np.ndarray:
+    """The pixels of `piece` whose shortest surface path leads to a `keep` seed rather than a `drop` one.
+
+    Steps between 4-neighbours cost their 3D length times 1 + `fold_cost` x (1 - cos) of the angle between
+    the two pixels' normals, so the cut runs along a fold (where two objects meet) if there is one."""
+    from scipy.ndimage import uniform_filter
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    vv, uu = np.nonzero(piece)
+    sl = (slice(vv.min(), vv.max() + 1), slice(uu.min(), uu.max() + 1))
+    m = piece[sl]
+    p = np.asarray(points3d[sl], dtype=np.float64)
+    du, dv = np.gradient(p, axis=1), np.gradient(p, axis=0)
+    n = np.cross(du, dv)
+    n = np.stack([uniform_filter(n[..., i], 5) for i in range(3)], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
+    index = np.full(m.shape, -1, dtype=np.int64)
+    index[m] = np.arange(int(m.sum()))
+    rows, cols, weights = [], [], []
+    for a, b in (((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
+                 ((slice(None, -1), slice(None)), (slice(1, None), slice(None)))):
+        both = m[a] & m[b]
+        step = np.linalg.norm(p[a][both] - p[b][both], axis=-1)
+        cos = np.einsum("ij,ij->i", n[a][both], n[b][both])
+        rows.append(index[a][both])
+        cols.append(index[b][both])
+        weights.append(step * (1.0 + fold_cost * (1.0 - np.clip(cos, -1.0, 1.0))) + 1e-9)
+    size = int(m.sum())
+    graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
+                       shape=(size, size)).tocsr()
+    seeds = [(u - sl[1].start, v - sl[0].start) for u, v in (*keep, *drop)]
+    ids = []
+    for u, v in seeds:
+        if not (0 <= v < m.shape[0] and 0 <= u < m.shape[1] and m[v, u]):  # a seed beside the piece: its nearest pixel
+            mv, mu = np.nonzero(m)
+            k = int(np.argmin((mv - v) ** 2 + (mu - u) ** 2))
+            v, u = int(mv[k]), int(mu[k])
+        ids.append(int(index[v, u]))
+    _, _, sources = dijkstra(graph, directed=False, indices=ids, min_only=True, return_predecessors=True)
+    kept = np.isin(sources, ids[: len(keep)]) | (sources < 0)  # pixels no seed reaches stay as they were
+    out = np.zeros_like(piece)
+    out[sl][m] = kept
+    return out

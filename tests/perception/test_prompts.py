@@ -1,0 +1,135 @@
+"""Issue 22: click-to-fix prompts (object_points, box) on the label map, in perceive, and the real-frame helpers."""
+
+import numpy as np
+import pytest
+
+from md3d.errors import InputError
+from md3d.perception import perceive
+from md3d.perception.objects import Clicks
+from md3d.perception.segmenters.prompts import apply_prompts, split_piece
+
+from .conftest import DATA, depth_cfg
+
+
+def _two_patches():
+    """A label map of two pieces side by side (labels 1 and 2) on a flat plane 1 m away, and a third piece
+    (label 3) that is two flat faces folded at u = 30 (a crease at 90 degrees)."""
+    h, w = 40, 60
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    pts = np.stack([uu * 1e-3, vv * 1e-3, np.ones_like(uu)], axis=-1)
+    labels = np.zeros((h, w), np.int32)
+    labels[5:15, 5:25] = 1
+    labels[5:15, 35:55] = 2
+    labels[20:35, 10:50] = 3
+    fold = np.where(uu < 30, 1.0, 1.0 + (uu - 30) * 1e-3)  # the right face turns away from the camera
+    pts[20:35, :, 2] = fold[20:35]
+    return labels, pts, np.full((h, w, 3), 128, np.uint8)
+
+
+def test_positive_points_join_their_pieces_and_negative_ones_drop_theirs():
+    labels, pts, img = _two_patches()
+    mask = labels == 1
+    joined = apply_prompts(mask, labels, (10, 10), [(45, 10, 1)], pts, img, 2, 10, 30.0)
+    np.testing.assert_array_equal(joined, (labels == 1) | (labels == 2))
+    dropped = apply_prompts(joined, labels, (10, 10), [(46, 11, 0)], pts, img, 2, 10, 30.0)
+    np.testing.assert_array_equal(dropped, labels == 1)  # the negative point's piece holds no positive one
+    split = apply_prompts(joined, labels, (10, 10), [(36, 10, 1), (54, 10, 0)], pts, img, 2, 10, 30.0)
+    assert split[5:15, 35:40].all() and not split[5:15, 50:55].any()  # one holds both: it is split
+
+
+def test_a_negative_point_in_the_clicked_piece_splits_it_at_the_fold():
+    labels, pts, img = _two_patches()
+    piece = labels == 3
+    kept = split_piece(piece, pts, [(15, 27)], [(45, 27)])
+    assert kept[20:35, 10:28].all() and not kept[20:35, 33:50].any()
+    fixed = apply_prompts(piece, labels, (15, 27), [(45, 27, 0)], pts, img, 2, 10, 30.0)
+    np.testing.assert_array_equal(fixed, kept)
+
+
+def test_a_positive_point_off_every_label_adds_its_colour_region():
+    labels, pts, img = _two_patches()
+    img = img.copy()
+    img[16:19, 5:25] = (200, 30, 30)  # a red strip below piece 1 that the label map left to the table
+    out = apply_prompts(labels == 1, labels, (10, 10), [(12, 17, 1)], pts, img, 0, 20, 30.0)
+    assert out[16:19, 5:25].all() and out.sum() == (labels == 1).sum() + 3 * 20
+
+
+def test_object_points_are_validated_with_the_clicks():
+    base = {"object": [5, 5], "target": [6, 6], "gripper_xyz": [0, 0, 1]}
+    c = Clicks.from_any({**base, "object_points": [[1, 2, 1], [3, 4, 0]]}, (10, 10))
+    assert c.object_points == ((1.0, 2.0, 1), (3.0, 4.0, 0))
+    assert c.as_dict()["object_points"] == [[1.0, 2.0, 1], [3.0, 4.0, 0]]
+    assert Clicks.from_any({**base, "object_points": []}, (10, 10)).object_points is None
+    for bad, match in (([[1, 2, 2]], "third value"), ([[1, 2]], "3 finite numbers"), ([[11, 2, 1]], "outside"),
+                       ("1,2,1", "list of")):
+        with pytest.raises(InputError, match=match):
+            Clicks.from_any({**base, "object_points": bad}, (10, 10))
+
+
+@pytest.fixture(scope="module")
+def two_boxes():
+    """A clutter render at small size with objects in contact (the benchmark's scene, seed 0, 60 deg)."""
+    pytest.importorskip("open3d")
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    return cluttered_scene(0, 60.0, (240, 426))
+
+
+def test_perceive_takes_object_points_and_the_mask_follows_them(two_boxes):
+    sc = two_boxes
+    source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": sc.depth, "K": sc.K}
+    a, b = sc.objects[0], sc.objects[1]
+    clicks = {"object": a.click, "target": sc.table_click, "gripper": sc.table_click, "gripper_height": 0.2}
+    one = perceive(sc.rgb, source, clicks).object_mask
+    both = perceive(sc.rgb, source, {**clicks, "object_points": [[*b.click, 1]]}).object_mask
+    assert both[b.click[1], b.click[0]] and not one[b.click[1], b.click[0]]
+    assert (both & one).sum() == one.sum()
+    est = perceive(sc.rgb, source, {**clicks, "object_points": [[*b.click, 1]]})
+    assert est.clicks.as_dict()["object_points"] == [[float(b.click[0]), float(b.click[1]), 1]]
+
+
+def test_geometric_segmenter_refuses_prompts(box_scene):
+    cfg = depth_cfg(box_scene.depth.copy(), box_scene.K)
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9],
+              "object_points": [[*box_scene.object_px, 1]]}
+    with pytest.raises(InputError, match="geometric takes one click"):
+        perceive(box_scene.image, cfg, clicks, segmenter_cfg={"_target_": "md3d.perception.segmenters.GeometricSegmenter"})
+
+
+def test_next_click_goes_to_the_largest_error_region():
+    from md3d.perception.benchmark_real import clicks_to_reach, merged_into, next_click
+
+    truth = np.zeros((30, 40), bool)
+    truth[5:25, 5:20] = True
+    mask = truth.copy()
+    mask[5:25, 14:20] = False  # a missed strip 6 px wide
+    mask[2:4, 30:32] = True  # a small wrong blob
+    u, v, positive = next_click(mask, truth)
+    assert positive == 1 and truth[v, u] and not mask[v, u]
+    wrong = truth.copy()
+    wrong[5:25, 20:35] = True
+    u, v, positive = next_click(wrong, truth)
+    assert positive == 0 and wrong[v, u] and not truth[v, u]
+    assert next_click(truth, truth) is None
+    assert clicks_to_reach([0.5, 0.86, 0.95], 0.85, 10) == 2 and clicks_to_reach([0.5, 0.6], 0.85, 10) == 10
+    labels = np.zeros((30, 40), np.int32)
+    labels[truth] = 1
+    labels[5:25, 20:35] = 2
+    assert merged_into(wrong, labels, 1) == [2] and merged_into(truth, labels, 1) == []
+
+
+REAL = DATA / "real_clutter"
+
+
+@pytest.mark.skipif(not REAL.is_dir(), reason="real_clutter frames not present")
+def test_real_frames_load_with_their_objects_and_centres():
+    from md3d.perception.benchmark_real import load_frames
+
+    frames = load_frames(REAL)
+    assert {f.source for f in frames} <= {"YCB-Video", "OCID"} and len(frames) >= 2
+    for f in frames:
+        assert f.rgb.shape[:2] == f.depth.shape == f.labels.shape
+        for obj in f.objects:
+            u, v = obj.click
+            assert f.labels[v, u] == obj.label
+            assert (obj.centre is not None) == (f.source == "YCB-Video")
