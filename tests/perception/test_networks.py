@@ -189,3 +189,44 @@ def test_sam_missing_dir(tmp_path):
 
     with pytest.raises(CheckpointError, match="segmenter=sam: checkpoint directory .* not found"):
         SamSegmenter(tmp_path / "x")(np.zeros((8, 8, 3), np.uint8), (1, 1))
+
+
+def test_sam_segmenter_takes_the_prompts_as_point_labels(tiny_sam):
+    from md3d.perception.segmenters import SamSegmenter
+    from md3d.perception.segmenters.sam import sam_prompts
+
+    assert sam_prompts((30, 20), [(5, 6, 0), (7, 8, 1)], (1, 2, 3, 4)) == {
+        "input_points": [[[[30.0, 20.0], [5.0, 6.0], [7.0, 8.0]]]], "input_labels": [[[1, 0, 1]]],
+        "input_boxes": [[[1.0, 2.0, 3.0, 4.0]]]}
+    image = np.random.default_rng(1).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    seg = SamSegmenter(tiny_sam)
+    plain = seg(image, (30, 20))
+    prompted = seg(image, (30, 20), points=[(5, 6, 0), (50, 40, 1)], box=(2, 2, 60, 45))
+    assert prompted.shape == (48, 64) and prompted.dtype == bool
+    assert not np.array_equal(prompted, plain)  # the prompts reach the model
+    np.testing.assert_array_equal(seg(image, (30, 20), points=[(5, 6, 0), (50, 40, 1)], box=(2, 2, 60, 45)),
+                                  prompted)
+
+
+def test_perceive_with_segmenter_sam_passes_object_points(tiny_sam, box_scene):
+    from md3d.perception import perceive
+
+    from .conftest import depth_cfg
+
+    image = np.random.default_rng(2).integers(0, 255, box_scene.image.shape, dtype=np.uint8)
+    u, v = box_scene.object_px
+    clicks = {"object": [u, v], "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9],
+              "object_points": [[u + 3, v + 3, 1], [2, 2, 0]]}
+    seg = {"_target_": "md3d.perception.segmenters.SamSegmenter", "model_dir": str(tiny_sam)}
+    scene = perceive(image, depth_cfg(box_scene.depth.copy(), box_scene.K), clicks, segmenter_cfg=seg)
+    assert scene.object_mask.shape == box_scene.depth.shape and scene.clicks.object_points[1] == (2.0, 2.0, 0)
+
+
+def test_sam_classes_follow_the_checkpoint_model_type(tmp_path, tiny_sam):
+    from transformers import Sam2Model, Sam2Processor, SamModel, SamProcessor
+
+    from md3d.perception.segmenters.sam import sam_classes
+
+    assert sam_classes(tiny_sam) == (SamProcessor, SamModel)
+    (tmp_path / "config.json").write_text('{"model_type": "sam2"}')
+    assert sam_classes(tmp_path) == (Sam2Processor, Sam2Model)
