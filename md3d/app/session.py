@@ -80,6 +80,10 @@ def overrides(choices: Choices, out_dir: Path) -> list[str]:
             args.append(f"{key}={_list(c.clicks[key])}")
     if c.clicks.get("gripper_height") is not None:  # the table-click gripper mode (md3d.perception Clicks)
         args.append(f"gripper_height={float(c.clicks['gripper_height']):g}")
+    if c.clicks.get("box") is not None:
+        args.append(f"box={_list(c.clicks['box'])}")
+    if c.clicks.get("object_points"):  # the add / remove click modes: [[u, v, 1 | 0], ...]
+        args.append("object_points=[" + ",".join(_list(p) for p in c.clicks["object_points"]) + "]")
     if c.ckpt.strip():
         args.append(f"ckpt={c.ckpt.strip()}")
     if int(c.num_frames or 0) > 0:
@@ -116,6 +120,7 @@ class AppSession:
         self.demo_ckpt = demo_ckpt  # None: conf/sample.yaml's demo_ckpt
         self.generators: dict[tuple, Any] = {}
         self.runs = 0
+        self._preview: tuple[tuple, Any, Any] | None = None  # (key, SegmentationFrame, segmenter)
 
     def generator(self, cfg: Any) -> Any:
         """The LazyGenerator for this config's weights, created once and reused by later runs."""
@@ -161,6 +166,38 @@ class AppSession:
         on_stage("warnings", _warnings(cfg, inputs.image_path))
         return run_job(cfg, inputs, generators, out_dir, OmegaConf.to_yaml(cfg, resolve=True), StageTimer(),
                        report, on_stage)
+
+
+    def mask_preview(self, choices: Choices) -> np.ndarray | None:
+        """The object mask for the clicks so far (the object click, its box and add / remove prompts), or
+        None before an object click or for a source whose 3D comes from a network (shown after Generate).
+        The frame (point map, planes) is kept for the same image, source and object click, and the
+        segmenter's label map is cached, so a further prompt costs only the lookup."""
+        from md3d.perception.pointmap import build
+        from md3d.perception.scene import segmentation_frame
+
+        click = choices.clicks.get("object")
+        if choices.source not in ("demo", "depth") or click is None:
+            return None
+        key = (choices.source, choices.image, choices.depth, choices.intrinsics, choices.depth_scale,
+               tuple(float(x) for x in click), choices.extra)
+        if self._preview is None or self._preview[0] != key:
+            cfg, _ = self.config(Choices(**{**choices.__dict__, "clicks": {}}), Path("DIR"))
+            if choices.source == "demo":
+                from md3d.data.synthetic import demo_scene
+
+                demo = demo_scene()
+                image, scene = demo.rgb, {"_target_": "md3d.perception.sources.SyntheticSource",
+                                          "depth": np.asarray(demo.depth, np.float32), "K": np.asarray(demo.K)}
+            else:
+                from md3d.io import read_image
+
+                image, scene = read_image(choices.image), cfg.scene
+            frame = segmentation_frame(image, scene, tuple(click), cfg.get("grid"))
+            self._preview = (key, frame, build(cfg.segmenter, "segmenter"))
+        _, frame, segmenter = self._preview
+        points = [tuple(p) for p in choices.clicks.get("object_points") or []]
+        return frame.mask(segmenter, tuple(click), choices.clicks.get("box"), points)
 
 
 def _warnings(cfg: Any, image_path: str | None) -> list[str]:

@@ -16,7 +16,9 @@ from md3d.app.session import CLICK_ORDER, SOURCES, AppSession, Choices, demo_cho
 from md3d.pipeline.progress import STAGES
 
 TABLE_MODE = "table below the gripper"
-CLICK_MODES = (*CLICK_ORDER, TABLE_MODE)
+ADD_MODE, REMOVE_MODE = "add to the object", "remove from the object"  # object_points [u, v, 1] / [u, v, 0]
+CLICK_MODES = (*CLICK_ORDER, TABLE_MODE, ADD_MODE, REMOVE_MODE)
+PROMPT_COLORS = {1: (255, 220, 0), 0: (0, 0, 0)}
 MARK_COLORS = {"object": (40, 90, 255), "target": (30, 200, 60), "gripper": (230, 40, 40), "grasp": (200, 0, 200)}
 BACKBONES = ("demo", "svd_tiny", "cogvideox_tiny", "svd", "cogvideox")
 PLANNERS = ("astar_chomp", "astar", "linear")
@@ -50,7 +52,12 @@ def mark_clicks(image: np.ndarray | None, clicks: dict[str, Any]) -> np.ndarray 
     if image is None:
         return None
     points = {k: v for k, v in clicks.items() if k in MARK_COLORS and v is not None}
-    return draw_points(np.asarray(image), points, MARK_COLORS) if points else np.asarray(image)
+    out = draw_points(np.asarray(image), points, MARK_COLORS) if points else np.asarray(image)
+    prompts = clicks.get("object_points") or []
+    if prompts:
+        marks = {f"p{i}": p[:2] for i, p in enumerate(prompts)}
+        out = draw_points(out, marks, {f"p{i}": PROMPT_COLORS[int(p[2])] for i, p in enumerate(prompts)})
+    return out
 
 
 def add_click(clicks_text: str, mode: str, height: float, u: float, v: float) -> dict[str, Any]:
@@ -59,6 +66,8 @@ def add_click(clicks_text: str, mode: str, height: float, u: float, v: float) ->
     if mode == TABLE_MODE:
         clicks["gripper"] = [float(u), float(v)]
         clicks["gripper_height"] = float(height)
+    elif mode in (ADD_MODE, REMOVE_MODE):
+        clicks.setdefault("object_points", []).append([float(u), float(v), int(mode == ADD_MODE)])
     else:
         clicks[mode] = [float(u), float(v)]
         if mode == "gripper":
@@ -128,13 +137,29 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
         rgb = read_image(path)  # a new image: its own clicks, and its 3D from a depth file unless chosen otherwise
         return rgb, mark_clicks(rgb, {}), "{}", "depth" if current == "demo" else current
 
-    def on_select(base: np.ndarray | None, clicks_text: str, mode: str, height: float,
-                  evt: gr.SelectData) -> tuple:
+    def on_select(base: np.ndarray | None, clicks_text: str, mode: str, height: float, source: str,
+                  image: str | None, depth: Any, intrinsics: str, depth_scale: float, evt: gr.SelectData) -> tuple:
         if base is None:
             return None, clicks_text
         u, v = evt.index[0], evt.index[1]
         clicks = add_click(clicks_text, mode, height, u, v)
-        return mark_clicks(base, clicks), json.dumps(clicks)
+        shown = base
+        if mode in (ADD_MODE, REMOVE_MODE, "object"):  # the mask so far, redrawn from the cached label map
+            shown = preview(base, source, image, depth, intrinsics, depth_scale, clicks)
+        return mark_clicks(shown, clicks), json.dumps(clicks)
+
+    def preview(base: np.ndarray, source: str, image: str | None, depth: Any, intrinsics: str,
+                depth_scale: float, clicks: dict[str, Any]) -> np.ndarray:
+        from md3d.errors import Md3dError
+        from md3d.viz.overlay import overlay_masks
+
+        choices = Choices(source=source, image=image, depth=getattr(depth, "name", depth),
+                          intrinsics=intrinsics or "", depth_scale=float(depth_scale or 1000.0), clicks=clicks)
+        try:
+            mask = session.mask_preview(choices)
+        except Md3dError:  # e.g. no depth yet: the clicks alone
+            return base
+        return base if mask is None else overlay_masks(base, mask, colors=(MARK_COLORS["object"],))[0]
 
     def redraw(base: np.ndarray | None, clicks_text: str) -> Any:
         try:
@@ -253,7 +278,8 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
 
         demo_button.click(load_demo, None, [source, base, canvas, clicks, prompt], api_name="demo")
         image.upload(load_image, [image, clicks, source], [base, canvas, clicks, source], api_name=False)
-        canvas.select(on_select, [base, clicks, mode, height], [canvas, clicks], api_name=False)
+        canvas.select(on_select, [base, clicks, mode, height, source, image, depth, intrinsics, depth_scale],
+                      [canvas, clicks], api_name=False)
         clicks.input(redraw, [base, clicks], canvas, api_name=False)
         inputs = [source, image, depth, intrinsics, depth_scale, clicks, prompt, backbone, ckpt, frames, steps, seed,
                   planner, velocity, extra]

@@ -69,6 +69,49 @@ class SceneEstimate:
         return float(self.object_sides[2])
 
 
+@dataclass
+class SegmentationFrame:
+    """What a segmenter sees of one frame for one object click: the image, point map, the pixels kept after
+    filtering, the support plane under the click with the scene's other planes, and the segmenters' scale
+    (the voxel of a grid over the scene). The app keeps one to redraw a mask after each prompt."""
+
+    image: np.ndarray
+    pointmap: PointMap
+    valid: np.ndarray
+    plane: Plane
+    planes: list[Plane]
+    voxel_size: float
+
+    @classmethod
+    def of(cls, image: np.ndarray, pm: PointMap, valid: np.ndarray, click: tuple[float, float],
+           cfg: GridConfig) -> SegmentationFrame:
+        """The frame of `pm` (filtered to `valid`) for an object click; InputError where it has no depth."""
+        above = surface_point(pm.points, valid, click, "object")
+        plane, planes = support_plane(pm, valid, cfg, above=above, click=click)
+        return cls(image, pm, valid, plane, planes, scene_frame(pm, valid, cfg)[1])
+
+    def mask(self, segmenter: Any, click: tuple[float, float], box: tuple[float, float, float, float] | None = None,
+             points: Any = None) -> np.ndarray:
+        """The segmenter's (H, W) bool mask for the click, its box and prompts (passed only when given)."""
+        prompts = {} if not points else {"points": points}
+        mask = np.asarray(segmenter(self.image, click, pointmap=self.pointmap, valid=self.valid, plane=self.plane,
+                                    voxel_size=self.voxel_size, box=box, planes=self.planes, **prompts), dtype=bool)
+        if mask.shape != self.valid.shape:
+            raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {self.valid.shape} image")
+        return mask
+
+
+def segmentation_frame(image: np.ndarray, scene_cfg: Any, click: tuple[float, float],
+                       grid_cfg: GridConfig | Mapping[str, Any] | None = None) -> SegmentationFrame:
+    """The SegmentationFrame of `image` for an object click, as perceive builds it (same source, filter and
+    plane), for redrawing the mask after each further prompt without the rest of perception."""
+    image = _as_image(image)
+    cfg = GridConfig.from_any(grid_cfg)
+    pm: PointMap = build(scene_cfg, "scene")(image)
+    pm.check_image(image)
+    return SegmentationFrame.of(image, pm, filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence), click, cfg)
+
+
 def perceive(
     image: np.ndarray,
     scene_cfg: Any,
@@ -99,7 +142,8 @@ def perceive(
     target_pt = surface_point(pm.points, valid, clicks.target, "target")
     gripper_pt = None if clicks.gripper is None else surface_point(pm.points, valid, clicks.gripper, "gripper")
     t0 = time.perf_counter()
-    plane, planes = support_plane(pm, valid, cfg, above=object_pt, click=clicks.object)
+    seen = SegmentationFrame.of(image, pm, valid, clicks.object, cfg)
+    plane, planes = seen.plane, seen.planes
     t["plane"] = time.perf_counter() - t0
 
     if clicks.gripper_xyz is not None:
@@ -111,19 +155,11 @@ def perceive(
     fixed = [object_pt, target_pt, gripper] + ([] if clicks.grasp is None else
                                                 [surface_point(pm.points, valid, clicks.grasp, "grasp")])
     workspace = cfg.bounds is None and cfg.fit == "workspace"
-    # The segmenters' scale (the geometric one sizes its cells by it): the voxel of a grid over the scene.
-    _, vs0 = scene_frame(pm, valid, cfg)
+    vs0 = seen.voxel_size
 
     t0 = time.perf_counter()
     segmenter = build(segmenter_cfg if segmenter_cfg is not None else DEFAULT_SEGMENTER, "segmenter")
-    prompts = {} if clicks.object_points is None else {"points": clicks.object_points}
-    mask = np.asarray(
-        segmenter(image, clicks.object, pointmap=pm, valid=valid, plane=plane, voxel_size=vs0, box=clicks.box,
-                  planes=planes, **prompts),
-        dtype=bool,
-    )
-    if mask.shape != valid.shape:
-        raise PerceptionError(f"segmenter returned a {mask.shape} mask for a {valid.shape} image")
+    mask = seen.mask(segmenter, clicks.object, clicks.box, clicks.object_points)
     on_object = _one_body(_object_pixels(pm, valid, mask, plane, cfg.plane_band), valid, pm.points, clicks.object,
                           3 * cfg.edge_threshold if cfg.edge_threshold else 0.09)
     if on_object.sum() < 3:
