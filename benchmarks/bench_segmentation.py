@@ -378,11 +378,11 @@ def _real_cells(rows) -> str:  # noqa: ANN001
 
 
 def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
-                   verbose: bool) -> None:
+                   verbose: bool, only: set[str] | None = None) -> None:
     """Print the one-click and interactive tables on the real frames under `root`."""
     from md3d.perception.benchmark_real import clicks_to_reach, load_frames
 
-    frames = load_frames(root)
+    frames = [f for f in load_frames(root) if not only or f.name in only]
     groups = {}
     for f in frames:
         groups.setdefault(f.source, []).append(f.name)
@@ -482,6 +482,7 @@ def main() -> None:
     ap.add_argument("--sam-dir", help="--real: also a `sam` row, SAM loaded from this folder")
     ap.add_argument("--overlays", metavar="OUT", help="--real: write one overlay PNG per frame and method here")
     ap.add_argument("--verbose", action="store_true", help="--real: one line per object")
+    ap.add_argument("--frames", nargs="*", help="--real: only these frames (by folder name)")
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
 
@@ -493,7 +494,8 @@ def main() -> None:
         if args.sam_dir:
             methods.append("sam")
         try:
-            real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose)
+            real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose,
+                           set(args.frames or ()))
         except InputError as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(2) from None

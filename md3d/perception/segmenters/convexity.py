@@ -27,6 +27,7 @@ from md3d.perception.pointmap import PointMap
 from md3d.perception.segmenters.prompts import apply_prompts
 
 PROMPT_REACH = 40.0  # px (at 640 px width): the largest colour region a positive prompt off every label adds
+PROMPT_EDGE = 4.0  # px (at 640 px width): a prompt this close to the mask's outline moves the outline locally
 
 
 class ConvexitySegmenter:
@@ -211,15 +212,22 @@ class ConvexitySegmenter:
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            self.container_merge, heights, pointmap.points[..., 2], ground)
         if points:
+            # a positive prompt off every label may add pixels without depth or standing off the table, never
+            # clean table
+            if heights is None:
+                heights = plane.distance(pointmap.points)
+            z = pointmap.points[..., 2]
+            table = valid & (heights < 0.5 * self.min_height * z)
             mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
                                  pixel_radius(labels.shape[1], self.click_radius),
-                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour)
+                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour, ~table,
+                                 pixel_radius(labels.shape[1], PROMPT_EDGE))
         if self.hole_radius > 0 and not pointmap.valid.all() and mask.any():
             mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
                                 pixel_radius(labels.shape[1], self.hole_radius), self.hole_colour)
             if points:  # the negative prompts hold against the fill too
                 mask = apply_prompts(mask, labels, click, [p for p in points if not p[2]], pointmap.points, image,
-                                     pixel_radius(labels.shape[1], self.click_radius), 0, self.hole_colour)
+                                     pixel_radius(labels.shape[1], self.click_radius), 0, self.hole_colour, None)
             if box is not None:
                 from md3d.perception.segmenters.geometric import _box_mask
 

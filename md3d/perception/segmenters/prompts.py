@@ -1,12 +1,14 @@
 """Click-to-fix prompts on a label map: positive points join their pieces, negative ones split off or drop theirs.
 
-A positive point (u, v, 1) adds the label under it (or the nearest one within the click radius); on a
-pixel no label holds (a part the sensor saw as table, or no depth) it adds the connected pixels of about its
-colour around it. A negative point (u, v, 0) drops the label under it, unless a positive prompt (the first
+A positive point (u, v, 1) adds the label under it; on a pixel no label holds (no depth, or standing off
+the table too little to count as an object) it adds the connected such pixels of about its colour around
+it, never clean table. A negative point (u, v, 0) drops the label under it, unless a positive prompt (the first
 click included) lies in the same label: then that label is split between the prompts by the shortest
 path over its surface (3D steps, dearer across folds of the normals), and only the pixels nearer a
 positive prompt stay. A negative point on mask pixels no label holds (a filled hole or a colour fill)
-drops the connected piece of them it is on. Everything works from the frame's cached label map.
+drops the connected piece of them it is on. A prompt within a few pixels of the mask's outline (a sliver
+the mask missed or took along an edge) moves the outline there instead: the pixels of its surface within
+that reach are added or removed. Everything works from the frame's cached label map.
 """
 
 from __future__ import annotations
@@ -33,36 +35,79 @@ def label_near(labels: np.ndarray, u: int, v: int, radius: int) -> int:
 
 
 def apply_prompts(mask: np.ndarray, labels: np.ndarray, click: tuple[float, float], points: Sequence[Prompt],
-                  points3d: np.ndarray, image: np.ndarray, radius: int, reach: int, max_colour: float) -> np.ndarray:
-    """`mask` (the first click's object) corrected by `points`; `reach` px bounds a colour region's size."""
+                  points3d: np.ndarray, image: np.ndarray, radius: int, reach: int, max_colour: float,
+                  addable: np.ndarray | None = None, edge: int = 0) -> np.ndarray:
+    """`mask` (the first click's object) corrected by `points`, in order; `reach` px bounds a colour region's
+    size and `addable` (None = everywhere) holds the unlabelled pixels it may take (not the clean table).
+    A prompt within `edge` px of the mask's outline moves the outline there (the pixels of the prompt's
+    surface within that reach of it), rather than joining, dropping or splitting a whole piece."""
     mask = mask.copy()
     pix = [(int(round(u)), int(round(v)), int(p)) for u, v, p in points]
     first = (int(round(click[0])), int(round(click[1])))
     positives = [first] + [(u, v) for u, v, p in pix if p]
-    for u, v in positives[1:]:
-        lab = label_near(labels, u, v, radius)
-        if lab:
-            mask |= labels == lab
-        elif not mask[v, u]:
-            mask |= colour_region(image, labels == 0, u, v, reach, max_colour)
+    free = labels == 0 if addable is None else (labels == 0) & addable
     for u, v, p in pix:
-        if p or not mask[v, u]:
-            continue
-        lab = int(labels[v, u])
-        if lab == 0:  # a fill of pixels without a label: drop the piece the point is on
-            from scipy.ndimage import label
-
-            parts, _ = label(mask & (labels == 0))
-            mask &= parts != parts[v, u]
-            continue
-        piece = labels == lab
-        keep_seeds = [(a, b) for a, b in positives if piece[b, a] or label_near(labels, a, b, radius) == lab]
-        if not keep_seeds:
-            mask &= ~piece
-            continue
-        negatives = [(a, b) for a, b, q in pix if not q and piece[b, a]]
-        mask &= ~piece | split_piece(piece, points3d, keep_seeds, negatives)
+        if bool(mask[v, u]) == bool(p):
+            continue  # already as the prompt asks
+        near = _outline_distance(mask, u, v, edge) if edge else None
+        if near is not None:
+            mask = _move_outline(mask, labels, free, u, v, p, near + edge)
+        elif p:
+            lab = int(labels[v, u])
+            if lab:
+                mask |= labels == lab
+            else:
+                mask |= colour_region(image, free, u, v, reach, max_colour)
+        else:
+            mask = _drop(mask, labels, points3d, positives, pix, u, v, radius)
     return mask
+
+
+def _drop(mask: np.ndarray, labels: np.ndarray, points3d: np.ndarray, positives: list[tuple[int, int]],
+          pix: list[tuple[int, int, int]], u: int, v: int, radius: int) -> np.ndarray:
+    """`mask` without the piece under the negative prompt (u, v), or the part of it nearer that prompt than
+    the positive ones when a positive prompt lies in it too."""
+    lab = int(labels[v, u])
+    if lab == 0:  # a fill of pixels without a label: drop the piece the point is on
+        from scipy.ndimage import label
+
+        parts, _ = label(mask & (labels == 0))
+        return mask & (parts != parts[v, u])
+    piece = labels == lab
+    keep_seeds = [(a, b) for a, b in positives if piece[b, a] or label_near(labels, a, b, radius) == lab]
+    if not keep_seeds:
+        return mask & ~piece
+    negatives = [(a, b) for a, b, q in pix if not q and piece[b, a]]
+    return mask & (~piece | split_piece(piece, points3d, keep_seeds, negatives))
+
+
+def _outline_distance(mask: np.ndarray, u: int, v: int, edge: int) -> int | None:
+    """Pixels from (u, v) to the nearest pixel on the other side of the mask's outline, if within `edge`."""
+    h, w = mask.shape
+    sl = (slice(max(v - edge, 0), min(v + edge + 1, h)), slice(max(u - edge, 0), min(u + edge + 1, w)))
+    vv, uu = np.nonzero(mask[sl] != mask[v, u])
+    if not len(vv):
+        return None
+    d = np.hypot(vv + sl[0].start - v, uu + sl[1].start - u)
+    return int(np.ceil(d.min())) if d.min() <= edge else None
+
+
+def _move_outline(mask: np.ndarray, labels: np.ndarray, free: np.ndarray, u: int, v: int, positive: int,
+                  r: int) -> np.ndarray:
+    """`mask` with the pixels within `r` px of (u, v) on the prompt's surface (its label, or the free
+    unlabelled pixels) added (positive) or removed."""
+    h, w = mask.shape
+    sl = (slice(max(v - r, 0), min(v + r + 1, h)), slice(max(u - r, 0), min(u + r + 1, w)))
+    vv, uu = np.mgrid[sl]
+    disc = (vv - v) ** 2 + (uu - u) ** 2 <= r * r
+    lab = labels[v, u]
+    surface = (labels[sl] == lab) if lab else free[sl]
+    out = mask.copy()
+    if positive:
+        out[sl] |= disc & surface
+    else:
+        out[sl] &= ~(disc & surface)
+    return out
 
 
 def colour_region(image: np.ndarray, free: np.ndarray, u: int, v: int, reach: int, max_colour: float) -> np.ndarray:
