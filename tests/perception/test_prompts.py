@@ -133,3 +133,51 @@ def test_real_frames_load_with_their_objects_and_centres():
             u, v = obj.click
             assert f.labels[v, u] == obj.label
             assert (obj.centre is not None) == (f.source == "YCB-Video")
+
+
+def _ring(h=40, w=40):
+    """A ring label (1) around a middle of clean table, with a pixel hole in the ring itself."""
+    vv, uu = np.mgrid[0:h, 0:w]
+    r = np.hypot(vv - 20, uu - 20)
+    labels = ((r >= 8) & (r < 14)).astype(np.int32)
+    return labels, r
+
+
+def test_a_ring_does_not_take_the_table_inside_it_but_fills_its_own_pinholes():
+    from md3d.perception.segmenters.convexity import object_mask
+
+    labels, r = _ring()
+    labels[20, 31] = 0  # a pinhole in the ring (no depth there)
+    table = (r < 8) | (r >= 14)
+    mask = object_mask(labels, (20, 30), 1, table=table)
+    assert mask[20, 31] and not mask[20, 20] and not mask[(r < 8)].any()
+    assert object_mask(labels, (20, 30), 1)[20, 20]  # without the table test the inside would be filled
+
+
+def test_a_click_inside_a_bowl_whose_near_rim_is_open_selects_the_bowl():
+    from md3d.perception.segmenters.convexity import object_mask
+
+    labels, r = _ring()
+    vv, _ = np.mgrid[0:40, 0:40]
+    labels[(vv > 26) & (np.abs(np.arange(40) - 20) < 5)[None, :]] = 0  # the near rim is missing: open below
+    mask = object_mask(labels, (20, 20), 1)
+    assert mask[labels == 1].all()
+
+
+def test_colour_fill_leaves_pixels_far_from_any_surface():
+    from md3d.perception.segmenters.convexity import colour_fill
+
+    h, w = 60, 80
+    labels = np.zeros((h, w), np.int32)
+    labels[10:20, 10:30] = 1
+    measured = np.ones((h, w), bool)
+    measured[5:60, 35:80] = False  # a large hole of the table's depth beside the object
+    measured[12:18, 29:31] = False  # and a small one in its edge
+    image = np.full((h, w, 3), 200, np.uint8)  # the table
+    image[10:20, 10:31] = 100  # the object, and its edge without depth
+    image[5:60, 35:80] = 100  # the hole, of the object's colour too
+    mask = labels == 1
+    mask[30:40, 10:20] = True  # measured label-0 pixels in the mask (a filled hole of the table)
+    out = colour_fill(mask, labels, image, measured, measured, 8, 30.0)
+    assert out[13:18, 30].all()  # next to the object, its colour
+    assert not out[30:60, 50:80].any()  # deep in the hole: no surface within reach, not the mask's

@@ -204,20 +204,16 @@ class ConvexitySegmenter:
         """Mask (H, W) of the object under `click`, corrected by the prompts `points` (u, v, 1 | 0; see
         segmenters.prompts); PerceptionError if the click is on the table."""
         labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
-        heights = ground = None
+        heights = plane.distance(pointmap.points)
+        ground = None
         if self.container_merge:
-            heights = plane.distance(pointmap.points)
             e1, e2 = plane.basis()
             ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
+        z = pointmap.points[..., 2]
+        table = valid & (heights < 0.5 * self.min_height * z)  # clean table: never a hole of the mask (a ring)
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
-                           self.container_merge, heights, pointmap.points[..., 2], ground)
-        if points:
-            # a positive prompt off every label may add pixels without depth or standing off the table, never
-            # clean table
-            if heights is None:
-                heights = plane.distance(pointmap.points)
-            z = pointmap.points[..., 2]
-            table = valid & (heights < 0.5 * self.min_height * z)
+                           self.container_merge, heights if self.container_merge else None, z, ground, table)
+        if points:  # a positive prompt off every label may add pixels without depth, never clean table
             mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
                                  pixel_radius(labels.shape[1], self.click_radius),
                                  pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour, ~table,
@@ -248,7 +244,8 @@ def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measure
     owner = nearest_surface_owner(lab, np.asarray(image[sl], dtype=np.float32), ~ok, valid[sl], lab > 0, radius,
                                   max_colour)
     out = np.zeros_like(mask)
-    out[sl] = ~ok & np.isin(owner, np.unique(lab[mask[sl] & ok]))
+    # owner 0: no clean surface within reach (deep in a large hole): not the mask's, whatever it holds
+    out[sl] = ~ok & (owner > 0) & np.isin(owner, np.unique(lab[mask[sl] & ok]))
     return out
 
 
@@ -284,11 +281,13 @@ def object_mask(
     heights: np.ndarray | None = None,
     depth: np.ndarray | None = None,
     ground: np.ndarray | None = None,
+    table: np.ndarray | None = None,
 ) -> np.ndarray:
     """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
     object whose outline encloses the click (inside a cup); a low component inside another one (a container's
     inner bottom) is that container. `ground` (H, W, 2): in-plane coordinates of every pixel, for the
-    footprint test of a container."""
+    footprint test of a container. The mask's holes join it, except the pixels of `table` (clean table seen
+    through a ring, a tape roll's inside)."""
     from md3d.perception.segmenters.geometric import _box_mask
 
     h, w = labels.shape
@@ -319,7 +318,7 @@ def object_mask(
     if box is not None:
         mask &= _box_mask(box, mask.shape)
     if fill_holes and mask.any():
-        mask |= _holes(mask) & (labels == 0)
+        mask |= _holes(mask) & (labels == 0) & (True if table is None else ~table)
     return mask
 
 
@@ -348,21 +347,44 @@ def _holes(mask: np.ndarray) -> np.ndarray:
 
 
 def _enclosing(labels: np.ndarray, uv: tuple[int, int]) -> int:
-    """The smallest object whose outline encloses pixel `uv` (a click on a container's inside), or 0."""
+    """The smallest object whose outline encloses pixel `uv` (a click on a container's inside), or 0.
+
+    Enclosed: the click is a hole of the object's mask or, where the outline is open on one side of the
+    four (a bowl's near rim the sensor blurred into the table), inside the convex hull of the object that
+    meets at least two of the other sides."""
     u, v = uv
     row, col = labels[v], labels[:, u]
-    firsts = set()
+    hits: dict[int, int] = {}
+    open_sides = 0
     for line in (row[:u][::-1], row[u + 1:], col[:v][::-1], col[v + 1:]):
         nz = line[line > 0]
         if len(nz) == 0:
-            return 0  # open on one side: not enclosed by anything
-        firsts.add(int(nz[0]))
+            open_sides += 1
+            continue
+        hits[int(nz[0])] = hits.get(int(nz[0]), 0) + 1
+    if open_sides > 1:
+        return 0
     best, best_area = 0, np.inf
-    for lab in firsts:
+    for lab, n in hits.items():
         m = labels == lab
-        if _holes(m)[v, u] and m.sum() < best_area:
+        inside = _holes(m)[v, u] if open_sides == 0 else (n >= 2 and _in_hull(m, u, v))
+        if inside and m.sum() < best_area:
             best, best_area = lab, m.sum()
     return best
+
+
+def _in_hull(mask: np.ndarray, u: int, v: int) -> bool:
+    """Whether pixel (u, v) lies inside the convex hull of `mask` in the image."""
+    from scipy.spatial import Delaunay, QhullError
+
+    vv, uu = np.nonzero(mask)
+    if len(vv) < 3:
+        return False
+    pts = np.stack([uu, vv], axis=1)[:: max(1, len(vv) // 4000)].astype(np.float64)
+    try:
+        return bool(Delaunay(pts).find_simplex(np.array([[u, v]], dtype=np.float64))[0] >= 0)
+    except QhullError:
+        return False
 
 
 def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, depth: np.ndarray,
