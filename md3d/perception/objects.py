@@ -259,15 +259,16 @@ def footprint_share(inner: np.ndarray, outer: np.ndarray, n: int = 4000) -> floa
 
 
 def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: float = 0.0,
-              max_rms: float = 0.06, min_arc_deg: float = 90.0) -> ObjectBox | None:
+              max_rms: float = 0.06, min_arc_deg: float = 90.0, min_height: float = 0.5) -> ObjectBox | None:
     """The box of a sphere or an upright cylinder resting on `plane` (or on a top `bottom` above it) that its
     visible points (N, 3) fit, or None when neither explains them: the completion of a round object whose
     far side is hidden (by itself, or by a neighbour), which the visible footprint's box would pull towards
     the camera. A fit counts when its residual is under `max_rms` x its radius (or three times the sensor's
     noise, `noise` x depth^2), its radius is at most the visible extent, the points it is fitted
     to span `min_arc_deg` around its centre (a cylinder: the side points, which lie on a circle, while a
-    box's two faces do not), and a sphere rests on what is below it and shows its top (a bowl is a
-    sphere's lower cap)."""
+    box's two faces do not), a cylinder stands at least `min_height` x its radius high (a curved object
+    lying flat, a banana, traces an arc too), and a sphere rests on what is below it and shows its top (a
+    bowl is a sphere's lower cap)."""
     pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(pts) < 30:
         return None
@@ -298,7 +299,7 @@ def round_box(points: np.ndarray, plane: Plane, bottom: float = 0.0, noise: floa
             c2, r, rms = circle
             inside = np.hypot(*(ab - c2).T) <= r + max(0.1 * r, floor)
             if rms < max(max_rms * r, floor) and r <= extent and inside.mean() > 0.98 and \
-                    _arc_deg(ab[side] - c2) >= min_arc_deg:
+                    top - bottom >= min_height * r and _arc_deg(ab[side] - c2) >= min_arc_deg:
                 origin = plane.project(np.zeros(3))
                 centre = (origin + (c2[0] - origin @ e1) * e1 + (c2[1] - origin @ e2) * e2
                           + ((top + bottom) / 2) * up)

@@ -181,3 +181,17 @@ def test_colour_fill_leaves_pixels_far_from_any_surface():
     out = colour_fill(mask, labels, image, measured, measured, 8, 30.0)
     assert out[13:18, 30].all()  # next to the object, its colour
     assert not out[30:60, 50:80].any()  # deep in the hole: no surface within reach, not the mask's
+
+
+def test_a_curved_object_lying_flat_is_no_upright_cylinder():
+    from md3d.perception.objects import round_box
+    from md3d.perception.plane import Plane
+
+    plane = Plane(np.array([0.0, -1.0, 0.0]), 0.5)  # y = 0.5 is the table, up is -y
+    t = np.linspace(-1.2, 1.2, 400)
+    arc = np.stack([0.09 * np.sin(t), np.zeros_like(t), 1.0 - 0.09 * np.cos(t)], axis=1)  # a banana's curve
+    pts = np.concatenate([arc + [0, 0.5 - dh, 0] for dh in np.linspace(0.0, 0.035, 8)])
+    assert round_box(pts, plane) is None
+    tall = np.concatenate([arc + [0, 0.5 - dh, 0] for dh in np.linspace(0.0, 0.12, 20)])  # a can's side
+    box = round_box(tall, plane)
+    assert box is not None and abs(box.sides[0] - 0.18) < 0.01
