@@ -100,15 +100,37 @@ class ConvexitySegmenter:
                   walls: list[Plane] | None = None) -> np.ndarray:
         """Object labels (H, W) int32 of the whole frame (0 = table, walls, background or no depth), cached by
         content: the point map, the support plane and the `walls` (background planes)."""
+        return self._label_map(image, pointmap, valid, plane, list(walls or []), self._key(pointmap, valid))
+
+    @staticmethod
+    def _key(pointmap: PointMap, valid: np.ndarray) -> str:
+        from md3d.perception.surface import array_key
+
+        return array_key(pointmap.points, pointmap.confidence, valid)
+
+    def _label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
+                   walls: list[Plane], key: str) -> np.ndarray:
         from md3d.perception.surface import array_key, cached
 
-        key = array_key(pointmap.points, pointmap.confidence, valid)
         img_key = array_key(image) if self.colour_edge is not None else None
-        walls = list(walls or [])
-        plane_key = tuple((tuple(np.round(p.normal, 9)), round(float(p.offset), 9), round(p.noise, 12))
-                          for p in [plane, *walls])
-        return cached(("labels", key, img_key, plane_key, self.params()),
+        return cached(("labels", key, img_key, _plane_key([plane, *walls]), self.params()),
                       lambda: self._labels(image, pointmap, valid, plane, walls, key))
+
+    def _support(self, pointmap: PointMap, valid: np.ndarray, plane: Plane, key: str
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per-pixel height above `plane`, in-plane coordinates (H, W, 2) and the clean-table pixels, cached
+        with the label map's key (a further click on the frame reuses them)."""
+        from md3d.perception.surface import cached
+
+        def compute() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+            heights = plane.distance(pointmap.points)
+            e1, e2 = plane.basis()
+            pts = pointmap.points
+            ground = np.stack([pts @ e1.astype(np.float32), pts @ e2.astype(np.float32)], -1)
+            table = valid & (heights < 0.5 * self.min_height * pts[..., 2])
+            return heights, ground, table
+
+        return cached(("support", key, _plane_key([plane]), self.min_height), compute)
 
     def _labels(self, image: np.ndarray, pm: PointMap, valid: np.ndarray, plane: Plane, walls: list[Plane],
                 key: str) -> np.ndarray:
@@ -203,16 +225,13 @@ class ConvexitySegmenter:
     ) -> np.ndarray:
         """Mask (H, W) of the object under `click`, corrected by the prompts `points` (u, v, 1 | 0; see
         segmenters.prompts); PerceptionError if the click is on the table."""
-        labels = self.label_map(image, pointmap, valid, plane, background_planes(plane, planes))
-        heights = plane.distance(pointmap.points)
-        ground = None
-        if self.container_merge:
-            e1, e2 = plane.basis()
-            ground = np.stack([pointmap.points @ e1.astype(np.float32), pointmap.points @ e2.astype(np.float32)], -1)
-        z = pointmap.points[..., 2]
-        table = valid & (heights < 0.5 * self.min_height * z)  # clean table: never a hole of the mask (a ring)
+        key = self._key(pointmap, valid)
+        labels = self._label_map(image, pointmap, valid, plane, background_planes(plane, planes), key)
+        heights, ground, table = self._support(pointmap, valid, plane, key)  # table: never a hole of the mask
+        merge = self.container_merge
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
-                           self.container_merge, heights if self.container_merge else None, z, ground, table)
+                           merge, heights if merge else None, pointmap.points[..., 2], ground if merge else None,
+                           table)
         if points:  # a positive prompt off every label may add pixels without depth, never clean table
             mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
                                  pixel_radius(labels.shape[1], self.click_radius),
@@ -229,6 +248,19 @@ class ConvexitySegmenter:
 
                 mask &= _box_mask(box, mask.shape)
         return mask
+
+
+def _plane_key(planes: list[Plane]) -> tuple:
+    return tuple((tuple(np.round(p.normal, 9)), round(float(p.offset), 9), round(p.noise, 12)) for p in planes)
+
+
+def _ring(mask: np.ndarray, width: int = 2) -> tuple[tuple[slice, slice], np.ndarray]:
+    """The box around `mask` grown by `width` + 1 px and the pixels within `width` px around the mask in it."""
+    from scipy.ndimage import binary_dilation
+
+    sl = _bbox(mask, width + 1)
+    m = mask[sl]
+    return sl, binary_dilation(m, iterations=width) & ~m
 
 
 def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measured: np.ndarray,
@@ -323,10 +355,10 @@ def object_mask(
 
 
 def _bbox(mask: np.ndarray, pad: int = 1) -> tuple[slice, slice]:
-    vv, uu = np.nonzero(mask)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
     h, w = mask.shape
-    return (slice(max(vv.min() - pad, 0), min(vv.max() + pad + 1, h)),
-            slice(max(uu.min() - pad, 0), min(uu.max() + pad + 1, w)))
+    return (slice(max(rows[0] - pad, 0), min(rows[-1] + pad + 1, h)),
+            slice(max(cols[0] - pad, 0), min(cols[-1] + pad + 1, w)))
 
 
 def _sub_box(mask: np.ndarray, sl: tuple[slice, slice]) -> tuple[slice, slice]:
@@ -395,10 +427,8 @@ def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, dep
     table counts against. Failing that, with `ground`, a neighbour whose rim stands above the mask's median
     height and whose footprint on the table (convex hull) holds `inside` of the mask's is its container (a cup's inside cut off from
     its near rim, which the sensor blurs into the table)."""
-    from scipy.ndimage import binary_dilation
-
-    ring = binary_dilation(mask, iterations=2) & ~mask
-    around, z = labels[ring], depth[ring]
+    sl, ring = _ring(mask)
+    around, z = labels[sl][ring], depth[sl][ring]
     top = float(np.percentile(heights[mask], 95))
     z_in = float(np.median(depth[mask]))
     ids = np.unique(around[around > 0])
@@ -425,12 +455,10 @@ def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, gr
                    inside: float = 0.9) -> np.ndarray:
     """Pixels of the objects bordering `mask` (a container) that are no higher than its rim and stand within
     its footprint (`inside` of their in-plane points in its convex hull): the rest of a cup seen in pieces."""
-    from scipy.ndimage import binary_dilation
-
-    ring = binary_dilation(mask, iterations=2) & ~mask
+    sl, ring = _ring(mask)
     rim = float(np.percentile(heights[mask], 99))
     out = np.zeros_like(mask)
-    for i in np.unique(labels[ring]):
+    for i in np.unique(labels[sl][ring]):
         piece = labels == i
         if i and float(np.median(heights[piece])) <= rim and footprint_share(ground[piece], ground[mask]) >= inside:
             out |= piece
