@@ -195,3 +195,18 @@ def test_a_curved_object_lying_flat_is_no_upright_cylinder():
     tall = np.concatenate([arc + [0, 0.5 - dh, 0] for dh in np.linspace(0.0, 0.12, 20)])  # a can's side
     box = round_box(tall, plane)
     assert box is not None and abs(box.sides[0] - 0.18) < 0.01
+
+
+def test_colour_fill_takes_a_large_hole_walled_by_the_mask():
+    from md3d.perception.segmenters.convexity import colour_fill
+
+    h, w = 60, 80
+    labels = np.zeros((h, w), np.int32)
+    labels[10:50, 10:60] = 1
+    measured = np.ones((h, w), bool)
+    measured[15:45, 15:58] = False  # a shiny lid without depth, open to the table on no side but one edge
+    measured[20:30, 58:62] = False  # joined to a small table hole at the right
+    labels[~measured] = 0
+    image = np.full((h, w, 3), 100, np.uint8)
+    out = colour_fill(labels == 1, labels, image, measured, measured, 4, 30.0)
+    assert out[30, 36] and out[15:45, 15:58].all()  # deep inside, no surface within 4 px: walled by the mask

@@ -276,9 +276,27 @@ def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measure
     owner = nearest_surface_owner(lab, np.asarray(image[sl], dtype=np.float32), ~ok, valid[sl], lab > 0, radius,
                                   max_colour)
     out = np.zeros_like(mask)
-    # owner 0: no clean surface within reach (deep in a large hole): not the mask's, whatever it holds
-    out[sl] = ~ok & (owner > 0) & np.isin(owner, np.unique(lab[mask[sl] & ok]))
+    # owner 0: no clean surface within reach (deep in a large hole): the mask's only where the hole is
+    # mostly walled by the mask (a shiny lid without depth), not by the table (a sensor's shadow)
+    out[sl] = ~ok & (((owner > 0) & np.isin(owner, np.unique(lab[mask[sl] & ok]))) |
+                     ((owner == 0) & _walled_by(~ok, mask[sl] & ok, ok)))
     return out
+
+
+def _walled_by(holes: np.ndarray, mask: np.ndarray, solid: np.ndarray, share: float = 0.5) -> np.ndarray:
+    """The pixels of the connected pieces of `holes` whose border (the `solid` pixels next to them) lies more
+    than `share` in `mask`."""
+    from scipy.ndimage import grey_dilation, label
+
+    parts, n = label(holes, structure=np.ones((3, 3), bool))
+    if not n:
+        return np.zeros_like(holes)
+    around = grey_dilation(parts, size=(3, 3)) * solid  # a border pixel takes the piece next to it
+    total = np.bincount(around.reshape(-1), minlength=n + 1)
+    inside = np.bincount(around[mask].reshape(-1), minlength=n + 1)
+    walled = inside > share * np.maximum(total, 1)
+    walled[0] = False
+    return walled[parts]
 
 
 def grow_boundary(labels: np.ndarray, measured: np.ndarray, every: np.ndarray, depth: np.ndarray,
