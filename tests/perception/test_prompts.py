@@ -210,3 +210,33 @@ def test_colour_fill_takes_a_large_hole_walled_by_the_mask():
     image = np.full((h, w, 3), 100, np.uint8)
     out = colour_fill(labels == 1, labels, image, measured, measured, 4, 30.0)
     assert out[30, 36] and out[15:45, 15:58].all()  # deep inside, no surface within 4 px: walled by the mask
+
+
+def test_the_real_frame_benchmark_runs_on_any_folder_of_that_layout(two_boxes, tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    from PIL import Image
+
+    from md3d.io import write_image
+
+    from .conftest import ROOT
+
+    sc = two_boxes
+    frame = tmp_path / "ycbv_test"
+    frame.mkdir()
+    write_image(frame / "color.png", sc.rgb)
+    np.save(frame / "depth.npy", sc.depth.astype(np.float32))
+    K = sc.K
+    (frame / "K.json").write_text(json.dumps({"fx": K[0, 0], "fy": K[1, 1], "cx": K[0, 2], "cy": K[1, 2]}))
+    labels = np.zeros(sc.instance.shape, np.uint8)
+    for k, obj in enumerate(sc.objects[:3], start=1):
+        labels[sc.instance == obj.instance_id] = k
+    Image.fromarray(labels).save(frame / "labels.png")
+    (frame / "gt.json").write_text(json.dumps({"objects": {"1": {"centre": sc.objects[0].centre.tolist()}}}))
+    r = subprocess.run([sys.executable, "benchmarks/bench_segmentation.py", "--real", str(tmp_path), "--methods",
+                        "convexity", "true-mask"], cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 0 |" in r.stdout
+    assert "NoC@85" in r.stdout and "| convexity | held-out | 3 |" in r.stdout
