@@ -33,6 +33,8 @@ demo_ckpt: assets/demo_svd  # the committed demo model (scripts/train_demo_model
 num_frames: null         # null = the backbone's num_frames (or the trajectory file's length)
 num_inference_steps: null  # null = backbone.sampling.num_inference_steps
 guidance_scale: null     # null = backbone.sampling.guidance_scale
+frame_fit: crop          # an image of another aspect ratio than the model's frame: crop (centred, slid to keep the
+                         #   object and tracks) | pad (edges repeated) | stretch; K follows, plan.json records it
 gripper_radius: 0.03     # gripper sphere radius in metres, as in the training data (meta.gripper_radius)
 nominal_depth: 0.75      # up-to-scale scenes (scene=vggt): the radius is scaled by median depth / nominal_depth
 fps: null                # frame rate of the written videos; null = backbone.sampling.fps (else 8)

@@ -82,16 +82,26 @@ class TrajectoryCondition:
         return int(self.object_mask.shape[0]), int(self.object_mask.shape[1])
 
     def to_resolution(self, height: int, width: int) -> TrajectoryCondition:
-        """The same trajectory for frames resized to (height, width): K scaled, mask resized (nearest)."""
+        """The same trajectory for frames resized to (height, width): K scaled, mask resized by area (a
+        pixel is on when the object covers any part of it, so a thin or small object never vanishes)."""
+        from md3d.latent_edit.pooling import resize_mask_covered
+
         h0, w0 = self.size
         if (h0, w0) == (height, width):
             return self
-        import torch
-        import torch.nn.functional as F
+        mask = resize_mask_covered(self.object_mask, height, width)
+        return dataclasses.replace(self, K=scale_intrinsics(self.K, width / w0, height / h0), object_mask=mask)
 
-        m = torch.as_tensor(self.object_mask)[None, None]
-        mask = F.interpolate(m, size=(height, width), mode="nearest-exact")[0, 0]
-        return dataclasses.replace(self, K=scale_intrinsics(self.K, width / w0, height / h0), object_mask=mask.numpy())
+    def window(self, x0: int, y0: int, width: int, height: int) -> TrajectoryCondition:
+        """The same trajectory in a (height, width) window of the image whose top-left pixel is (x0, y0)
+        (negative or reaching past the image when it is padded): K shifted, the mask cut (zero outside)."""
+        from md3d.latent_edit.pooling import window_mask
+
+        mask = window_mask(self.object_mask, x0, y0, width, height)
+        K = self.K.copy()
+        K[0, 2] -= x0
+        K[1, 2] -= y0
+        return dataclasses.replace(self, K=K, object_mask=mask)
 
     def with_tracks(self, gripper_xyz: Any, object_xyz: Any, closed: Any) -> TrajectoryCondition:
         """The same scene with other tracks (e.g. re-planned)."""

@@ -20,6 +20,29 @@ def resize_mask(mask: object, height: int, width: int) -> torch.Tensor:
     return F.interpolate(m[None, None], size=(height, width), mode="area")[0, 0]
 
 
+def resize_mask_covered(mask: object, height: int, width: int) -> np.ndarray:
+    """A (H, W) mask at (height, width) as float32 0/1: a cell is on when any source pixel under it is
+    (max pooling over each cell's footprint), so thin and small objects survive every downscale."""
+    m = mask if isinstance(mask, torch.Tensor) else torch.as_tensor(np.asarray(mask))
+    if m.ndim != 2:
+        raise InputError(f"mask: expected (H, W), got {tuple(m.shape)}")
+    m = (m > 0).to(torch.float32)
+    if tuple(m.shape) == (height, width):
+        return m.numpy()
+    return F.adaptive_max_pool2d(m[None, None], (int(height), int(width)))[0, 0].numpy()
+
+
+def window_mask(mask: object, x0: int, y0: int, width: int, height: int) -> np.ndarray:
+    """The (height, width) window of a (H, W) mask whose top-left pixel is (x0, y0), as float32; the parts
+    of the window outside the mask (a padded frame) are 0."""
+    m = np.asarray(mask, dtype=np.float32)
+    out = np.zeros((int(height), int(width)), np.float32)
+    ys, xs = slice(max(0, y0), min(m.shape[0], y0 + height)), slice(max(0, x0), min(m.shape[1], x0 + width))
+    if ys.stop > ys.start and xs.stop > xs.start:
+        out[ys.start - y0:ys.stop - y0, xs.start - x0:xs.stop - x0] = m[ys, xs]
+    return out
+
+
 def pool_region_vector(latent: torch.Tensor, weights: torch.Tensor, name: str = "region") -> torch.Tensor:
     """Mean of `latent` (C, h, w) over the cells of `weights` (h, w) that are at least half covered.
 

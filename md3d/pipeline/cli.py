@@ -74,7 +74,8 @@ def sample_main(cfg: Any) -> Path:
     warning = untrained_warning(cfg, inputs.image_path)
     if warning:
         print(f"warning: {warning}", file=sys.stderr, flush=True)
-    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter())
+    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter(),
+                     keep_failed=True)
     print_timings(result.timings)
     if warning:  # repeated after the table, where the user looks when the run ends
         print(f"warning: {warning}", file=sys.stderr, flush=True)

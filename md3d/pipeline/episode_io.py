@@ -55,9 +55,10 @@ def episode_from_folder(folder: str | Path, key: str | None = None) -> Any:
         frames = read_video(folder / "video.mp4")
         with np.load(folder / "plan.npz", allow_pickle=False) as z:
             gripper, obj, closed, K = z["gripper_xyz"], z["object_xyz"], z["gripper_closed"], z["K_video"]
+            window = tuple(z["frame_window"]) if "frame_window" in z.files else None
         mask = read_image(folder / "mask.png")[..., 0] > 127
         meta = json.loads((folder / "meta.json").read_text())
     except (OSError, KeyError, ValueError) as exc:
         raise DataError(f"{folder}: not a finished sample folder ({exc})") from exc
     return Episode(key=key or make_key(SOURCE, folder.name), frames=frames, gripper=gripper, object=obj,
-                   closed=closed, mask=first_frame_mask(mask, frames.shape), K=K, meta=meta)
+                   closed=closed, mask=first_frame_mask(mask, frames.shape, window), K=K, meta=meta)

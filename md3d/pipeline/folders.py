@@ -14,10 +14,13 @@ def is_done(folder: str | Path) -> bool:
     return (Path(folder) / DONE_MARKER).is_file()
 
 
-def first_frame_mask(mask: np.ndarray, frames_shape: tuple[int, ...]) -> np.ndarray:
-    """The object mask resized (nearest) to the generated frames' resolution."""
-    h, w = frames_shape[1:3]
+def first_frame_mask(mask: np.ndarray, frames_shape: tuple[int, ...],
+                     window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+    """The object mask of the input image in the generated frames: cut to the frame's `window` (x0, y0,
+    width, height; md3d.pipeline.framing) and resized by area (any covered pixel counts)."""
+    from md3d.latent_edit.pooling import resize_mask_covered, window_mask
+
     m = np.asarray(mask, dtype=bool)
-    rows = np.minimum((np.arange(h) * m.shape[0]) // h, m.shape[0] - 1)
-    cols = np.minimum((np.arange(w) * m.shape[1]) // w, m.shape[1] - 1)
-    return m[rows][:, cols]
+    if window is not None:
+        m = window_mask(m, *(int(v) for v in window))
+    return resize_mask_covered(m, *frames_shape[1:3]) > 0

@@ -1,13 +1,19 @@
 """One sampling job end to end: the five stages of md3d.pipeline.stages chained into one output folder.
 
 Every file goes into a temporary folder beside `out_dir` that is renamed into place only when the job has
-finished, so a failed or interrupted job never leaves a folder that looks complete.
+finished, so a failed or interrupted job never leaves a folder that looks complete. With `keep_failed`, a
+job that fails after perception keeps what it made (mask.png, overlay.png, the plan) in `<out_dir>.failed`,
+a marked md3d folder of its own kind, so the user can see why.
 """
 
 from __future__ import annotations
 
+import contextlib
+import os
+import shutil
+import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,12 +25,14 @@ from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.outputs import SAMPLE_KIND
 from md3d.pipeline.progress import Reporter, quiet
-from md3d.pipeline.settings import RunInfo, gripper_radius, num_frames, run_info
+from md3d.pipeline.settings import RunInfo, frame_fit, gripper_radius, model_frame, num_frames, run_info
 from md3d.pipeline.timing import StageTimer
-from md3d.utils.atomic import atomic_dir
+from md3d.utils.atomic import atomic_dir, describe_existing
 from md3d.utils.seed import seed_everything
 
-__all__ = ["DONE_MARKER", "JobResult", "first_frame_mask", "is_done", "run_job"]
+__all__ = ["DONE_MARKER", "FAILED_KIND", "JobResult", "failed_dir", "first_frame_mask", "is_done", "run_job"]
+
+FAILED_KIND = "sample-failed"  # the marker kind of `<out_dir>.failed`
 
 StageHook = Callable[[str, Any], None]
 
@@ -46,18 +54,63 @@ def _noop(stage: str, value: Any) -> None:
     return None
 
 
+def failed_dir(out_dir: str | Path) -> Path:
+    """Where a failed job's perception and planning outputs are kept: `<out_dir>.failed`."""
+    out = Path(out_dir)
+    return out.with_name(out.name + ".failed")
+
+
+def _keep_failed(tmp: Path, out_dir: Path) -> Path | None:
+    """Move the failed job's temporary folder to `<out_dir>.failed` (replacing only an earlier failed md3d
+    run there); None when nothing worth keeping was made or that place holds something else."""
+    from md3d.utils.atomic import write_marker
+
+    if not (tmp / "mask.png").is_file():
+        return None
+    target = failed_dir(out_dir)
+    if describe_existing(target, FAILED_KIND) is not None:
+        return None
+    write_marker(tmp, FAILED_KIND)
+    if target.exists():
+        shutil.rmtree(target)
+    os.replace(tmp, target)
+    return target
+
+
+@contextlib.contextmanager
+def _failed_outputs(tmp: Path, out_dir: Path, keep: bool) -> Iterator[None]:
+    """On an error inside: keep `tmp` as `<out_dir>.failed` (when `keep`), say where on stderr, re-raise."""
+    try:
+        yield
+    except BaseException:
+        kept = _keep_failed(tmp, out_dir) if keep else None
+        if kept is not None:
+            print(f"md3d: the failed run's perception and planning outputs are in {kept}", file=sys.stderr,
+                  flush=True)
+        raise
+
+
 def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: str | Path,
             settings_yaml: str = "", timer: StageTimer | None = None, report: Reporter = quiet,
-            on_stage: StageHook = _noop) -> JobResult:
+            on_stage: StageHook = _noop, keep_failed: bool = False) -> JobResult:
     """Run one job into `out_dir` (atomically) and return its timings; raises md3d errors on bad input.
 
     `report(stage, done, total)` follows the stages and denoising steps; `on_stage(name, value)` receives
-    each stage's result as it finishes (the app shows them). The backbone is loaded (once, by `generators`)
-    only after perception and planning have succeeded, so bad clicks or an unreachable target fail in seconds."""
+    each stage's result as it finishes (the app shows them). The trajectory condition is built and checked
+    right after planning, and the backbone is loaded (once, by `generators`) only after that, so bad clicks,
+    an unreachable target or an object outside the model's frame fail in seconds. Each stage's time is
+    measured around that stage alone; numba's first-use compilation is its own row."""
+    from md3d.utils.jit import compile_notice
+
     timer = timer or StageTimer()
     out_dir = Path(out_dir)
     seed_everything(inputs.seed)
-    with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp:
+    frame_hw, fit_mode = model_frame(cfg), frame_fit(cfg)
+    with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp, _failed_outputs(tmp, out_dir, keep_failed):
+        with timer.stage("compiling kernels"):
+            compiled = compile_notice()
+        if not compiled:
+            timer.seconds.pop("compiling kernels", None)
         with timer.stage("perception"):
             scene = stages.perceive(cfg, inputs, report)
         with timer.stage("outputs"), timer.stage("outputs/scene files"):
@@ -65,12 +118,18 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
         on_stage("perceive", scene)
         with timer.stage("planning"):
             motion = stages.plan(cfg, scene, num_frames(cfg), report)
-        on_stage("plan", motion)
         info = run_info(cfg, inputs.image_path, motion.source, settings_yaml)
         radius = gripper_radius(cfg, scene)
+        with timer.stage("outputs"), timer.stage("outputs/plots"):
+            from md3d.pipeline.writer import write_plots
+
+            write_plots(tmp, scene, motion)
+        on_stage("plan", motion)
+        with timer.stage("editing"):  # the window and its check; the model's own editing is added below
+            framed = stages.frame(inputs, scene, motion, radius, frame_hw, fit_mode)
         module = generators.get(timer)
-        with timer.stage("editing"):  # the preview of the painted regions; the model's own editing is added below
-            cond = stages.condition(module, inputs, scene, motion, radius, report)
+        with timer.stage("editing"):  # the preview of the painted regions
+            cond = stages.condition(module, inputs, scene, motion, radius, report, framed=framed)
         on_stage("condition", cond)
         start = time.perf_counter()
         result = stages.generate(module, cond, cfg.get("num_inference_steps"), cfg.get("guidance_scale"), report)

@@ -91,6 +91,30 @@ def num_frames(cfg: Any) -> int | None:
     return int(value)
 
 
+def model_frame(cfg: Any) -> tuple[int, int]:
+    """The (height, width) the backbone generates, known before its weights load: the export's, else the
+    backbone config's."""
+    ckpt = checkpoint(cfg)
+    if ckpt:
+        meta = export_sampling(ckpt)
+        return meta.height, meta.width
+    backbone = cfg.get("backbone") or {}
+    try:
+        return int(backbone["height"]), int(backbone["width"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"backbone: no height/width in its config ({exc})") from exc
+
+
+def frame_fit(cfg: Any) -> str:
+    """How the image is fitted to the model's frame (md3d.pipeline.framing.FRAME_FITS), validated."""
+    from md3d.pipeline.framing import FRAME_FITS
+
+    mode = str(_get(cfg, "frame_fit", "crop"))
+    if mode not in FRAME_FITS:
+        raise InputError(f"frame_fit: expected one of {', '.join(FRAME_FITS)}, got {mode!r}")
+    return mode
+
+
 def gripper_radius(cfg: Any, scene: Any) -> float:
     """The gripper sphere's radius in the scene's units: `gripper_radius` metres (as in the training data);
     for an up-to-scale scene (VGGT) scaled by its median depth over `nominal_depth`, as curation does."""

@@ -16,6 +16,7 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.latent_edit.condition import TrajectoryCondition
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
+from md3d.pipeline.framing import FrameFit, check_object_in_frame, fit_condition
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.progress import Reporter, quiet, step_reporter
 from md3d.pipeline.settings import RunInfo
@@ -23,16 +24,18 @@ from md3d.pipeline.settings import RunInfo
 
 @dataclass
 class Condition:
-    """What the backbone is asked to follow: the input image, the typed trajectory (md3d.latent_edit, at the
-    image's resolution), the prompt and seed; plus the painted regions and their preview video."""
+    """What the backbone is asked to follow: the input image's window with the frame's aspect ratio
+    (md3d.pipeline.framing), the typed trajectory in it (md3d.latent_edit), the prompt and seed; plus the
+    painted regions and their preview video."""
 
-    image: np.ndarray  # (H0, W0, 3) uint8, the input image
-    trajectory: TrajectoryCondition  # K, tracks, closed flags, object mask, radii at the image's resolution
+    image: np.ndarray  # (H1, W1, 3) uint8, the window of the input image the video shows
+    trajectory: TrajectoryCondition  # K, tracks, closed flags, object mask, radii at the window's resolution
     prompt: str
     seed: int
     frames_shape: tuple[int, int, int]  # (T, H, W) of the video to generate
     masks: np.ndarray  # (T, h, w) uint8 painted regions at latent resolution: 0 none, 1 object, 2 gripper
     video: np.ndarray  # (T, H, W, 3) the masks over the first frame (condition.mp4)
+    fit: FrameFit | None = None  # where the window lies in the input image
 
     @property
     def gripper_radius(self) -> float:
@@ -67,7 +70,7 @@ def perceive(cfg: Any, inputs: SampleInputs, report: Reporter = quiet) -> Any:
     from md3d.utils.jit import compile_notice
 
     report("perceive", 0, 1)
-    compile_notice()
+    compile_notice()  # run_job times it on its own line first; here for callers of this stage alone
     scene = perceive_image(inputs.image, scene_config(cfg, inputs), inputs.clicks, cfg.get("grid"),
                            cfg.get("segmenter"))
     report("perceive", 1, 1)
@@ -117,22 +120,43 @@ def trajectory_condition(scene: Any, motion: Motion, gripper_radius: float) -> T
                                object_radius=float(scene.object_radius), gripper_radius=float(gripper_radius))
 
 
+@dataclass(frozen=True)
+class Framed:
+    """The trajectory condition fitted to the model's frame (checked), before any weights are loaded."""
+
+    image: np.ndarray  # the window of the input image
+    trajectory: TrajectoryCondition  # at the window's resolution
+    fit: FrameFit
+
+
+def frame(inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: float, frame_hw: tuple[int, int],
+          frame_fit: str = "crop") -> Framed:
+    """The typed condition of the plan in the window of the image the model's (height, width) frame shows;
+    InputError when the object is not in it (right after planning: nothing is loaded yet)."""
+    image, trajectory, fit = fit_condition(inputs.image, trajectory_condition(scene, motion, gripper_radius),
+                                           frame_hw, frame_fit)
+    check_object_in_frame(trajectory, fit)
+    return Framed(image, trajectory, fit)
+
+
 def condition(module: Any, inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: float,
-              report: Reporter = quiet) -> Condition:
+              report: Reporter = quiet, framed: Framed | None = None, frame_fit: str = "crop") -> Condition:
     """Stage 3: what `module` will be told: the tracks projected as the spheres it paints into its latent
-    (md3d.latent_edit.condition_masks at the module's size), shown over the first frame."""
+    (md3d.latent_edit.condition_masks at the module's size), shown over the first frame. `framed` is the
+    condition `frame` fitted before loading (refitted if the module's frame turned out different)."""
     from md3d.latent_edit import condition_masks
     from md3d.pipeline.outputs import condition_video
 
     report("condition", 0, 1)
     h, w = int(module.config.height), int(module.config.width)
     f = int(module.spatial_factor)
-    trajectory = trajectory_condition(scene, motion, gripper_radius)
-    masks = condition_masks(h // f, w // f, trajectory.to_resolution(h, w), f)
+    if framed is None or framed.fit.frame != (h, w):
+        framed = frame(inputs, scene, motion, gripper_radius, (h, w), framed.fit.mode if framed else frame_fit)
+    masks = condition_masks(h // f, w // f, framed.trajectory.to_resolution(h, w), f)
     cond = Condition(
-        image=inputs.image, trajectory=trajectory, prompt=inputs.prompt, seed=inputs.seed,
+        image=framed.image, trajectory=framed.trajectory, prompt=inputs.prompt, seed=inputs.seed,
         frames_shape=(motion.num_frames, h, w), masks=masks,
-        video=condition_video(_first_frame_image(inputs.image, (h, w)), masks),
+        video=condition_video(_first_frame_image(framed.image, (h, w)), masks), fit=framed.fit,
     )
     report("condition", 1, 1)
     return cond

@@ -32,7 +32,7 @@ class StageTimer:
         return sum(v for k, v in self.seconds.items() if "/" not in k)
 
 
-PIPELINE_ORDER = ("loading", "perception", "planning", "editing", "generation", "outputs", "shards")
+PIPELINE_ORDER = ("compiling kernels", "loading", "perception", "planning", "editing", "generation", "outputs", "shards")
 
 
 def ordered(seconds: Mapping[str, float]) -> dict[str, float]:

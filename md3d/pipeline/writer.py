@@ -58,15 +58,21 @@ def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
 
 def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion,
                      K_video: np.ndarray, frames_shape: tuple[int, ...], gripper_radius: float,
-                     timings: dict[str, float]) -> None:
-    """plan.npz, plan.json and meta.json (the episode schema's meta of this generated clip)."""
+                     timings: dict[str, float], fit: Any = None) -> None:
+    """plan.npz, plan.json and meta.json (the episode schema's meta of this generated clip); `fit` is the
+    md3d.pipeline.framing.FrameFit of the window the video shows (recorded as `frame` / `frame_window`)."""
     fps = info.fps
     radii = {"object_radius": float(scene.object_radius), "gripper_radius": float(gripper_radius)}
-    write_plan_npz(folder / "plan.npz", motion, plan_arrays(motion, scene.K, K_video))
+    arrays = plan_arrays(motion, scene.K, K_video)
+    if fit is not None:
+        arrays["frame_window"] = np.asarray([fit.x0, fit.y0, fit.width, fit.height], np.int64)
+    write_plan_npz(folder / "plan.npz", motion, arrays)
     summary = plan_summary(motion, scene.K, K_video, timings, radii)
     summary.update(prompt=inputs.prompt, seed=inputs.seed, image=inputs.image_path or "demo",
                    clicks=inputs.click_dict(), fps=fps,
                    warnings=list(info.warnings))
+    if fit is not None:
+        summary["frame"] = fit.as_dict()
     write_json(folder / "plan.json", summary)
     h, w = frames_shape[1:3]
     write_json(folder / "meta.json", episode_meta(
@@ -77,7 +83,7 @@ def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: A
 
 
 def report_facts(info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...],
-                 gripper_radius: float) -> dict[str, Any]:
+                 gripper_radius: float, fit: Any = None) -> dict[str, Any]:
     """The facts listed beside the 3D view of report.html."""
     t, h, w = frames_shape[:3]
     return {
@@ -86,6 +92,7 @@ def report_facts(info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion
         "motion": "planned (A* + optimisation + retiming)" if motion.source == "planner"
         else f"given trajectory ({motion.meta.get('file')})",
         "frames": f"{t} at {w}x{h}, {info.fps:g} fps",
+        "frame": fit.describe() if fit is not None else "the whole image",
         "grasp / release frame": f"{motion.grasp_frame} / {motion.release_frame}",
         "object radius": f"{scene.object_radius:.4f}",
         "gripper radius": f"{gripper_radius:.4f}",
@@ -101,7 +108,7 @@ def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any,
     row of `timer`); done.json last. `cond` is the job's md3d.pipeline.stages.Condition."""
     folder = Path(folder)
     frames = np.asarray(result.frames, dtype=np.uint8)
-    K_video = video_intrinsics(scene.K, inputs.image.shape, frames.shape)
+    K_video = video_intrinsics(cond.trajectory.K, cond.trajectory.size, frames.shape)  # K of the fitted window
     with timer.stage("outputs/videos"):
         overlay = overlay_video(frames, motion, K_video)
         for name, video in (("video", frames), ("overlay", overlay), ("condition", cond.video)):
@@ -110,10 +117,11 @@ def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any,
         if inputs.image_path is None:  # the demo scene: keep its image so the run can be repeated by hand
             write_image(folder / "image.png", inputs.image)
         write_plan_files(folder, info, inputs, scene, motion, K_video, frames.shape, cond.gripper_radius,
-                         timer.seconds)
+                         timer.seconds, cond.fit)
         write_text_atomic(folder / "config.yaml", info.settings_yaml)
-    with timer.stage("outputs/plots"):
-        write_plots(folder, scene, motion)
+    if not (folder / "plan_3d.png").is_file():  # run_job writes them right after planning
+        with timer.stage("outputs/plots"):
+            write_plots(folder, scene, motion)
     with timer.stage("outputs/report"):
         write_report(
             folder / "report.html",
@@ -123,7 +131,7 @@ def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any,
             scene=report_scene(scene, motion),
             timings=ordered(timer.seconds),
             settings=info.settings_yaml,
-            info=report_facts(info, inputs, scene, motion, frames.shape, cond.gripper_radius),
+            info=report_facts(info, inputs, scene, motion, frames.shape, cond.gripper_radius, cond.fit),
             images={name: folder / name for name in ("plan_3d.png", "velocity.png", "overlay.png", "occupancy.png")
                     if (folder / name).is_file()},
             warnings=list(info.warnings),

@@ -67,16 +67,22 @@ def warm() -> float:
     import numpy as np
 
     from md3d.perception import perceive
+    from md3d.perception._kernels import count_inliers
     from md3d.pipeline.inputs import demo_inputs
     from md3d.planning.planner import warmup
     from md3d.planning.sdf import sample_sdf
 
     t0 = time.perf_counter()
     inputs = demo_inputs()
-    perceive(inputs.image, {"_target_": "md3d.perception.sources.SyntheticSource", **inputs.scene_arrays},
-             inputs.clicks)
+    holed = np.array(inputs.scene_arrays["depth"], dtype=np.float32)
+    holed[::4, ::4] = 0.0  # a sensor's missing readings: the segmenter's hole-filling kernels run too
+    for source in ("SyntheticSource", "DepthSource"):  # the demo's path and a measured depth map's (own images)
+        arrays = inputs.scene_arrays if source == "SyntheticSource" else {
+            "depth": holed, "intrinsics": inputs.scene_arrays["K"], "depth_scale": 1.0}
+        perceive(inputs.image, {"_target_": f"md3d.perception.sources.{source}", **arrays}, inputs.clicks)
     warmup()
     sample_sdf(np.zeros((4, 4, 4), np.float32), np.ones((1, 3)))
+    count_inliers(np.zeros((3, 3)), np.ones((1, 3)), np.zeros(1), 0.01)  # plane.ransac_plane's kernel
     return time.perf_counter() - t0
 
 
