@@ -149,10 +149,14 @@ def warm_cache(tmp_path_factory) -> dict:
     return env
 
 
-def test_after_the_warm_up_the_demo_compiles_nothing(warm_cache, tmp_path):
-    proc = _run([str(REPO / "sample.py"), "demo_ckpt=null", f"out_dir={tmp_path / 'demo'}"], warm_cache, tmp_path)
+NOISE = ("[transformers]", "torchvision", "Setting accelerator", "Writing model shards", "Loading weights", "LeafSpec")
+
+
+def test_after_the_warm_up_the_demo_compiles_nothing_and_prints_only_md3d_lines(warm_cache, tmp_path):
+    proc = _run([str(REPO / "sample.py"), f"out_dir={tmp_path / 'demo'}"], warm_cache, tmp_path)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "numba is compiling" not in proc.stderr and "compiling kernels" not in proc.stderr
+    assert not [n for n in NOISE if n in proc.stderr], proc.stderr[-3000:]
 
 
 def test_a_real_rgbd_frame_with_the_defaults_gives_a_video(warm_cache, tmp_path):
