@@ -164,10 +164,9 @@ class AppSession:
 
 
 def _warnings(cfg: Any, image_path: str | None) -> list[str]:
-    from md3d.pipeline.settings import untrained_warning
+    from md3d.pipeline.settings import run_warnings
 
-    warning = untrained_warning(cfg, image_path)
-    return [warning] if warning else []
+    return run_warnings(cfg, image_path)
 
 
 def _plain(node: Any) -> Any:

@@ -35,6 +35,11 @@ def make_key(source: str, episode_id: str | int) -> str:
     return re.sub(r"[^A-Za-z0-9_-]", "_", raw)
 
 
+def key_source(key: str) -> str:
+    """The source part of a `make_key` key (what the episode came from: synthetic, bridge, md3d_sample, ...)."""
+    return str(key).split("-", 1)[0]
+
+
 @dataclass
 class Episode:
     """One episode: T RGB frames, 3D gripper/object tracks in the first camera's frame, and metadata.

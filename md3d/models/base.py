@@ -23,6 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
+from md3d.data.episode import key_source
 from md3d.errors import CheckpointError, DataError, InputError
 from md3d.latent_edit import (
     LatentVectors,
@@ -122,6 +123,7 @@ class VideoBackboneModule(L.LightningModule):
         self._ema_step = 0  # the optimizer step count the EMA last followed (it updates when it grows)
         self._micro = (-1, 0)  # (global step, micro-batch index within it) of the last training batch
         self.train_fps: list[float] = []  # the clip frame rates seen in training (the export's sampling fps)
+        self.train_sources: set[str] = set()  # the data sources of the training clips (the export's `data` block)
         self.strict_loading = True
         self.latent_cache = LatentDistCache() if self.config.train.cache_latents else None
 
@@ -396,6 +398,7 @@ class VideoBackboneModule(L.LightningModule):
         fps = batch.get("fps")
         if fps is not None and len(self.train_fps) < 1024:
             self.train_fps.extend(float(v) for v in torch.as_tensor(fps).reshape(-1).tolist())
+        self.train_sources.update(key_source(k) for k in batch.get("key") or [])
         return loss
 
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
@@ -473,6 +476,7 @@ class VideoBackboneModule(L.LightningModule):
             checkpoint["md3d_ema"] = self.ema.state_dict()
             checkpoint["md3d_ema_step"] = self._ema_step
         checkpoint["md3d_train_fps"] = list(self.train_fps)
+        checkpoint["md3d_train_sources"] = sorted(self.train_sources)
 
     def on_load_checkpoint(self, checkpoint: dict) -> None:
         """Fill the frozen weights from the loaded components so strict loading still checks names."""
@@ -488,6 +492,7 @@ class VideoBackboneModule(L.LightningModule):
             self.ema.load_state_dict(checkpoint["md3d_ema"])
             self._ema_step = int(checkpoint.get("md3d_ema_step", checkpoint.get("global_step", 0)))
         self.train_fps = [float(v) for v in checkpoint.get("md3d_train_fps", [])]
+        self.train_sources = {str(v) for v in checkpoint.get("md3d_train_sources", [])}
 
     def setup(self, stage: str) -> None:
         """Refuse EMA under sharded training (its shadows would follow unsharded parameter objects); FSDP
@@ -572,7 +577,11 @@ class VideoBackboneModule(L.LightningModule):
             meta = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, "backbone": self.backbone_name,
                     "global_step": int(global_step), "config": cfg,
                     "sampling": {"backbone": self.backbone_name, "num_frames": self.config.num_frames,
-                                 "height": self.config.height, "width": self.config.width, "fps": fps}}
+                                 "height": self.config.height, "width": self.config.width, "fps": fps},
+                    # what it learnt from: sampling warns when a real image meets a synthetic-only model
+                    "data": {"sources": sorted(self.train_sources),
+                             "image_size": [self.config.height, self.config.width],
+                             "num_frames": self.config.num_frames}}
             (tmp / EXPORT_META).write_text(json.dumps(meta, indent=2))
         return Path(directory)
 

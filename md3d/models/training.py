@@ -145,6 +145,7 @@ def export_trained(module: Any, trainer: Any, directory: Path) -> Path | None:
                                f"{sorted(missing)[0]}")
         fresh.load_state_dict(trained, strict=False)
         fresh.train_fps = list(module.train_fps)
+        fresh.train_sources = set(module.train_sources)
         out = fresh.export(directory, global_step=int(trainer.global_step))
     strategy.barrier("md3d-export")
     return out

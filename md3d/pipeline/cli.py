@@ -65,19 +65,19 @@ def sample_main(cfg: Any) -> Path:
         return summary.out_dir
     from md3d.pipeline.progress import TerminalReporter
     from md3d.pipeline.run import run_job
-    from md3d.pipeline.settings import untrained_warning
+    from md3d.pipeline.settings import run_warnings
 
     inputs = inputs_from_config(cfg)  # bad image / prompt / clicks stop here, before any model is loaded
     check_trajectory_file(cfg)
     generators = LazyGenerator(cfg)
     generators.check()
-    warning = untrained_warning(cfg, inputs.image_path)
-    if warning:
+    warnings = run_warnings(cfg, inputs.image_path)
+    for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr, flush=True)
     result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter(),
                      keep_failed=True)
     print_timings(result.timings)
-    if warning:  # repeated after the table, where the user looks when the run ends
+    for warning in warnings:  # repeated after the table, where the user looks when the run ends
         print(f"warning: {warning}", file=sys.stderr, flush=True)
     print(result.out_dir.resolve(), flush=True)
     return result.out_dir

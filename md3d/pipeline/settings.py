@@ -138,8 +138,34 @@ def untrained_warning(cfg: Any, image_path: str | None) -> str | None:
             "backbone=svd backbone.pretrained=DIR. The plan, overlay and condition show what it was asked to follow")
 
 
+SYNTHETIC_SOURCES = ("synthetic",)  # md3d.data.synthetic's world (md3d.data.episode key sources)
+
+
+def domain_warning(cfg: Any, image_path: str | None) -> str | None:
+    """The warning for a photo sampled with an export trained only on md3d's synthetic world (its md3d.json
+    `data.sources`), else None; the built-in demo scene is that world, so it gets none."""
+    from md3d.models.loading import read_export_meta
+
+    ckpt = checkpoint(cfg)
+    if image_path is None or ckpt is None:
+        return None
+    data = read_export_meta(ckpt).get("data") or {}
+    sources = [str(s) for s in data.get("sources") or []]
+    if not sources or any(s not in SYNTHETIC_SOURCES for s in sources):
+        return None
+    h, w = (data.get("image_size") or [None, None])[:2]
+    size = f" at {w}x{h}" if h and w else ""
+    return (f"ckpt={ckpt} was trained only on md3d's synthetic world ({', '.join(sources)} clips{size}); on a "
+            f"real image like {image_path} its video shows that world, not your scene. Train on real clips "
+            "(data=bridge) or give backbone.pretrained=DIR for a real video")
+
+
+def run_warnings(cfg: Any, image_path: str | None) -> list[str]:
+    """Every warning a run of `cfg` on `image_path` (None: the demo) gives before it starts."""
+    return [w for w in (untrained_warning(cfg, image_path), domain_warning(cfg, image_path)) if w]
+
+
 def run_info(cfg: Any, image_path: str | None, motion_source: str, settings_yaml: str = "") -> RunInfo:
     """The RunInfo of a job of `cfg`."""
-    warning = untrained_warning(cfg, image_path)
     return RunInfo(fps=video_fps(cfg), weights=weights(cfg), estimators=estimators(cfg, motion_source),
-                   settings_yaml=settings_yaml, warnings=(warning,) if warning else ())
+                   settings_yaml=settings_yaml, warnings=tuple(run_warnings(cfg, image_path)))

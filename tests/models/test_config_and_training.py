@@ -230,3 +230,13 @@ def test_sampling_from_an_export_keeps_how_its_condition_was_built(tmp_path):
     assert sampled.config.gripper_latent.bias_scale == 0.25  # the export's, not the YAML's
     assert sampled.config.sampling.fps == 3.0 and sampled.config.sampling.num_inference_steps == 7
     assert load_backbone(yaml, ckpt_dir=out, for_training=True).config.gripper_latent.bias_scale == 0.5
+
+
+def test_an_export_records_what_it_was_trained_on(tmp_path):
+    from md3d.data.episode import make_key
+
+    m = load_backbone(compose_backbone("svd_tiny"))
+    batch_keys = [make_key("synthetic", "ep-000001"), make_key("synthetic", 7)]
+    m.train_sources.update(k.split("-", 1)[0] for k in batch_keys)  # what training_step collects from batch["key"]
+    meta = json.loads((m.export(tmp_path / "e") / "md3d.json").read_text())
+    assert meta["data"] == {"sources": ["synthetic"], "image_size": [16, 16], "num_frames": m.config.num_frames}

@@ -173,3 +173,16 @@ def test_a_real_rgbd_frame_with_the_defaults_gives_a_video(warm_cache, tmp_path)
     assert (out / "video.mp4").stat().st_size > 0 and "numba is compiling" not in proc.stderr
     frame_info = json.loads((out / "plan.json").read_text())["frame"]
     assert frame_info["fit"] == "crop" and frame_info["window_xywh"][2:] == [480, 480]  # 4:3 into a square frame
+
+
+def test_a_real_image_with_a_synthetic_only_model_warns(user_scene):
+    from md3d.pipeline.settings import domain_warning, run_warnings
+
+    demo_model = REPO / "assets" / "demo_svd"
+    meta = json.loads((demo_model / "md3d.json").read_text())
+    assert meta["data"]["sources"] == ["synthetic"]
+    cfg = compose_cfg(*user_overrides(user_scene), f"ckpt={demo_model}")
+    warning = domain_warning(cfg, str(user_scene["image"]))
+    assert warning and "trained only on md3d's synthetic world" in warning and "64x64" in warning
+    assert warning in run_warnings(cfg, str(user_scene["image"]))
+    assert domain_warning(compose_cfg(f"demo_ckpt={demo_model}"), None) is None  # the demo scene is that world
