@@ -12,23 +12,29 @@ POINT_COLORS = {"start": "#d62728", "grasp": "#9467bd", "place": "#17becf"}
 
 def plan_figure(payload: dict[str, Any]) -> Any:
     """3D view (rotate / zoom) of md3d.viz.report.scene_payload: occupied voxels, the object, the A* (dashed)
-    and optimised (solid) path of each stage, the per-frame gripper and object tracks, the key points."""
+    and optimised (solid) path of each stage, the per-frame gripper and object tracks, the key points; in
+    the table's frame (md3d.viz.table: height above the table up, origin on the table under the object)."""
     import plotly.graph_objects as go
 
+    from md3d.viz.table import AXIS_LABELS, TableFrame
+
     fig = go.Figure()
-    up = np.asarray(payload.get("up", [0.0, -1.0, 0.0]), dtype=float)
-    up = up / (np.linalg.norm(up) or 1.0)
-    voxels = np.asarray(payload.get("voxels", []), dtype=float).reshape(-1, 3)
+    table = TableFrame.from_plane(payload.get("up", [0.0, -1.0, 0.0]), anchor=payload.get("table_origin"))
+
+    def points(key: str) -> np.ndarray:
+        return table.to_table(np.asarray(payload.get(key, []), dtype=float).reshape(-1, 3))
+
+    voxels = points("voxels")
     if len(voxels):  # coloured by height above the table, as in report.html
-        height = voxels @ up
+        height = voxels[:, 2]
         fig.add_trace(go.Scatter3d(x=voxels[:, 0], y=voxels[:, 1], z=voxels[:, 2], mode="markers", name="occupied",
                                    marker={"size": 1.6, "color": height, "colorscale": "Earth", "opacity": 0.3}))
-    obj = np.asarray(payload.get("object_voxels", []), dtype=float).reshape(-1, 3)
+    obj = points("object_voxels")
     if len(obj):
         fig.add_trace(go.Scatter3d(x=obj[:, 0], y=obj[:, 1], z=obj[:, 2], mode="markers", name="object",
                                    marker={"size": 2.5, "color": "#3060ff", "opacity": 0.5}))
     for name, pts in payload.get("paths", {}).items():
-        p = np.asarray(pts, dtype=float)
+        p = table.to_table(np.asarray(pts, dtype=float).reshape(-1, 3))
         kind, _, stage = name.partition(" ")
         if name in ("gripper", "object"):
             style = {"color": "#d62728" if name == "gripper" else "#3060ff", "width": 3}
@@ -40,16 +46,18 @@ def plan_figure(payload: dict[str, Any]) -> Any:
             fig.add_trace(go.Scatter3d(x=p[:, 0], y=p[:, 1], z=p[:, 2], mode="lines", name=f"{stage} ({label})",
                                        line={"color": STAGE_COLORS.get(stage, "#000"), "width": 6, "dash": dash}))
     for name, xyz in payload.get("points", {}).items():
+        xyz = table.to_table(np.asarray(xyz, dtype=float))
         fig.add_trace(go.Scatter3d(x=[xyz[0]], y=[xyz[1]], z=[xyz[2]], mode="markers+text", text=[name],
                                    name=name, marker={"size": 6, "color": POINT_COLORS.get(name, "#000")}))
-    eye = np.array([0.0, 0.0, -1.0]) + 0.9 * up  # from behind and above the camera, looking into the scene
+    camera = table.to_table(np.zeros(3))  # the eye where the camera is, raised a little
+    eye = camera / (np.linalg.norm(camera) or 1.0) + np.array([0.0, 0.0, 0.3])
     eye = 1.7 * eye / np.linalg.norm(eye)
     fig.update_layout(
         height=480, margin={"l": 0, "r": 0, "t": 30, "b": 0}, legend={"font": {"size": 10}},
         title="occupancy and the planned stages (drag to rotate, scroll to zoom)",
-        scene={"aspectmode": "data", "xaxis_title": "x", "yaxis_title": "y", "zaxis_title": "z (depth)",
-               "camera": {"up": dict(zip("xyz", map(float, up), strict=True)),
-                          "eye": dict(zip("xyz", map(float, eye), strict=True))}},
+        scene={"aspectmode": "data", "xaxis_title": AXIS_LABELS[0], "yaxis_title": AXIS_LABELS[1],
+               "zaxis_title": AXIS_LABELS[2],
+               "camera": {"up": {"x": 0.0, "y": 0.0, "z": 1.0}, "eye": dict(zip("xyz", map(float, eye), strict=True))}},
     )
     return fig
 

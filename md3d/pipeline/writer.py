@@ -34,9 +34,10 @@ OUTPUT_FILES = ("video.mp4", "overlay.mp4", "condition.mp4", "plan.npz", "plan.j
 def write_plots(folder: Path, scene: Any, motion: Motion) -> None:
     """plan_3d.png (occupancy with the A* and optimised paths) and velocity.png (speed per frame)."""
     from md3d.viz.planning import plot_motion_3d, plot_speeds
+    from md3d.viz.table import scene_table_frame
 
     plot_motion_3d(folder / "plan_3d.png", scene.grid, motion.gripper_xyz, motion.object_xyz, plan=motion.plan,
-                   object_voxels=scene.object_voxels)
+                   object_voxels=scene.object_voxels, frame=scene_table_frame(scene))
     plot_speeds(folder / "velocity.png", motion.gripper_xyz, plan=motion.plan)
 
 
@@ -48,12 +49,14 @@ def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
         for kind, arrays in (("initial", plan.initial_paths), ("optimized", plan.optimized_paths)):
             for name, pts in zip(STAGE_NAMES, arrays, strict=False):
                 paths[f"{kind} {name}"] = np.asarray(pts)
+    from md3d.viz.table import scene_table_frame
+
     points = {"start": scene.gripper_start, "grasp": scene.grasp_point, "place": scene.place_point}
-    up = np.asarray(getattr(scene, "plane_normal", (0.0, -1.0, 0.0)), dtype=np.float64)
-    if up[1] > 0:  # the table normal, pointing away from the table (towards camera -y)
-        up = -up
-    return scene_payload(scene.grid.occupied, scene.grid.origin, scene.grid.voxel_size, paths, points,
-                         object_voxels=scene.object_voxels, up=up)
+    table = scene_table_frame(scene)  # up: the table normal, on the camera's side
+    payload = scene_payload(scene.grid.occupied, scene.grid.origin, scene.grid.voxel_size, paths, points,
+                            object_voxels=scene.object_voxels, up=table.up)
+    payload["table_origin"] = [float(v) for v in table.origin]
+    return payload
 
 
 def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion,

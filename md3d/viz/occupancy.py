@@ -9,6 +9,7 @@ import numpy as np
 
 if TYPE_CHECKING:
     from md3d.perception.scene import SceneEstimate
+    from md3d.viz.table import TableFrame
 
 CLICK_COLORS = {
     "object": (64, 160, 255),
@@ -19,10 +20,12 @@ CLICK_COLORS = {
 
 
 def render_overlay(image: np.ndarray, mask: np.ndarray, clicks: object) -> np.ndarray:
-    """The image with the object mask tinted and the clicks (object, target, gripper, grasp) marked."""
-    from md3d.viz.overlay import draw_points, overlay_masks
+    """The image with the object mask tinted and outlined and the clicks (object, target, gripper, grasp)
+    marked, the strokes sized with the image."""
+    from md3d.viz.overlay import draw_points, outline_mask, overlay_masks
 
     tinted = overlay_masks(image, mask.astype(bool), colors=(CLICK_COLORS["object"],))[0]
+    tinted = outline_mask(tinted, mask, CLICK_COLORS["object"])
     pts = {k: getattr(clicks, k, None) for k in CLICK_COLORS} if not isinstance(clicks, Mapping) else dict(clicks)
     return draw_points(tinted, {k: v for k, v in pts.items() if v is not None}, CLICK_COLORS)
 
@@ -37,10 +40,14 @@ def render_occupancy(
     up: Sequence[float] = (0.0, -1.0, 0.0),
     max_points: int = 12000,
     seed: int = 0,
+    frame: TableFrame | None = None,
 ) -> np.ndarray:
     """A PNG-ready uint8 figure: 3D scatter of occupied voxels (object highlighted, markers for the 3D points)
-    beside a top-down view with occupied / object / unknown columns."""
+    beside a top-down view with occupied / object / unknown columns, both in the table's `frame`
+    (md3d.viz.table; default: the frame with `up` as normal through the camera's origin)."""
     import matplotlib
+
+    from md3d.viz.table import AXIS_LABELS, TableFrame
 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
@@ -55,46 +62,44 @@ def render_occupancy(
         scene_pts = scene_pts[rng.choice(len(scene_pts), max_points, replace=False)]
     obj_pts = centres(obj)
 
-    # Plot in a right-handed frame with z up (camera x, camera z, up) so the scene is upright.
-    up = np.asarray(up, dtype=np.float64) / np.linalg.norm(up)
-    fwd = np.array([0.0, 0.0, 1.0]) - up[2] * up
-    fwd /= np.linalg.norm(fwd)
-    right = np.cross(fwd, up)
-    frame = np.stack([right, fwd, up])
+    # Plot in the table's right-handed frame (right, forward, height), so the scene is upright and the
+    # image's right is the plot's right whatever the camera's tilt.
+    table = frame or TableFrame.from_plane(up)
+    to_table = table.to_table
 
     fig = plt.figure(figsize=(11, 5), dpi=100)
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     if len(scene_pts):
-        p = scene_pts @ frame.T
+        p = to_table(scene_pts)
         ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=1.5, c=p[:, 2], cmap="viridis", alpha=0.5, linewidths=0)
     if len(obj_pts):
-        p = obj_pts @ frame.T
+        p = to_table(obj_pts)
         ax.scatter(p[:, 0], p[:, 1], p[:, 2], s=4, c="tab:red", label="object", linewidths=0)
     for (name, xyz), color in zip((markers or {}).items(), ("tab:blue", "tab:green", "tab:orange", "k"), strict=False):
-        p = np.asarray(xyz, dtype=np.float64) @ frame.T
+        p = to_table(xyz)
         ax.scatter([p[0]], [p[1]], [p[2]], s=60, c=color, marker="*", label=name, depthshade=False)
-    ax.set_xlabel("right")
-    ax.set_ylabel("forward")
-    ax.set_zlabel("up")
+    ax.set_xlabel(AXIS_LABELS[0])
+    ax.set_ylabel(AXIS_LABELS[1])
+    ax.set_zlabel(AXIS_LABELS[2])
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(f"occupancy {occ.shape[0]}x{occ.shape[1]}x{occ.shape[2]}, voxel {voxel_size:.3g}")
 
     # Top-down view in the support plane's frame, coloured by height; unknown space is only counted.
     ax2 = fig.add_subplot(1, 2, 2)
     if len(scene_pts):
-        p = scene_pts @ frame.T
+        p = to_table(scene_pts)
         p = p[np.argsort(p[:, 2])]  # higher voxels drawn last, as seen from above
         sc = ax2.scatter(p[:, 0], p[:, 1], s=3, c=p[:, 2], cmap="viridis", marker="s", linewidths=0)
-        fig.colorbar(sc, ax=ax2, label="height (up)")
+        fig.colorbar(sc, ax=ax2, label=AXIS_LABELS[2])
     if len(obj_pts):
-        p = obj_pts @ frame.T
+        p = to_table(obj_pts)
         ax2.scatter(p[:, 0], p[:, 1], s=5, c="tab:red", marker="s", linewidths=0)
     for (name, xyz), color in zip((markers or {}).items(), ("tab:blue", "tab:green", "tab:orange", "k"), strict=False):
-        p = np.asarray(xyz, dtype=np.float64) @ frame.T
+        p = to_table(xyz)
         ax2.scatter([p[0]], [p[1]], s=220, c=color, marker="*", label=name, edgecolors="black", zorder=5)
     ax2.set_aspect("equal")
-    ax2.set_xlabel("right")
-    ax2.set_ylabel("forward")
+    ax2.set_xlabel(AXIS_LABELS[0])
+    ax2.set_ylabel(AXIS_LABELS[1])
     ax2.set_title(f"top view; {int(occ.sum())} occupied, {int(unk.sum())} unknown voxels")
     fig.tight_layout()
     fig.canvas.draw()
@@ -105,8 +110,11 @@ def render_occupancy(
 
 def render_scene_occupancy(scene: SceneEstimate) -> np.ndarray:
     """`render_occupancy` for a perception SceneEstimate (markers: object centre, place, gripper start)."""
+    from md3d.viz.table import scene_table_frame
+
     grid = scene.grid
     markers = {"object centre": scene.object_centre, "place": scene.place_point, "gripper start": scene.gripper_start}
     return render_occupancy(
-        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal
+        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal,
+        frame=scene_table_frame(scene),
     )

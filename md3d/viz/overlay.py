@@ -136,13 +136,42 @@ def overlay_masks(
     return np.clip(base * (1 - a) + tint * a + 0.5, 0, 255).astype(np.uint8)
 
 
+def line_width(height: int, width: int) -> int:
+    """Stroke width in pixels of marks and outlines: 1 at 240 px, growing with the image (3 at 720p)."""
+    return max(1, round(min(height, width) / 240))
+
+
+def _cross(half: int, width: int) -> np.ndarray:
+    """Offsets of a '+' with arms `half` pixels long and `width` pixels thick."""
+    t = np.arange(width) - (width - 1) // 2
+    arm = np.arange(-half, half + 1)
+    return np.unique(np.concatenate([np.stack(np.meshgrid(arm, t), -1).reshape(-1, 2),
+                                     np.stack(np.meshgrid(t, arm), -1).reshape(-1, 2)]), axis=0)
+
+
 def draw_points(image: np.ndarray, points: dict[str, Sequence[float]], colors: dict[str, Color]) -> np.ndarray:
-    """Mark named click points (u, v) on a copy of an image with crosses; unknown names are drawn white."""
+    """Mark named click points (u, v) on a copy of an image with crosses (dark-edged, sized with the image so
+    they show at 1280x720 as at 64x64); unknown names are drawn white."""
     img = np.array(image, dtype=np.uint8, copy=True)
-    r = default_radius(*img.shape[:2]) + 2
-    cross = np.array([(d, 0) for d in range(-r, r + 1)] + [(0, d) for d in range(-r, r + 1)])
+    h, w = img.shape[:2]
+    half, lw = max(default_radius(h, w) + 2, round(min(h, w) / 30)), line_width(h, w)
+    edge, cross = _cross(half + 1, lw + 2), _cross(half, lw)
     for name, uv in points.items():
         if uv is None:
             continue
-        _paint(img, np.asarray([uv], dtype=np.float64), cross, colors.get(name, (255, 255, 255)))
+        centre = np.asarray([uv], dtype=np.float64)
+        if lw > 1:
+            _paint(img, centre, edge, (0, 0, 0))
+        _paint(img, centre, cross, colors.get(name, (255, 255, 255)))
+    return img
+
+
+def outline_mask(image: np.ndarray, mask: np.ndarray, color: Color) -> np.ndarray:
+    """A copy of `image` with the boundary of the (H, W) `mask` drawn in `color`, `line_width` pixels wide."""
+    from scipy.ndimage import binary_dilation
+
+    img = np.array(image, dtype=np.uint8, copy=True)
+    m = np.asarray(mask, dtype=bool)
+    ring = binary_dilation(m, iterations=line_width(*img.shape[:2])) & ~m
+    img[ring] = color
     return img

@@ -16,14 +16,16 @@ MAX_SIDE = 32  # voxels per axis drawn; larger grids are max-pooled
 UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
 
 
-def _display(up: str) -> tuple[list[int], float, list[str]]:
-    """(world axes shown as plot x, y, z; sign of the vertical one; axis labels) for an `up` axis name."""
+def _display(up: str) -> tuple[Any, np.ndarray, list[str]]:
+    """(world points -> plot x, y, z; each world axis's plot-z share (for shading); axis labels) for an `up`
+    axis name: the other two axes as they are, the vertical one times its sign (labelled as what it shows)."""
     if up not in UP_AXES:
         raise ValueError(f"up: expected one of {UP_AXES}, got {up!r}")
     a = "xyz".index(up[-1])
     rest = [d for d in range(3) if d != a]
-    labels = ["xyz"[rest[0]], "xyz"[rest[1]], f"{up} (up)"]
-    return [rest[0], rest[1], a], (-1.0 if up.startswith("-") else 1.0), labels
+    order, sign = [rest[0], rest[1], a], (-1.0 if up.startswith("-") else 1.0)
+    labels = ["xyz"[rest[0]], "xyz"[rest[1]], f"height (= {up})" if sign < 0 else f"{up} (up)"]
+    return (lambda xyz: _to_display(xyz, order, sign)), np.eye(3)[a], labels
 
 
 def _figure(size: tuple[float, float]) -> Any:
@@ -85,9 +87,10 @@ def _to_display(xyz: np.ndarray, order: list[int], sign: float) -> np.ndarray:
 
 
 def _draw_voxels(
-    ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float, order: list[int], sign: float
+    ax: Any, grid: Any, mask: np.ndarray, color: str, alpha: float, view: Any, up: np.ndarray
 ) -> None:
-    """Draw `mask` as translucent boxes (one polygon collection of exposed faces), pooled to MAX_SIDE."""
+    """Draw `mask` as translucent boxes (one polygon collection of exposed faces), pooled to MAX_SIDE;
+    `view` maps world points to plot axes, `up` (3,) is how vertical each grid axis is drawn."""
     from matplotlib.colors import to_rgb
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
@@ -95,8 +98,8 @@ def _draw_voxels(
     faces, normals = _exposed_faces(pooled)
     if not len(faces):
         return
-    world = _to_display(grid.origin + faces * factor * grid.voxel_size, order, sign)
-    shade = np.array([0.8, 0.65, 1.0])[np.argsort(order)][normals]  # fixed light: tops bright, sides darker
+    world = view(grid.origin + faces * factor * grid.voxel_size)
+    shade = (0.65 + 0.35 * np.abs(np.asarray(up, dtype=np.float64)))[normals]  # fixed light: tops bright, sides darker
     colors = np.concatenate([np.asarray(to_rgb(color))[None] * shade[:, None], np.full((len(shade), 1), alpha)], 1)
     ax.add_collection3d(Poly3DCollection(world, facecolors=colors, edgecolors="none"))
 
@@ -110,25 +113,29 @@ def plot_motion_3d(
     object_voxels: np.ndarray | None = None,
     title: str | None = None,
     up: str = "-y",
+    frame: Any = None,
 ) -> Path:
     """plan_3d.png: the occupancy (max-pooled voxels), the three A* paths (dashed) and optimised paths (solid).
 
-    Without a `plan` (e.g. a given trajectory) the gripper (and object) tracks are drawn instead. `up` is the
-    world axis drawn vertically: "-y" for camera coordinates (the default), "z" for z-up worlds.
+    Without a `plan` (e.g. a given trajectory) the gripper (and object) tracks are drawn instead. `frame`
+    (md3d.viz.table.TableFrame) draws it in the table's frame (height above the table up); without one `up`
+    is the world axis drawn vertically: "-y" for camera coordinates (the default), "z" for z-up worlds.
     """
-    order, sign, labels = _display(up)
+    if frame is not None:
+        from md3d.viz.table import AXIS_LABELS
 
-    def view(xyz: np.ndarray) -> np.ndarray:
-        return _to_display(xyz, order, sign)
+        view, vertical, labels = frame.to_table, np.abs(frame.up), list(AXIS_LABELS)
+    else:
+        view, vertical, labels = _display(up)
 
     fig = _figure((7.5, 6.5))
     ax = fig.add_subplot(projection="3d")
     occupied = np.asarray(grid.occupied, dtype=bool)
     obj = None if object_voxels is None else np.asarray(object_voxels, dtype=bool)
     scene = occupied & ~obj if obj is not None and obj.shape == occupied.shape else occupied
-    _draw_voxels(ax, grid, scene, "0.75", 0.25, order, sign)
+    _draw_voxels(ax, grid, scene, "0.75", 0.25, view, vertical)
     if obj is not None and obj.shape == occupied.shape and obj.any():
-        _draw_voxels(ax, grid, obj, "tab:red", 0.35, order, sign)
+        _draw_voxels(ax, grid, obj, "tab:red", 0.35, view, vertical)
     if plan is not None:
         for k, (initial, optimised) in enumerate(zip(plan.initial_paths, plan.optimized_paths, strict=True)):
             color = STAGE_COLORS[k % 3]
@@ -141,8 +148,9 @@ def plot_motion_3d(
     if object_xyz is not None:
         ax.plot(*view(object_xyz).T, ":", lw=1.5, c="tab:red", label="object centre")
     ax.scatter(*view(gripper_xyz)[0], s=40, c="k", marker="o", label="start")
-    lo, hi = (view(c) for c in grid.bounds)
-    lo, hi = np.minimum(lo, hi), np.maximum(lo, hi)
+    lo3, hi3 = (np.asarray(c, dtype=np.float64) for c in grid.bounds)
+    corners = view(np.array([[(hi3 if i >> k & 1 else lo3)[k] for k in range(3)] for i in range(8)]))
+    lo, hi = corners.min(axis=0), corners.max(axis=0)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
@@ -151,8 +159,8 @@ def plot_motion_3d(
     ax.set_ylabel(labels[1])
     ax.set_zlabel(labels[2])
     ax.legend(loc="upper left", fontsize=7, framealpha=0.7)
-    if up == "-y":  # camera coordinates: look roughly the way the camera does
-        ax.view_init(elev=20, azim=-80)
+    if frame is not None or up == "-y":  # look roughly the way the camera does
+        ax.view_init(elev=20 if frame is None else 25, azim=-80 if frame is None else -65)
     else:
         ax.view_init(elev=25, azim=-60)
     ax.set_title(title or "occupancy and planned paths")
