@@ -10,6 +10,8 @@ defaults:
 ckpt: ???                  # a train.py export folder (md3d.json + diffusers layout)
 backbone: null             # optional overrides of the export's config (e.g. {sampling: {...}})
 reference: ???             # reference episode shards
+split: null                # the held-out episodes only: a split name (val: the manifest's val split) or a list
+                           #   of episode keys [key1,key2]; null = every episode of the shards (training ones too)
 out_dir: ???
 trajectory: reference      # reference: the episode's own tracks; replan: planned again in its scene;
                            # other_object: planned to pick another object of the scene (same first frame)

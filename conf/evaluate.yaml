@@ -8,6 +8,8 @@ defaults:
 
 generated: ???
 reference: ???              # reference episode shards (folder or pattern), matched by episode key
+split: null                # the held-out episodes only: a split name (val: the manifest's val split) or a list
+                           #   of episode keys [key1,key2]; null = every episode of the shards (training ones too)
 generated_format: auto      # auto | videos | shards
 against: reference          # reference: the reference episode's 3D tracks (paper); plan: the conditioning plan
 include_reference: true     # add the reference videos as a row: the tracker's error floor

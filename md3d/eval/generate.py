@@ -234,7 +234,7 @@ def run(cfg: Any) -> Path:
         torch.set_num_threads(int(cfg.threads))
     module = load_backbone(OmegaConf.to_container(cfg.backbone, resolve=True) if cfg.get("backbone") else None,
                            ckpt_dir=cfg.ckpt)
-    refs = load_references(cfg.reference, cfg.get("max_episodes"))
+    refs = load_references(cfg.reference, cfg.get("max_episodes"), split=cfg.get("split"))
     out.mkdir(parents=True, exist_ok=True)
     if read_marker(out) is None:
         write_marker(out, GENERATED_KIND)

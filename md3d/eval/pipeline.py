@@ -77,20 +77,35 @@ class MethodResult:
 
 
 def load_references(path: str | os.PathLike, max_episodes: int | None = None,
-                    allow_partial: bool = False) -> dict[str, Episode]:
+                    allow_partial: bool = False, split: Any = None) -> dict[str, Episode]:
     """Reference episodes from shards (a folder, which must be a complete shard set unless `allow_partial`,
-    or a pattern), keyed by episode key."""
+    or a pattern), keyed by episode key. `split`: None for every episode, a split name (`val`: the
+    manifest's split of a folder, the `val-*.tar` shards of a pattern) or a list of episode keys."""
     from md3d.data.shards import read_episodes, resolve_shards
 
-    if not resolve_shards(str(path), allow_partial=allow_partial):
-        raise DataError(f"reference: no episode shards (*.tar) in {path}")
+    keys = None
+    if split is not None and not isinstance(split, str):
+        keys = [str(k) for k in split]
+        if not keys:
+            raise InputError("split: an empty list of episode keys")
+        split = None
+    shards = resolve_shards(str(path), split, allow_partial=allow_partial)
+    if split is not None and not Path(str(path)).is_dir():
+        shards = [s for s in shards if Path(s).name.startswith(f"{split}-")]
+    if not shards:
+        raise DataError(f"reference: no episode shards (*.tar) in {path}" + (f" for split={split}" if split else ""))
     refs: dict[str, Episode] = {}
-    for ep in read_episodes(str(path), allow_partial=allow_partial):
+    for ep in read_episodes(shards, allow_partial=allow_partial):
+        if keys is not None and ep.key not in keys:
+            continue
         refs[ep.key] = ep
         if max_episodes is not None and len(refs) >= max_episodes:
             break
+    if keys is not None and max_episodes is None and len(refs) < len(keys):
+        unknown = [k for k in keys if k not in refs]
+        raise DataError(f"split: {len(unknown)} key(s) not in {path}, e.g. {unknown[0]}")
     if not refs:
-        raise DataError(f"reference: no episodes found in {path}")
+        raise DataError(f"reference: no episodes found in {path}" + (f" for split={split}" if split else ""))
     return refs
 
 

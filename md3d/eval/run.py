@@ -42,7 +42,8 @@ def run(cfg: Any) -> Path:
     sources = pipeline.method_sources(cfg.generated)
     fmt = cfg.get("generated_format", "auto")
     generated = {method: pipeline.load_generated(folder, fmt) for method, folder in sources.items()}
-    refs = pipeline.load_references(cfg.reference, cfg.get("max_episodes"), bool(cfg.get("allow_partial", False)))
+    refs = pipeline.load_references(cfg.reference, cfg.get("max_episodes"), bool(cfg.get("allow_partial", False)),
+                                    split=cfg.get("split"))
     min_frames = int(cfg.get("min_frames", 2))
     if min_frames < 1:
         raise InputError(f"min_frames: expected an integer >= 1, got {min_frames}")

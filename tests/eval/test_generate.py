@@ -85,3 +85,22 @@ def test_no_motion_and_vae_round_trip_videos_are_written_in_the_same_layout(tiny
         generate.generate_for_references(tiny_svd, [ep], tmp_path / "x", mode="vae", trajectory="replan")
     with pytest.raises(InputError, match="mode"):
         generate.generate_for_references(tiny_svd, [ep], tmp_path / "y", mode="nope")
+
+
+def test_references_can_be_restricted_to_a_split_or_a_list_of_keys(tmp_path):
+    from md3d.data.shards import ShardWriter, write_manifest
+    from md3d.errors import DataError
+
+    splits = {}
+    for split, names in (("train", ["disc-0", "disc-1"]), ("val", ["disc-2"])):
+        writer = ShardWriter(tmp_path, split=split)
+        for i, name in enumerate(names):
+            writer.write(make_episode(name, num_frames=3, seed=i))
+        splits[split] = writer.close()
+    write_manifest(tmp_path, splits)
+    assert sorted(pipeline.load_references(tmp_path)) == ["disc-0", "disc-1", "disc-2"]
+    assert sorted(pipeline.load_references(tmp_path, split="val")) == ["disc-2"]
+    assert sorted(pipeline.load_references(str(tmp_path / "*.tar"), split="val")) == ["disc-2"]  # a pattern
+    assert sorted(pipeline.load_references(tmp_path, split=["disc-1", "disc-2"])) == ["disc-1", "disc-2"]
+    with pytest.raises(DataError, match="not in"):
+        pipeline.load_references(tmp_path, split=["disc-9"])
