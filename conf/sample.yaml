@@ -19,6 +19,9 @@ prompt: null             # the instruction, e.g. "put the carrot on the plate" (
 object: null             # [u, v] click on the object   (keypoint control)
 target: null             # [u, v] click where it goes     (keypoint control)
 grasp: null              # [u, v] where on the object the gripper closes (affordance control)
+grounding: words         # object / target without a click, found from the instruction: words (colour and shape
+                         #   words matched to the segmented objects, no weights) | qwen (Qwen-VL, grounding_model=DIR) | none
+grounding_model: null    # grounding=qwen: a local Qwen2-VL / Qwen2.5-VL folder
 trajectory: null         # FILE: full-trajectory control; (N, 3) camera points or (N, 2) pixels (.npy/.npz/.json/.csv);
                          #   planning is skipped and the path is used unchanged (a plan.npz of a run works too)
 batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards

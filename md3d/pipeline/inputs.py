@@ -26,6 +26,7 @@ class SampleInputs:
     seed: int = 0
     image_path: str | None = None  # None for the built-in demo scene
     scene_arrays: dict[str, Any] | None = None  # the demo's exact depth and K for scene=synthetic
+    notes: tuple[str, ...] = ()  # what was found from the instruction (md3d.perception.grounding)
 
     def click_dict(self) -> dict[str, list[float] | None]:
         """The clicks as a JSON-friendly dict (as given to perception)."""
@@ -98,25 +99,85 @@ def check_sample_settings(cfg: Any) -> Any:
 
 
 def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:
-    """The built-in demo: the synthetic world's fixed demo scene with its clicks and instruction (any given
-    click or prompt replaces the scene's own); its exact depth and K go to scene=synthetic."""
+    """The built-in demo: the synthetic world's fixed demo scene with its own clicks and instruction; a given
+    prompt or click replaces the scene's own (the demo's clicks are used only when none and no prompt is
+    given; missing ones are then found from the instruction, md3d.perception.grounding). Its exact depth and
+    K go to scene=synthetic."""
     from md3d.data.synthetic import demo_scene
 
     demo = demo_scene()
-    demo_clicks = {**demo.clicks, **{k: v for k, v in (clicks or {}).items() if v is not None}}
+    given = {k: v for k, v in (clicks or {}).items() if v is not None}
+    demo_clicks = given if (given or prompt is not None) else dict(demo.clicks)
     inputs = make_inputs(demo.rgb, demo.instruction if prompt is None else prompt, demo_clicks, seed)
-    inputs.scene_arrays = {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
+    inputs.scene_arrays = demo_arrays(demo)
     return inputs
+
+
+def demo_arrays(demo: Any = None) -> dict[str, np.ndarray]:
+    """The demo scene's exact depth and K (scene=synthetic's arrays)."""
+    if demo is None:
+        from md3d.data.synthetic import demo_scene
+
+        demo = demo_scene()
+    return {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
+
+
+def grounded_clicks(cfg: Any, image: np.ndarray, prompt: Any, clicks: dict[str, Any],
+                    scene: Any) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """`clicks` with object / target found from the instruction when missing (cfg.grounding: words | qwen |
+    none) and the notes saying what was found; printed to stderr as `md3d: grounding: ...` lines."""
+    import sys
+
+    from md3d.perception.grounding import ground_clicks, missing_parts, require_clicks
+
+    given = {k: v for k, v in clicks.items() if v is not None}
+    grounding = str(cfg.get("grounding") or "none")
+    if not missing_parts(given):
+        return clicks, ()
+    require_clicks(given, grounding)
+    if prompt is None or not str(prompt).strip():
+        raise InputError('prompt: empty instruction; give one, e.g. prompt="put the carrot on the plate"')
+    found, notes = ground_clicks(image, scene, str(prompt), given, grounding, cfg.get("grid"), cfg.get("segmenter"),
+                                 cfg.get("grounding_model"))
+    for note in notes:
+        print(f"md3d: grounding={grounding}: {note}", file=sys.stderr, flush=True)
+    return found, tuple(notes)
 
 
 def inputs_from_config(cfg: Any) -> SampleInputs:
     """The job described by the config (its settings validated first): `image=...` with its prompt and
-    clicks, or the demo scene."""
+    clicks, or the demo scene; an object or target without a click is found from the instruction."""
+    from md3d.io import read_image
     from md3d.perception.config import clicks_from_config
 
     limits = check_sample_settings(cfg)
     clicks = clicks_from_config(cfg)
     seed = cfg.get("seed", 0)
+    prompt = cfg.get("prompt")
+    given = {k: v for k, v in clicks.items() if v is not None}
     if cfg.get("image") is None:
-        return demo_inputs(cfg.get("prompt"), seed, clicks)
-    return load_inputs(str(cfg.image), cfg.get("prompt"), clicks, seed, limits)
+        if not given and prompt is None:
+            return demo_inputs(None, seed, None)  # the built-in demo, its own clicks and instruction
+        from md3d.data.synthetic import demo_scene
+
+        demo = demo_scene()
+        scene = {"_target_": "md3d.perception.sources.SyntheticSource", **demo_arrays(demo)}
+        prompt = demo.instruction if prompt is None else prompt
+        found, notes = grounded_clicks(cfg, demo.rgb, prompt, clicks, scene)
+        inputs = demo_inputs(prompt, seed, found)
+        inputs.notes = notes
+        return inputs
+    path = Path(str(cfg.image))
+    image = read_image(path, limits)
+    from md3d.perception.grounding import missing_parts
+
+    if missing_parts(given):
+        from md3d.pipeline.stages import user_scene_config
+
+        clicks, notes = grounded_clicks(cfg, image, prompt, clicks, user_scene_config(cfg, str(path)))
+    else:
+        notes = ()
+    inputs = make_inputs(image, prompt, clicks, seed, image_path=str(path))
+    inputs.notes = notes
+    return inputs
+

@@ -48,6 +48,17 @@ def _get(cfg: Any, key: str, default: Any = None) -> Any:
     return default if value is None else value
 
 
+def user_scene_config(cfg: Any, image_path: str) -> Any:
+    """The point-map source of a user image: one that does not fall back to the demo scene."""
+    scene = cfg.scene
+    if str(_get(scene, "_target_", "")).endswith("SyntheticSource") and _get(scene, "depth") is None:
+        raise InputError(
+            f"image={image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
+            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
+        )
+    return scene
+
+
 def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
     """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
     scene = cfg.scene
@@ -56,11 +67,8 @@ def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
         from omegaconf import OmegaConf
 
         return {**OmegaConf.to_container(scene, resolve=True), **inputs.scene_arrays}  # demo: rendered once
-    if inputs.image_path is not None and target.endswith("SyntheticSource") and _get(scene, "depth") is None:
-        raise InputError(
-            f"image={inputs.image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
-            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
-        )
+    if inputs.image_path is not None:
+        return user_scene_config(cfg, inputs.image_path)
     return scene
 
 
