@@ -159,6 +159,8 @@ class AppSession:
         inputs = inputs_from_config(cfg)
         generators = self.generator(cfg)
         on_stage("warnings", _warnings(cfg, inputs.image_path))
+        if inputs.notes:
+            on_stage("grounding", list(inputs.notes))
         return run_job(cfg, inputs, generators, out_dir, OmegaConf.to_yaml(cfg, resolve=True), StageTimer(),
                        report, on_stage)
 

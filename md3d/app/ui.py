@@ -5,6 +5,7 @@ import queue
 import shlex
 import sys
 import threading
+import time
 import traceback
 from collections.abc import Iterator
 from pathlib import Path
@@ -75,6 +76,37 @@ def _summary(result: Any) -> dict[str, Any]:
             "adjustments": list(getattr(plan, "adjustments", []) or []),
             "out_dir": str(result.out_dir),
             "timings": {k: round(v, 3) for k, v in result.timings.items()}}
+
+
+NO_CLICKS = ("no clicks and no instruction: click the object, the target and the gripper on the image, or type an "
+             "instruction naming them by colour or shape (e.g. \"put the red cube in the blue bowl\") so md3d finds "
+             "them; the demo scene's own clicks come back with *load the built-in demo scene*")
+STAGE_LABELS = {"perceive": "perception", "plan": "planning", "condition": "model loading + condition",
+                "generate": "generation", "write": "writing the outputs"}
+
+
+class StageClock:
+    """Wall-clock seconds of each stage as the page sees it: from the previous stage's end to this one's."""
+
+    def __init__(self) -> None:
+        self.start = self.last = time.perf_counter()
+        self.done: list[tuple[str, float]] = []
+
+    def end(self, stage: str) -> None:
+        """`stage` has just ended (a repeated end of the same stage is ignored)."""
+        if self.done and self.done[-1][0] == stage:
+            return
+        now = time.perf_counter()
+        self.done.append((stage, now - self.last))
+        self.last = now
+
+    def status(self, current: str | None = None, detail: str = "") -> str:
+        """One markdown line: the finished stages with their times, the running one, the time so far."""
+        parts = [f"{STAGE_LABELS.get(s, s)} {sec:.1f} s" for s, sec in self.done]
+        if current:
+            parts.append(f"**{STAGE_LABELS.get(current, current)}** {detail}running for "
+                         f"{time.perf_counter() - self.last:.1f} s")
+        return " · ".join(parts) + f" — {time.perf_counter() - self.start:.1f} s in all"
 
 
 def run_events(session: AppSession, choices: Choices) -> Iterator[tuple[str, Any]]:
@@ -165,22 +197,42 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
             out["message"] = f"**error:** {exc}"
             yield [out[k] for k in OUTPUTS]
             return
+        if not any(v is not None for v in choices.clicks.values()) and not choices.prompt.strip():
+            out["message"] = f"**error:** {NO_CLICKS}"  # never the demo's own clicks behind the user's back
+            yield [out[k] for k in OUTPUTS]
+            return
         scene = motion = None
+        clock, lines = StageClock(), []
+
+        def compose(status: str) -> str:
+            return "\n\n".join([*(f"**warning:** {w}" for w in warnings), *lines, status])
+
         for kind, value in run_events(session, choices):
-            if kind == "progress":  # one bar over the five stages, the denoising steps inside "generate"
+            if kind == "progress":  # the bar over the five stages (on the message only); the panels stay visible
                 stage, done, total = value
                 index = STAGES.index(stage) if stage in STAGES else 0
                 within = done / total if total else 0.0
                 label = f"{stage} {done}/{total}" if stage == "generate" and total > 1 else stage
                 progress((index + within) / len(STAGES), desc=label)
+                if done < total or total == 0:
+                    detail = f"step {done}/{total}, " if stage == "generate" and done else ""
+                    out["message"] = compose(clock.status(stage, detail))
+                else:
+                    clock.end(stage)
+                    out["message"] = compose(clock.status())
+                yield [out[k] for k in OUTPUTS]
                 continue
             if kind == "error":
-                out["message"] = "\n\n".join([f"**error:** {value}", *[f"**warning:** {w}" for w in warnings]])
+                out["message"] = "\n\n".join([f"**error:** {value}", *[f"**warning:** {w}" for w in warnings],
+                                               *lines, clock.status()])
             elif kind == "stage":
                 name, data = value
                 if name == "warnings":
                     warnings = list(data)
-                    out["message"] = "\n\n".join(f"**warning:** {w}" for w in warnings) or "running ..."
+                    out["message"] = compose(clock.status("perceive"))
+                elif name == "grounding":
+                    lines = [f"found from the instruction: {n}" for n in data]
+                    out["message"] = compose(clock.status("perceive"))
                 elif name == "perceive":
                     scene = data
                     base = choices_image(choices, session)
@@ -199,8 +251,8 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
                 folder = Path(value.out_dir)
                 out.update(condition=str(folder / "condition.mp4"), video=str(folder / "video.mp4"),
                            overlay=str(folder / "overlay.mp4"), plan=_summary(value), download=str(zip_run(folder)))
-                lines = [f"**warning:** {w}" for w in warnings]
-                out["message"] = "\n\n".join([*lines, f"finished: `{folder}`"])
+                times = " · ".join(f"{k} {v:.2f} s" for k, v in value.timings.items() if "/" not in k)
+                out["message"] = compose(f"finished: `{folder}` — {times}")
             yield [out[k] for k in OUTPUTS]
 
     with gr.Blocks(title="md3d") as app:
@@ -258,12 +310,12 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
         inputs = [source, image, depth, intrinsics, depth_scale, clicks, prompt, backbone, ckpt, frames, steps, seed,
                   planner, velocity, extra]
         run_button.click(run, inputs, [message, mask, plan3d, speed, condition, video, overlay, plan, download,
-                                       command], api_name="run")
+                                       command], api_name="run", show_progress_on=message)
         loaded = app.load(load_demo, None, [source, base, canvas, clicks, prompt], api_name=False)
         if run_demo_on_load:
             frames.value, steps.value = int(demo_frames), int(demo_steps)
             loaded.then(run, inputs, [message, mask, plan3d, speed, condition, video, overlay, plan, download,
-                                      command], api_name=False)
+                                      command], api_name=False, show_progress_on=message)
     return app
 
 

@@ -124,3 +124,36 @@ def test_table_click_gripper_mode_plans_from_above_the_clicked_table_point(serve
     out = _run(client, clicks, prompt)
     assert "finished" in out["message"] and "error" not in out["message"]
     assert "gripper_height=0.15" in out["command"] and out["plan"]["num_frames"] == 7
+
+
+def test_stages_stream_into_the_page_as_they_end_with_true_times(served):
+    client, _ = served
+    _, _, clicks_text, prompt = client.predict(api_name="/demo")
+    job = client.submit("demo", None, None, "", 1000, clicks_text, prompt, "demo", "", 7, 2, 0, "astar_chomp",
+                        "sine", "", api_name="/run")
+    job.result()
+    updates = job.outputs()  # every value the page was sent, in order
+    mask_at = next(i for i, u in enumerate(updates) if u[1] is not None)
+    plan_at = next(i for i, u in enumerate(updates) if u[2] is not None)
+    video_at = next(i for i, u in enumerate(updates) if u[5] is not None)
+    assert mask_at < plan_at < video_at  # mask first, then the 3D plan, then the videos
+    assert updates[mask_at][5] is None and updates[plan_at][5] is None
+    running = [u[0] for u in updates if "running for" in (u[0] or "")]
+    assert any("**generation** step" in m for m in running)  # the denoising steps are followed
+    final = updates[-1][0]
+    assert "finished" in final and "perception" in final and " s in all" not in final.split("finished")[1]
+
+
+def test_no_clicks_and_no_instruction_is_a_message_never_the_demos_clicks(served):
+    client, session = served
+    runs = session.runs
+    out = _run(client, {}, "")
+    assert out["message"].startswith("**error:** no clicks and no instruction") and out["video"] is None
+    assert session.runs == runs  # nothing ran
+
+
+def test_the_demo_scene_runs_from_its_instruction_alone(served):
+    client, _ = served
+    out = _run(client, {}, "put the red cube in the blue bowl")
+    assert "finished" in out["message"] and "found from the instruction: object 'red cube'" in out["message"]
+    assert out["video"] is not None
