@@ -90,6 +90,24 @@ def _failed_outputs(tmp: Path, out_dir: Path, keep: bool) -> Iterator[None]:
         raise
 
 
+COMPILING = "compiling kernels"
+
+
+@contextlib.contextmanager
+def _stage(timer: StageTimer, name: str) -> Iterator[None]:
+    """Time stage `name` without the numba compilation inside it, which goes to its own row (and a line)."""
+    from md3d.utils.jit import compile_clock
+
+    with compile_clock() as compiled, timer.stage(name):
+        yield
+    if compiled[0] > 0.01:
+        timer.add(name, -compiled[0])
+        timer.add(COMPILING, compiled[0])
+        if compiled[0] > 0.5:
+            print(f"md3d: numba compiled kernels for {compiled[0]:.1f} s during {name} (its own row in the table; "
+                  "`make install` compiles them ahead)", file=sys.stderr, flush=True)
+
+
 def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: str | Path,
             settings_yaml: str = "", timer: StageTimer | None = None, report: Reporter = quiet,
             on_stage: StageHook = _noop, keep_failed: bool = False) -> JobResult:
@@ -107,16 +125,16 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     seed_everything(inputs.seed)
     frame_hw, fit_mode = model_frame(cfg), frame_fit(cfg)
     with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp, _failed_outputs(tmp, out_dir, keep_failed):
-        with timer.stage("compiling kernels"):
+        with timer.stage(COMPILING):
             compiled = compile_notice()
         if not compiled:
-            timer.seconds.pop("compiling kernels", None)
-        with timer.stage("perception"):
+            timer.seconds.pop(COMPILING, None)
+        with _stage(timer, "perception"):
             scene = stages.perceive(cfg, inputs, report)
         with timer.stage("outputs"), timer.stage("outputs/scene files"):
             stages.write_scene(tmp, inputs, scene)
         on_stage("perceive", scene)
-        with timer.stage("planning"):
+        with _stage(timer, "planning"):
             motion = stages.plan(cfg, scene, num_frames(cfg), report)
         info = run_info(cfg, inputs.image_path, motion.source, settings_yaml)
         radius = gripper_radius(cfg, scene)

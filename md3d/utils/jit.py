@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Iterator
@@ -60,6 +61,17 @@ def compile_notice(stream: Any = None) -> bool:
           "once; cached afterwards; `make install` compiles them ahead) ...", file=out, flush=True)
     print(f"md3d: kernels compiled in {warm():.1f} s", file=out, flush=True)
     return True
+
+
+@contextlib.contextmanager
+def compile_clock() -> Iterator[list[float]]:
+    """Yield a one-item list that holds, after the block, the seconds numba spent compiling inside it (a
+    kernel missing from a stale cache compiles on first call, whatever `compile_notice` saw)."""
+    from numba.core import event
+
+    spent = [0.0]
+    with event.install_timer("numba:compile", lambda seconds: spent.__setitem__(0, float(seconds))):
+        yield spent
 
 
 def warm() -> float:

@@ -186,3 +186,22 @@ def test_a_real_image_with_a_synthetic_only_model_warns(user_scene):
     assert warning and "trained only on md3d's synthetic world" in warning and "64x64" in warning
     assert warning in run_warnings(cfg, str(user_scene["image"]))
     assert domain_warning(compose_cfg(f"demo_ckpt={demo_model}"), None) is None  # the demo scene is that world
+
+
+def test_kernel_compilation_inside_a_stage_is_its_own_row():
+    import numba
+
+    from md3d.pipeline.run import COMPILING, _stage
+    from md3d.pipeline.timing import StageTimer
+
+    @numba.njit(cache=False)
+    def kernel(x):  # a fresh kernel: it compiles on its first call, as one missing from a stale cache does
+        return x * 2.0
+
+    timer = StageTimer()
+    with _stage(timer, "planning"):
+        kernel(3.0)
+    with _stage(timer, "perception"):
+        kernel(4.0)  # compiled already: nothing moves
+    assert timer.seconds[COMPILING] > 0 and timer.seconds["planning"] >= 0
+    assert "perception" in timer.seconds and list(timer.seconds).count(COMPILING) == 1
