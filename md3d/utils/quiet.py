@@ -25,8 +25,11 @@ class _DropMessages(logging.Filter):
 
 
 def silence_known_noise() -> None:
-    """Install the filters (once per process; before the libraries are imported, which they need)."""
+    """Install the filters (before the libraries are imported, which the logging ones need); the logging
+    filters once per process, the warning filter again on every call (a warnings context may have reset it)."""
     global _installed
+    # torch.utils._pytree: Lightning's own pytree helpers still test `isinstance(spec, LeafSpec)`.
+    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated", category=FutureWarning)
     if _installed:
         return
     _installed = True
@@ -39,5 +42,3 @@ def silence_known_noise() -> None:
     # huggingface_hub / transformers: tqdm bars for local save_pretrained / from_pretrained of md3d's own
     # folders ("Writing model shards", "Loading weights"); md3d never downloads, so there is nothing to follow.
     os.environ.setdefault("HF_HUB_DISABLE_PROGRESS_BARS", "1")
-    # torch.utils._pytree: Lightning's own pytree helpers still test `isinstance(spec, LeafSpec)`.
-    warnings.filterwarnings("ignore", message=r"`isinstance\(treespec, LeafSpec\)` is deprecated", category=FutureWarning)

@@ -205,3 +205,22 @@ def test_kernel_compilation_inside_a_stage_is_its_own_row():
         kernel(4.0)  # compiled already: nothing moves
     assert timer.seconds[COMPILING] > 0 and timer.seconds["planning"] >= 0
     assert "perception" in timer.seconds and list(timer.seconds).count(COMPILING) == 1
+
+
+def test_known_third_party_noise_is_silenced_at_its_source():
+    import logging
+    import warnings
+
+    from lightning.pytorch.utilities._pytree import _tree_flatten
+
+    from md3d.utils.quiet import silence_known_noise  # what importing md3d runs
+
+    with warnings.catch_warnings(record=True) as seen:
+        silence_known_noise()
+        _tree_flatten({"a": torch.zeros(2)})  # Lightning's LeafSpec check
+    assert not [w for w in seen if "LeafSpec" in str(w.message)]
+    record = logging.LogRecord("DeepSpeed", logging.WARNING, __file__, 1, "Setting accelerator to CPU. If you ...",
+                               None, None)
+    assert not logging.getLogger("DeepSpeed").filter(record)
+    other = logging.LogRecord("DeepSpeed", logging.WARNING, __file__, 1, "a real DeepSpeed warning", None, None)
+    assert logging.getLogger("DeepSpeed").filter(other)  # everything else still shows
