@@ -27,8 +27,10 @@ GRIPPER_LIFT = 0.15  # metres (scene units up to scale) above the object where a
 PLACING = (" on top of ", " onto ", " into ", " inside ", " next to ", " beside ", " in ", " on ", " near ",
            " to ", " at ")
 COLOURS = ("red", "orange", "yellow", "green", "blue", "purple", "pink", "brown", "white", "black", "grey")
-SYNONYMS = {"gray": "grey", "violet": "purple", "magenta": "pink", "cyan": "blue", "teal": "green"}
+SYNONYMS = {"gray": "grey", "violet": "purple", "magenta": "pink", "cyan": "blue", "teal": "green", "wooden": "brown",
+            "wood": "brown"}
 FLAT = ("plate", "bowl", "dish", "tray", "pan", "lid", "saucer", "mat", "board", "towel", "cloth", "napkin")
+LONG = ("banana", "carrot", "cucumber", "pen", "marker", "spoon", "fork", "knife", "spatula", "stick", "brush")
 UPRIGHT = ("cube", "box", "block", "can", "cup", "mug", "bottle", "jar", "glass", "tin", "carton", "pot")
 # Nouns that say a colour (what they usually are): "the banana" finds the yellow object.
 NOUN_COLOURS = {"banana": "yellow", "lemon": "yellow", "corn": "yellow", "carrot": "orange", "orange": "orange",
@@ -91,6 +93,7 @@ class Phrase:
     colours: tuple[str, ...]
     flat: bool | None
     words: tuple[str, ...] = field(default_factory=tuple)
+    long: bool = False  # a long thing lying on the table (a banana, a pen): an elongated footprint
 
     @classmethod
     def parse(cls, text: str) -> Phrase:
@@ -99,12 +102,31 @@ class Phrase:
         colours = [w for w in words if w in COLOURS and w not in NOUN_COLOURS]
         colours += [NOUN_COLOURS[n] for n in nouns if n in NOUN_COLOURS and not colours]
         flat = True if any(n in FLAT for n in nouns) else False if any(n in UPRIGHT for n in nouns) else None
-        return cls(text, tuple(dict.fromkeys(colours)), flat, words)
+        return cls(text, tuple(dict.fromkeys(colours)), flat, words, any(n in LONG for n in nouns))
 
     @property
     def usable(self) -> bool:
         """True when the phrase says something the segmented objects can be matched on."""
-        return bool(self.colours) or self.flat is not None
+        return bool(self.colours) or self.flat is not None or self.long
+
+
+HUES = {"red": 0.0, "orange": 25.0, "yellow": 52.0, "green": 120.0, "blue": 220.0, "purple": 275.0, "pink": 325.0,
+        "brown": 25.0}  # degrees; a camera's colour cast moves hues by 10-20 degrees, so matching is soft
+
+
+def colour_match(word: str, rgb: np.ndarray) -> float:
+    """How well an RGB (0-255) colour fits a colour word: 1 at its hue, falling to 0 at 30 degrees off;
+    achromatic words (white, grey, black) and low-saturation colours match by name only."""
+    import colorsys
+
+    name = colour_name(rgb)
+    if word == name:
+        return 1.0
+    h, sat, val = colorsys.rgb_to_hsv(*(float(c) / 255.0 for c in rgb))
+    if word not in HUES or sat < 0.25 or val < 0.2 or (word == "brown") != (val < 0.6 and name in ("brown", "orange")):
+        return 0.0
+    d = abs(h * 360.0 - HUES[word]) % 360.0
+    return max(0.0, 1.0 - min(d, 360.0 - d) / 30.0)
 
 
 def colour_name(rgb: np.ndarray) -> str:
@@ -142,21 +164,27 @@ class Candidate:
     colour: str
     flat: bool
     click: tuple[float, float]
+    rgb: tuple[float, float, float] = (0.0, 0.0, 0.0)  # its median colour
+    elongation: float = 1.0  # its footprint on the table: long side over short side
 
     def score(self, phrase: Phrase) -> float:
         """How well it fits the phrase (0: not at all)."""
-        if phrase.colours and self.colour not in phrase.colours:
+        fit = max((colour_match(c, np.asarray(self.rgb)) for c in phrase.colours), default=1.0)
+        if fit <= 0:
             return 0.0
-        s = 2.0 if phrase.colours else 1.0
+        s = 2.0 * fit if phrase.colours else 1.0
         if phrase.flat is not None:
             s += 1.0 if self.flat == phrase.flat else -0.5 if phrase.colours else -1.0
+        if phrase.long:
+            s += 1.0 if self.elongation > 2.0 else -0.5 if phrase.colours else -1.0
         return max(s, 0.0) + 1e-6 * self.pixels  # ties: the larger object
 
 
 def candidates(image: np.ndarray, labels: np.ndarray, heights: np.ndarray, pixel_size: np.ndarray,
-               min_share: float = 2e-4) -> list[Candidate]:
-    """The objects of a label map (0 = background) as Candidates; `heights` (H, W) above the table and
-    `pixel_size` (H, W) the width of each pixel on the surface it sees (depth / fx), both in scene units."""
+               ground: np.ndarray | None = None, min_share: float = 2e-4) -> list[Candidate]:
+    """The objects of a label map (0 = background) as Candidates; `heights` (H, W) above the table,
+    `pixel_size` (H, W) the width of each pixel on the surface it sees (depth / fx), `ground` (H, W, 2) the
+    points' coordinates along the table (for the footprint's elongation), all in scene units."""
     from scipy.ndimage import distance_transform_edt
 
     out = []
@@ -173,8 +201,14 @@ def candidates(image: np.ndarray, labels: np.ndarray, heights: np.ndarray, pixel
         width = float(np.hypot(np.ptp(xs), np.ptp(ys)) + 1) * float(np.median(pixel_size[mask]))
         inner = distance_transform_edt(np.pad(mask, 1))[1:-1, 1:-1]
         v, u = np.unravel_index(int(np.argmax(inner)), mask.shape)
-        colour = colour_name(np.median(image[mask].reshape(-1, 3), axis=0))
-        out.append(Candidate(int(lab), n, colour, top < 0.35 * width, (float(u), float(v))))  # flat: low and wide
+        rgb = np.median(image[mask].reshape(-1, 3), axis=0)
+        long = 1.0
+        if ground is not None:
+            g = ground[mask] - ground[mask].mean(axis=0)
+            spread = np.sqrt(np.maximum(np.linalg.eigvalsh(np.cov(g.T)), 1e-12))
+            long = float(spread[-1] / spread[0])
+        out.append(Candidate(int(lab), n, colour_name(rgb), top < 0.35 * width, (float(u), float(v)),  # flat: low, wide
+                             tuple(float(c) for c in rgb), long))
     return out
 
 
@@ -210,7 +244,9 @@ def ground_words(image: np.ndarray, scene_cfg: Any, prompt: str, clicks: dict[st
         seg = ConvexitySegmenter()  # the label map of every object comes from the convexity segmenter
     labels = seg.label_map(image, pm, valid, plane, background_planes(plane, planes))
     heights = np.where(valid, plane.distance(pm.points), 0.0)
-    cands = candidates(image, labels, heights, np.where(valid, pm.points[..., 2], 0.0) / float(pm.K[0, 0]))
+    e1, e2 = plane.basis()
+    ground = np.stack([pm.points @ e1, pm.points @ e2], axis=-1)
+    cands = candidates(image, labels, heights, np.where(valid, pm.points[..., 2], 0.0) / float(pm.K[0, 0]), ground)
     out, notes, taken = dict(clicks), [], None
     for part in ("object", "target"):
         if out.get(part) is not None:

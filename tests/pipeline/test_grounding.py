@@ -69,6 +69,23 @@ def test_a_real_frame_is_grounded_from_colour_words():
     assert lab == {"object": 8, "target": 1}  # the tennis ball and the red ball of the frame's labels
 
 
+def test_the_banana_and_the_wooden_block_of_a_real_ycb_frame_are_found():
+    from PIL import Image
+
+    from md3d.io import read_image
+
+    frame = CLUTTER.parent / "ycbv0002_000001"  # labels: 5 mustard bottle, 10 banana, 16 wood block, ...
+    if not (frame / "depth.npy").is_file():
+        pytest.skip(f"real data not present ({frame})")
+    labels = np.asarray(Image.open(frame / "labels.png"))
+    scene = {"_target_": "md3d.perception.sources.DepthSource", "depth": str(frame / "depth.npy"),
+             "intrinsics": str(frame / "K.json")}
+    clicks, _ = ground_clicks(read_image(frame / "color.png"), scene, "put the banana on the wooden block", {},
+                              "words")
+    # the banana, not the as yellow mustard bottle beside it (its footprint is long); the block by its colour
+    assert {p: labels[int(clicks[p][1]), int(clicks[p][0])] for p in ("object", "target")} == {"object": 10, "target": 16}
+
+
 def test_qwen_grounding_runs_the_curations_model_path(tmp_path):
     from tests.bridge.test_qwen_grounding import tiny_qwen as make_tiny  # the curation's tiny Qwen2-VL
 
