@@ -84,6 +84,12 @@ def test_the_banana_and_the_wooden_block_of_a_real_ycb_frame_are_found():
                               "words")
     # the banana, not the as yellow mustard bottle beside it (its footprint is long); the block by its colour
     assert {p: labels[int(clicks[p][1]), int(clicks[p][0])] for p in ("object", "target")} == {"object": 10, "target": 16}
+    from md3d.pipeline.inputs import inputs_from_config  # sample.py image=IMG prompt=... with no click at all
+
+    cfg = compose_cfg(f"image={frame / 'color.png'}", 'prompt="put the banana on the wooden block"', "scene=depth",
+                      f"scene.depth={frame / 'depth.npy'}", f"scene.intrinsics={frame / 'K.json'}")
+    inputs = inputs_from_config(cfg)
+    assert labels[int(inputs.clicks.object[1]), int(inputs.clicks.object[0])] == 10
 
 
 def test_qwen_grounding_runs_the_curations_model_path(tmp_path):
