@@ -82,7 +82,7 @@ def _failed_outputs(tmp: Path, out_dir: Path, keep: bool) -> Iterator[None]:
     """On an error inside: keep `tmp` as `<out_dir>.failed` (when `keep`), say where on stderr, re-raise."""
     try:
         yield
-    except BaseException:
+    except Exception:  # an interrupt (Ctrl-C) is not a failure to look into
         kept = _keep_failed(tmp, out_dir) if keep else None
         if kept is not None:
             print(f"md3d: the failed run's perception and planning outputs are in {kept}", file=sys.stderr,
@@ -118,6 +118,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     right after planning, and the backbone is loaded (once, by `generators`) only after that, so bad clicks,
     an unreachable target or an object outside the model's frame fail in seconds. Each stage's time is
     measured around that stage alone; numba's first-use compilation is its own row."""
+    from md3d.pipeline.writer import write_plots
     from md3d.utils.jit import compile_notice
 
     timer = timer or StageTimer()
@@ -138,9 +139,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
             motion = stages.plan(cfg, scene, num_frames(cfg), report)
         info = run_info(cfg, inputs.image_path, motion.source, settings_yaml)
         radius = gripper_radius(cfg, scene)
-        with timer.stage("outputs"), timer.stage("outputs/plots"):
-            from md3d.pipeline.writer import write_plots
-
+        with timer.stage("outputs"), timer.stage("outputs/plots"):  # plan_3d.png, velocity.png: kept on failure
             write_plots(tmp, scene, motion)
         on_stage("plan", motion)
         with timer.stage("editing"):  # the window and its check; the model's own editing is added below
