@@ -89,20 +89,19 @@ def test_frames_keep_their_aspect_ratio_and_k_follows():
         fit_window((720, 1280), (64, 64), "squash")
 
 
-def test_an_object_outside_the_frame_fails_before_loading():
+def test_the_crop_keeps_the_object_and_an_empty_frame_fails_before_loading():
     from md3d.pipeline.framing import check_object_in_frame, fit_condition
 
     mask = np.zeros((100, 400), bool)
-    mask[50, 0] = True
+    mask[50, 2] = True  # the object at the image's left edge, the tracks far to its right
     cond = _condition(mask)
-    track = np.tile([0.0, 0.0, 1.0], (5, 1))
-    far = TrajectoryCondition(K=cond.K, gripper_xyz=track + [0.3, 0, 0], object_xyz=track + [0.3, 0, 0],
-                              closed=np.zeros(5, bool), object_mask=mask, object_radius=0.02, gripper_radius=0.03)
+    track = np.tile([0.3, 0.0, 1.0], (5, 1))  # u = 500 * 0.3 + 200 = 350
+    far = TrajectoryCondition(K=cond.K, gripper_xyz=track, object_xyz=track, closed=np.zeros(5, bool),
+                              object_mask=mask, object_radius=0.02, gripper_radius=0.03)
     _, fitted, fit = fit_condition(np.zeros((100, 400, 3), np.uint8), far, (16, 16))
-    if fitted.object_mask.any():  # the crop kept the mask pixel (it is the most important thing to keep)
-        check_object_in_frame(fitted, fit)
-    empty = fitted.window(0, 0, *fitted.size[::-1])
-    blank = TrajectoryCondition(K=empty.K, gripper_xyz=track, object_xyz=track, closed=np.zeros(5, bool),
+    assert fit.x0 <= 2 and fitted.object_mask.any()  # all of it does not fit: the object comes first
+    check_object_in_frame(fitted, fit)
+    blank = TrajectoryCondition(K=fitted.K, gripper_xyz=track, object_xyz=track, closed=np.zeros(5, bool),
                                 object_mask=np.zeros(fitted.size, bool), object_radius=0.02, gripper_radius=0.03)
     with pytest.raises(InputError, match="frame_fit=pad"):
         check_object_in_frame(blank, fit)
