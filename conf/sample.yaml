@@ -19,6 +19,9 @@ prompt: null             # the instruction, e.g. "put the carrot on the plate" (
 object: null             # [u, v] click on the object   (keypoint control)
 target: null             # [u, v] click where it goes     (keypoint control)
 grasp: null              # [u, v] where on the object the gripper closes (affordance control)
+grounding: words         # object / target without a click, found from the instruction: words (colour and shape
+                         #   words matched to the segmented objects, no weights) | qwen (Qwen-VL, grounding_model=DIR) | none
+grounding_model: null    # grounding=qwen: a local Qwen2-VL / Qwen2.5-VL folder
 trajectory: null         # FILE: full-trajectory control; (N, 3) camera points or (N, 2) pixels (.npy/.npz/.json/.csv);
                          #   planning is skipped and the path is used unchanged (a plan.npz of a run works too)
 batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards
@@ -33,6 +36,8 @@ demo_ckpt: assets/demo_svd  # the committed demo model (scripts/train_demo_model
 num_frames: null         # null = the backbone's num_frames (or the trajectory file's length)
 num_inference_steps: null  # null = backbone.sampling.num_inference_steps
 guidance_scale: null     # null = backbone.sampling.guidance_scale
+frame_fit: crop          # an image of another aspect ratio than the model's frame: crop (centred, slid to keep the
+                         #   object and tracks) | pad (edges repeated) | stretch; K follows, plan.json records it
 gripper_radius: 0.03     # gripper sphere radius in metres, as in the training data (meta.gripper_radius)
 nominal_depth: 0.75      # up-to-scale scenes (scene=vggt): the radius is scaled by median depth / nominal_depth
 fps: null                # frame rate of the written videos; null = backbone.sampling.fps (else 8)

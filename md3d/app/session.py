@@ -164,6 +164,8 @@ class AppSession:
         inputs = inputs_from_config(cfg)
         generators = self.generator(cfg)
         on_stage("warnings", _warnings(cfg, inputs.image_path))
+        if inputs.notes:
+            on_stage("grounding", list(inputs.notes))
         return run_job(cfg, inputs, generators, out_dir, OmegaConf.to_yaml(cfg, resolve=True), StageTimer(),
                        report, on_stage)
 
@@ -201,10 +203,9 @@ class AppSession:
 
 
 def _warnings(cfg: Any, image_path: str | None) -> list[str]:
-    from md3d.pipeline.settings import untrained_warning
+    from md3d.pipeline.settings import run_warnings
 
-    warning = untrained_warning(cfg, image_path)
-    return [warning] if warning else []
+    return run_warnings(cfg, image_path)
 
 
 def _plain(node: Any) -> Any:

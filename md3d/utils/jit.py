@@ -5,6 +5,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
 import time
 from collections.abc import Iterator
@@ -62,21 +63,38 @@ def compile_notice(stream: Any = None) -> bool:
     return True
 
 
+@contextlib.contextmanager
+def compile_clock() -> Iterator[list[float]]:
+    """Yield a one-item list that holds, after the block, the seconds numba spent compiling inside it (a
+    kernel missing from a stale cache compiles on first call, whatever `compile_notice` saw)."""
+    from numba.core import event
+
+    spent = [0.0]
+    with event.install_timer("numba:compile", lambda seconds: spent.__setitem__(0, float(seconds))):
+        yield spent
+
+
 def warm() -> float:
     """Compile (or load) every kernel by perceiving and planning the built-in demo scene; the seconds it took."""
     import numpy as np
 
     from md3d.perception import perceive
+    from md3d.perception._kernels import count_inliers
     from md3d.pipeline.inputs import demo_inputs
     from md3d.planning.planner import warmup
     from md3d.planning.sdf import sample_sdf
 
     t0 = time.perf_counter()
     inputs = demo_inputs()
-    perceive(inputs.image, {"_target_": "md3d.perception.sources.SyntheticSource", **inputs.scene_arrays},
-             inputs.clicks)
+    holed = np.array(inputs.scene_arrays["depth"], dtype=np.float32)
+    holed[::4, ::4] = 0.0  # a sensor's missing readings: the segmenter's hole-filling kernels run too
+    for source in ("SyntheticSource", "DepthSource"):  # the demo's path and a measured depth map's (own images)
+        arrays = inputs.scene_arrays if source == "SyntheticSource" else {
+            "depth": holed, "intrinsics": inputs.scene_arrays["K"], "depth_scale": 1.0}
+        perceive(inputs.image, {"_target_": f"md3d.perception.sources.{source}", **arrays}, inputs.clicks)
     warmup()
     sample_sdf(np.zeros((4, 4, 4), np.float32), np.ones((1, 3)))
+    count_inliers(np.zeros((3, 3)), np.ones((1, 3)), np.zeros(1), 0.01)  # plane.ransac_plane's kernel
     return time.perf_counter() - t0
 
 
