@@ -25,7 +25,7 @@ import contextlib
 import dataclasses
 import json
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -118,7 +118,7 @@ def colour_match(frame: np.ndarray, ep: Episode) -> float:
     if rgb is None or not mask.any():
         return float("nan")
     if frame.shape[:2] != mask.shape:
-        from md3d.eval.pipeline import resize_video
+        from md3d.io.video import resize_video
 
         frame = resize_video(frame[None], mask.shape)[0]
     return float(ColorTracker().colour_mask(frame, np.asarray(rgb, np.float32))[mask].mean())
@@ -272,18 +272,28 @@ def run(cfg: Any) -> Path:
     return out / "diagnosis.json"
 
 
-def _main() -> None:
-    import argparse
+@dataclass
+class DiagnoseOptions:
+    """Options of `python -m md3d.eval.diagnose` (`key=value`)."""
 
+    ckpt: str = field(default="???", metadata={"help": "a train.py export"})
+    reference: str = field(default="???", metadata={"help": "held-out episode shards"})
+    out_dir: str = field(default="???", metadata={"help": "where diagnosis.json (and .png) go"})
+    generated: dict[str, str] = field(default_factory=dict, metadata={"help": "{name: folder} of generated videos"})
+    trajectories: list[str] = field(default_factory=lambda: ["other_object"],
+                                    metadata={"help": "trajectory kinds: other_object, reference"})
+    max_episodes: int | None = field(default=None, metadata={"help": "episodes at most"})
+    seed: int = field(default=0, metadata={"help": "seed of the noise draws"})
+    figure: int = field(default=0, metadata={"help": "scenes in diagnosis.png (0: no figure)"})
+
+
+def _main(argv: list[str] | None = None) -> None:
     from omegaconf import OmegaConf
 
-    from md3d.utils.cli import reports_errors
+    from md3d.utils.cli import parse_overrides, reports_errors
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("overrides", nargs="*", help="key=value (ckpt, reference, out_dir, generated, trajectories)")
-    args = parser.parse_args()
-    reports_errors(run)(OmegaConf.from_dotlist(args.overrides))
-
+    args = parse_overrides(argv, DiagnoseOptions(), "python -m md3d.eval.diagnose", __doc__.splitlines()[0])
+    reports_errors(run)(OmegaConf.structured(args))
 
 
 def diagnostic_figure(module: Any, references: Mapping[str, Episode], path: str | Path, keys: list[str],

@@ -17,6 +17,7 @@ from md3d.errors import DataError, InputError
 from md3d.eval import metrics
 from md3d.eval.trackers import Tracker, TrackQuery
 from md3d.geometry import project, scale_intrinsics
+from md3d.io.video import resize_video
 
 log = logging.getLogger(__name__)
 
@@ -166,18 +167,6 @@ def load_generated(path: str | os.PathLike, fmt: str = "auto") -> dict[str, Gene
     if not out:
         raise InputError(f"generated: no videos found in {root}")
     return out
-
-
-def resize_video(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
-    """Resize uint8 (T, H, W, 3) frames to (H', W') with antialiased bilinear filtering."""
-    import torch
-    import torch.nn.functional as F
-
-    if frames.shape[1:3] == tuple(size):
-        return frames
-    x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float()
-    y = F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
-    return y.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
 
 
 def reference_tracks(ep: Episode) -> dict[str, np.ndarray]:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import json
 import shutil
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -249,12 +250,23 @@ def write(run_dir: str | Path, out_md: str | Path, out_json: str | Path, notes_f
     write_text_atomic(out_json, json.dumps(rows, indent=2) + "\n")
 
 
-def _main() -> None:
-    import sys
+@dataclass
+class DocOptions:
+    """Options of `python -m md3d.eval.results_doc` (`key=value`)."""
 
-    args = dict(a.split("=", 1) for a in sys.argv[1:])
-    write(args.get("run_dir", "runs/demo"), args.get("out_md", "docs/results.md"),
-          args.get("out_json", "docs/results.json"), args.get("notes"), args.get("carry_from"))
+    run_dir: str = field(default="runs/demo", metadata={"help": "a scripts/train_demo_models.sh run folder"})
+    out_md: str = field(default="docs/results.md", metadata={"help": "the results page"})
+    out_json: str = field(default="docs/results.json", metadata={"help": "the rows and their commands"})
+    notes: str | None = field(default=None, metadata={"help": "a markdown file appended below the table"})
+    carry_from: str | None = field(default=None, metadata={"help": "an earlier results.json: rows of backbones "
+                                                                   "not in this run are carried over"})
+
+
+def _main(argv: list[str] | None = None) -> None:
+    from md3d.utils.cli import parse_overrides, reports_errors
+
+    args = parse_overrides(argv, DocOptions(), "python -m md3d.eval.results_doc", __doc__.splitlines()[0])
+    reports_errors(write)(args.run_dir, args.out_md, args.out_json, args.notes, args.carry_from)
 
 
 if __name__ == "__main__":

@@ -85,3 +85,15 @@ def read_video(path: str | os.PathLike) -> np.ndarray:
     if not p.is_file():
         raise InputError(f"video: no such file {p}")
     return decode_video(p.read_bytes())
+
+
+def resize_video(frames: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resize uint8 (T, H, W, 3) frames to (H', W') with antialiased bilinear filtering."""
+    import torch
+    import torch.nn.functional as F
+
+    if frames.shape[1:3] == tuple(size):
+        return frames
+    x = torch.from_numpy(np.ascontiguousarray(frames)).permute(0, 3, 1, 2).float()
+    y = F.interpolate(x, size=tuple(size), mode="bilinear", align_corners=False, antialias=True)
+    return y.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()

@@ -254,7 +254,7 @@ class VideoBackboneModule(L.LightningModule):
                 r=int(tc.lora_rank), lora_alpha=int(tc.lora_alpha or tc.lora_rank), init_lora_weights=True,
                 target_modules=list(tc.lora_targets),
             ), den)
-            from md3d.models.training import mark_lora_layers
+            from md3d.models.lora import mark_lora_layers
 
             mark_lora_layers(den)  # their own FSDP units (fp32) apart from the frozen base
         if not any(p.requires_grad for p in den.parameters()):

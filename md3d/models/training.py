@@ -184,16 +184,6 @@ def block_wrap_policy() -> Any:
     return functools.partial(lambda_auto_wrap_policy, lambda_fn=lambda m: _is_wrap_unit(m, blocks))
 
 
-def mark_lora_layers(module: Any) -> None:
-    """Tag peft's LoRA A / B linear layers so `block_wrap_policy` makes them their own FSDP units."""
-    from peft.tuners.lora import LoraLayer
-
-    for layer in module.modules():
-        if isinstance(layer, LoraLayer):
-            for sub in (*layer.lora_A.values(), *layer.lora_B.values()):
-                sub._md3d_lora = True
-
-
 def fsdp_strategy(**kwargs: Any) -> Any:
     """Lightning's FSDPStrategy that leaves the frozen components (VAE, text / image encoders) out of
     the sharding (`ignored_states`): they are never trained and may be in another dtype (frozen_dtype)

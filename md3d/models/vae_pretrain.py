@@ -62,7 +62,7 @@ def load_frames(shards: str | Path, height: int, width: int, max_episodes: int |
     """Every episode's frames from shards, resized to (height, width): uint8 (E, T, H, W, 3); with
     `with_masks` also each frame's object + gripper pixels (E, T, H, W) bool (`part_masks`)."""
     from md3d.data.shards import read_episodes
-    from md3d.eval.pipeline import resize_video
+    from md3d.io.video import resize_video
 
     clips, masks = [], []
     for ep in read_episodes(str(shards)):

@@ -23,7 +23,7 @@ metric depth models) and up to scale for VGGT, so the grid's lengths are in voxe
 """
 
 from md3d.perception.objects import Clicks
-from md3d.perception.occupancy import GridConfig
+from md3d.perception.grid_config import GridConfig
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap, PointMapSource
 from md3d.perception.scene import SceneEstimate, perceive, save_scene, scene_summary

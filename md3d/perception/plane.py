@@ -11,7 +11,7 @@ from md3d.errors import PerceptionError
 from md3d.perception.pointmap import PointMap
 
 if TYPE_CHECKING:
-    from md3d.perception.occupancy import GridConfig
+    from md3d.perception.grid_config import GridConfig
 
 
 @dataclass(frozen=True)

@@ -305,7 +305,7 @@ def save_scene(scene: SceneEstimate, out_dir: str | os.PathLike, image: np.ndarr
     import open3d as o3d
 
     from md3d.io import write_image
-    from md3d.viz.occupancy import render_overlay, render_scene_occupancy
+    from md3d.viz.occupancy import render_overlay
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -324,3 +324,14 @@ def save_scene(scene: SceneEstimate, out_dir: str | os.PathLike, image: np.ndarr
     write_image(paths["overlay.png"], render_overlay(image, scene.object_mask, scene.clicks))
     write_image(paths["occupancy.png"], render_scene_occupancy(scene))
     return paths
+
+
+def render_scene_occupancy(scene: SceneEstimate) -> np.ndarray:
+    """`md3d.viz.occupancy.render_occupancy` of a scene's grid (markers: object centre, place, gripper start)."""
+    from md3d.viz.occupancy import render_occupancy
+
+    grid = scene.grid
+    markers = {"object centre": scene.object_centre, "place": scene.place_point, "gripper start": scene.gripper_start}
+    return render_occupancy(
+        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal
+    )

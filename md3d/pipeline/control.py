@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
-from md3d.tracks import PickPlaceTracks
+from md3d.tracks import PickPlaceTracks, relatively_static_track
 
 APPROACH, MANIPULATE, RETURN = 0, 1, 2
 
@@ -37,10 +37,8 @@ def motion_from_plan(plan: Any) -> Motion:
 
 
 def carry_object(gripper_xyz: np.ndarray, closed: np.ndarray, object_centre: np.ndarray) -> np.ndarray:
-    """Object track by the relatively-static assumption (the curation's own function): at rest until the
+    """Object track by the relatively-static assumption (the curation's own, `md3d.tracks`): at rest until the
     first closed frame, a rigid offset from the gripper while closed, at rest after the release."""
-    from md3d.data.labelling.objects import relatively_static_track
-
     closed = np.asarray(closed, dtype=bool)
     idx = np.flatnonzero(closed)
     if not len(idx):

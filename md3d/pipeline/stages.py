@@ -64,7 +64,7 @@ def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
 def perceive(cfg: Any, inputs: SampleInputs, report: Reporter = quiet) -> Any:
     """Stage 1: the image's occupancy, object mask and 3D object/target/grasp/gripper (md3d.perception)."""
     from md3d.perception import perceive as perceive_image
-    from md3d.utils.jit import compile_notice
+    from md3d.pipeline.jit import compile_notice
 
     report("perceive", 0, 1)
     compile_notice()

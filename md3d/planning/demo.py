@@ -2,43 +2,46 @@
 
 from __future__ import annotations
 
-import argparse
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from md3d.errors import InputError
-from md3d.utils.cli import reports_errors
+from md3d.utils.cli import parse_overrides, reports_errors
+
+ABOUT = ("Plan a pick-and-place in a procedurally generated tabletop scene (a table, an object and a wall "
+         "between the object and its target) and write plan_3d.png, velocity.png and plan.npz.")
 
 
-def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """Command-line options of the planning demo."""
-    from md3d.planning.planner import METHODS
-    from md3d.planning.velocity import PROFILES
+@dataclass
+class DemoOptions:
+    """Options of the planning demo (`key=value`)."""
 
-    parser = argparse.ArgumentParser(
-        prog="python -m md3d.planning.demo",
-        description="Plan a pick-and-place in a procedurally generated tabletop scene (a table, an object and "
-        "a wall between the object and its target) and write plan_3d.png, velocity.png and plan.npz.",
-    )
-    parser.add_argument("--out", type=Path, default=None,
-                        help="output folder, must not exist yet (default: outputs/planning_demo/<time>)")
-    parser.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
-    parser.add_argument("--grid", type=int, default=64, help="voxels per side (default 64)")
-    parser.add_argument("--frames", type=int, default=49, help="number of frames (default 49)")
-    parser.add_argument("--method", choices=METHODS, default="astar_chomp", help="planner (default: the paper's)")
-    parser.add_argument("--velocity", choices=PROFILES, default="sine", help="velocity profile (default sine)")
-    return parser.parse_args(argv)
+    out: str | None = field(default=None, metadata={"help": "output folder, must not exist yet (default: "
+                                                            "outputs/planning_demo/<time>)"})
+    seed: int = field(default=0, metadata={"help": "scene seed"})
+    grid: int = field(default=64, metadata={"help": "voxels per side (16..256)"})
+    frames: int = field(default=49, metadata={"help": "number of frames"})
+    method: str = field(default="astar_chomp", metadata={"help": "planner: astar_chomp (the paper's), astar, linear"})
+    velocity: str = field(default="sine", metadata={"help": "velocity profile: sine, trapezoid, minjerk, constant"})
 
 
 @reports_errors
 def main(argv: list[str] | None = None) -> Path:
     """Run the demo and print the output folder as the last line."""
-    args = parse_args(argv)
+    from md3d.planning.planner import METHODS
+    from md3d.planning.velocity import PROFILES
+
+    args = parse_overrides(argv, DemoOptions(), "python -m md3d.planning.demo", ABOUT)
     if not 16 <= args.grid <= 256:
-        raise InputError(f"--grid: expected 16..256 voxels per side, got {args.grid}")
-    out = args.out or Path("outputs") / "planning_demo" / time.strftime("%Y%m%d-%H%M%S")
+        raise InputError(f"grid: expected 16..256 voxels per side, got {args.grid}")
+    if args.method not in METHODS:
+        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {args.method!r}")
+    if args.velocity not in PROFILES:
+        raise InputError(f"velocity: expected one of {', '.join(PROFILES)}, got {args.velocity!r}")
+    out = Path(args.out) if args.out else Path("outputs") / "planning_demo" / time.strftime("%Y%m%d-%H%M%S")
     if out.exists():
-        raise InputError(f"--out: {out} already exists; give a new folder")
+        raise InputError(f"out: {out} already exists; give a new folder")
 
     from md3d.planning import PlannerConfig, plan_pick_and_place
     from md3d.planning.planner import warmup

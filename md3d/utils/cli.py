@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 import errno
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
 from md3d.errors import Md3dError
 
 F = TypeVar("F", bound=Callable[..., Any])
+T = TypeVar("T")
 
 EXIT_BAD_INPUT = 2
 # OSErrors that mean "this place cannot be written" (the user's to fix): one line, exit 2.
@@ -123,6 +125,12 @@ def register_resolvers() -> None:
         OmegaConf.register_new_resolver("md3d_resume_dir", resume_run_dir)
 
 
+# Hydra's own command-line flags; anything else spelled --name is a mistyped key=value.
+HYDRA_FLAGS = {"--help", "--hydra-help", "--version", "--cfg", "--resolve", "--package", "--run", "--multirun",
+               "--shell-completion", "--config-path", "--config-name", "--config-dir", "--info",
+               "--experimental-rerun"}
+
+
 def run_hydra(main: Callable[[], Any]) -> Any:
     """Run a `@hydra.main` function so a config typo (unknown key, missing group option, bad override)
     prints one `error: config: ...` line and exits 2 instead of Hydra's multi-line report."""
@@ -131,6 +139,9 @@ def run_hydra(main: Callable[[], Any]) -> Any:
     from hydra.errors import HydraException
     from omegaconf.errors import OmegaConfBaseException
 
+    for arg in sys.argv[1:]:
+        if arg.startswith("--") and arg.split("=", 1)[0] not in HYDRA_FLAGS:
+            fail(f"unknown option {arg!r}: settings are key=value (e.g. {arg.lstrip('-').replace('-', '_')}=...)")
     user_wants_full = "HYDRA_FULL_ERROR" in os.environ
     os.environ.setdefault("HYDRA_FULL_ERROR", "1")  # let composition errors reach us rather than Hydra's printer
     try:
@@ -147,3 +158,38 @@ def run_hydra(main: Callable[[], Any]) -> Any:
             raise
         fail(os_error_line(exc))
     return None
+
+
+def parse_overrides(argv: Sequence[str] | None, options: T, prog: str, about: str) -> T:
+    """The `key=value` arguments of a `python -m` tool (the syntax of the Hydra entry points) over the
+    defaults in `options` (a dataclass instance; each field's `metadata["help"]` says what it is).
+
+    `--help` lists the keys and exits 0; a token that is not `key=value`, an unknown key, a missing
+    required value (`???`) or a value of the wrong type is one `error:` line and exit 2.
+    """
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    fields = dataclasses.fields(options)  # type: ignore[arg-type]
+    if any(a in ("-h", "--help") for a in args):
+        print(f"usage: {prog} [key=value ...]\n\n{about}\n")
+        for f in fields:
+            print(f"  {f.name + '=' + str(getattr(options, f.name)):<28} {f.metadata.get('help', '')}".rstrip())
+        raise SystemExit(0)
+    names = ", ".join(f.name for f in fields) or "none"
+    for arg in args:
+        if "=" not in arg or arg.startswith("-"):
+            fail(f"{prog}: expected key=value arguments (keys: {names}), got {arg!r}")
+        if arg.split("=", 1)[0].split(".")[0] not in {f.name for f in fields}:
+            fail(f"{prog}: unknown key {arg.split('=', 1)[0]!r} (keys: {names})")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(options), OmegaConf.from_dotlist(args))
+        missing = sorted(OmegaConf.missing_keys(merged))
+        if missing:
+            fail(f"{prog}: missing {', '.join(k + '=...' for k in missing)}")
+        return OmegaConf.to_object(merged)  # type: ignore[return-value]
+    except OmegaConfBaseException as exc:
+        fail(f"config: {one_line_config_error(str(exc))}")
+    raise AssertionError("unreachable")
+

@@ -1,14 +1,14 @@
 """Contact sheets of curated episodes: the 3D labels projected over the frames, to check a curation by eye.
 
-`python -m md3d.viz.curation DIR --out DIR/preview --count 8` writes one PNG per episode of the shards in DIR:
+`python -m md3d.viz.curation shards=DIR out=DIR/preview count=8` writes one PNG per episode of the shards in DIR:
 frames across the clip with the gripper (disc when closed, ring when open) and object tracks, the first frame
 with the object mask, and a caption (key, instruction, grasp/release, alignment RMSE).
 """
 
 from __future__ import annotations
 
-import argparse
 import os
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -56,15 +56,20 @@ def write_label_sheets(shards: str | os.PathLike, out_dir: str | os.PathLike, co
     return paths
 
 
+@dataclass
+class SheetOptions:
+    """Options of `python -m md3d.viz.curation` (`key=value`)."""
+
+    shards: str = field(default="???", metadata={"help": "curated shard folder (with manifest.json) or shard pattern"})
+    out: str | None = field(default=None, metadata={"help": "output folder (default: SHARDS/preview)"})
+    count: int = field(default=8, metadata={"help": "episodes to draw"})
+
+
 def main(argv: list[str] | None = None) -> None:
     """CLI: label sheets for a curated shard folder."""
-    from md3d.utils.cli import reports_errors
+    from md3d.utils.cli import parse_overrides, reports_errors
 
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("shards", help="curated shard folder (with manifest.json) or shard pattern")
-    parser.add_argument("--out", default=None, help="output folder (default: SHARDS/preview)")
-    parser.add_argument("--count", type=int, default=8, help="episodes to draw")
-    args = parser.parse_args(argv)
+    args = parse_overrides(argv, SheetOptions(), "python -m md3d.viz.curation", __doc__.splitlines()[0])
 
     @reports_errors
     def run() -> None:

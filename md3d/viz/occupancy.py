@@ -3,12 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
-
-if TYPE_CHECKING:
-    from md3d.perception.scene import SceneEstimate
 
 CLICK_COLORS = {
     "object": (64, 160, 255),
@@ -102,11 +98,3 @@ def render_occupancy(
     plt.close(fig)
     return img
 
-
-def render_scene_occupancy(scene: SceneEstimate) -> np.ndarray:
-    """`render_occupancy` for a perception SceneEstimate (markers: object centre, place, gripper start)."""
-    grid = scene.grid
-    markers = {"object centre": scene.object_centre, "place": scene.place_point, "gripper start": scene.gripper_start}
-    return render_occupancy(
-        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal
-    )

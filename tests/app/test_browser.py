@@ -28,7 +28,7 @@ def test_app_and_report_screenshots_in_headless_chromium(tmp_path):
     pytest.importorskip("websockets")
     from PIL import Image
 
-    env = {**os.environ, "MD3D_SHOT_ARGS": "--demo-frames 7 --demo-steps 1", "OMP_NUM_THREADS": "1",
+    env = {**os.environ, "MD3D_SHOT_ARGS": "demo_frames=7 demo_steps=1", "OMP_NUM_THREADS": "1",
            "PYTHONPATH": os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")])}
     res = subprocess.run(["bash", str(REPO / "scripts" / "app_screenshot.sh"), str(tmp_path), sys.executable],
                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600)

@@ -205,7 +205,7 @@ def test_label_sheets_show_the_tracks(labelled, tmp_path):
     (u, v), _ = project(ep.gripper[-1], ep.K)  # the last panel is the last frame: its gripper marker
     assert tuple(sheet[16 + int(round(v)), 3 * w + int(round(u))]) == GRIPPER_COLOR
     write_shards([e for _, _, e in labelled[:2]], tmp_path / "shards")
-    main([str(tmp_path / "shards"), "--count", "1"])
+    main([f"shards={tmp_path / 'shards'}", "count=1"])
     assert len(list((tmp_path / "shards" / "preview").glob("*.png"))) == 1
 
 

@@ -25,10 +25,11 @@ from md3d.data.labelling.grounding import (
     parse_boxes,
 )
 from md3d.data.labelling.instruction import parse_object_name
-from md3d.data.labelling.objects import object_from_mask, relatively_static_track
+from md3d.data.labelling.objects import object_from_mask
 from md3d.data.labelling.pointmaps import ClipGeometry
 from md3d.data.labelling.validation import umeyama
 from md3d.errors import CheckpointError
+from md3d.tracks import relatively_static_track
 
 
 def test_grasp_and_release_from_the_commanded_gripper():

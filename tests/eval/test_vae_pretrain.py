@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from md3d.eval.pipeline import resize_video
+from md3d.io.video import resize_video
 from md3d.models.vae_pretrain import VaePretrainConfig, pretrain_vae, run
 
 from .disc_world import make_episode

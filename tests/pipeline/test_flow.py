@@ -77,7 +77,7 @@ def test_condition_stage_equals_what_the_backbone_paints(generators):
 
 
 def test_numba_notice_once_and_cache_check(monkeypatch, capsys):
-    from md3d.utils import jit
+    from md3d.pipeline import jit
 
     jit.warm()
     assert jit.needs_compiling() == []  # every kernel is compiled (or in numba's cache) now

@@ -13,7 +13,7 @@ from md3d.viz.planning import plot_motion_3d, plot_speeds
 
 def test_demo_writes_figures_and_plan(tmp_path, capsys):
     out = tmp_path / "demo"
-    main(["--out", str(out), "--grid", "24", "--seed", "1", "--frames", "25"])
+    main([f"out={out}", "grid=24", "seed=1", "frames=25"])
     assert capsys.readouterr().out.strip().splitlines()[-1] == str(out)
     assert sorted(p.name for p in out.iterdir()) == [".md3d-output.json", "plan.npz", "plan_3d.png", "velocity.png"]
     plan = Plan.load(out / "plan.npz")
@@ -27,18 +27,21 @@ def test_demo_writes_figures_and_plan(tmp_path, capsys):
 def test_demo_refuses_an_existing_folder_and_bad_grid(tmp_path, capsys):
     (tmp_path / "taken").mkdir()
     with pytest.raises(SystemExit) as exc:
-        main(["--out", str(tmp_path / "taken")])
+        main([f"out={tmp_path / 'taken'}"])
     assert exc.value.code == 2
     with pytest.raises(SystemExit) as exc:
-        main(["--out", str(tmp_path / "new"), "--grid", "4"])
-    assert exc.value.code == 2 and "--grid" in capsys.readouterr().err
+        main([f"out={tmp_path / 'new'}", "grid=4"])
+    assert exc.value.code == 2 and "error: grid:" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["--grid", "24"])  # one style for every tool: key=value
+    assert exc.value.code == 2 and "key=value" in capsys.readouterr().err
     assert not (tmp_path / "new").exists()
 
 
 def test_demo_help(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["--help"])
-    assert exc.value.code == 0 and "--seed" in capsys.readouterr().out
+    assert exc.value.code == 0 and "seed=0" in capsys.readouterr().out
 
 
 def test_figures_without_a_plan(tabletop, tmp_path):

@@ -16,10 +16,11 @@ from md3d.data.labelling import events, filters
 from md3d.data.labelling.filters import QualityConfig, Rejected
 from md3d.data.labelling.gripper import track_gripper
 from md3d.data.labelling.instruction import parse_object_name
-from md3d.data.labelling.objects import object_from_mask, relatively_static_track
+from md3d.data.labelling.objects import object_from_mask
 from md3d.data.labelling.validation import umeyama
 from md3d.errors import PerceptionError
 from md3d.geometry import project
+from md3d.tracks import relatively_static_track
 
 if TYPE_CHECKING:
     from md3d.data.bridge import BridgeEpisode

@@ -1,6 +1,6 @@
 """numba's compiled kernels: a one-line notice before they compile on first use, and a warm-up for install.
 
-    python -m md3d.utils.jit      # compile every kernel into numba's cache (`make install` runs it)
+    python -m md3d.pipeline.jit      # compile every kernel into numba's cache (`make install` runs it)
 """
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ from __future__ import annotations
 import sys
 import time
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import Any
 
 KERNEL_MODULES = ("md3d.perception._kernels", "md3d.planning.astar", "md3d.planning.sdf", "md3d.planning.optimize")
@@ -67,6 +68,7 @@ def warm() -> float:
     import numpy as np
 
     from md3d.perception import perceive
+    from md3d.perception.plane import ransac_plane
     from md3d.pipeline.inputs import demo_inputs
     from md3d.planning.planner import warmup
     from md3d.planning.sdf import sample_sdf
@@ -77,9 +79,19 @@ def warm() -> float:
              inputs.clicks)
     warmup()
     sample_sdf(np.zeros((4, 4, 4), np.float32), np.ones((1, 3)))
+    rng = np.random.default_rng(0)  # RANSAC plane fits (fit_planes) are not on the demo's path
+    ransac_plane(np.c_[rng.random((32, 2)), np.zeros(32)], 0.01, 4, rng)
     return time.perf_counter() - t0
 
 
+@dataclass
+class WarmOptions:
+    """`python -m md3d.pipeline.jit` takes no options (`--help` says so)."""
+
+
 if __name__ == "__main__":
+    from md3d.utils.cli import parse_overrides
+
+    parse_overrides(None, WarmOptions(), "python -m md3d.pipeline.jit", __doc__.splitlines()[0])
     compile_notice()
     print(f"md3d: numba kernels ready in {warm():.1f} s (missing from the cache now: {needs_compiling() or 'none'})")
