@@ -81,7 +81,7 @@ def main() -> None:
     except ImportError:
         pass
     if not scenes:
-        raise SystemExit("no input: neither ../shared/data/rgbd/tum nor md3d.data.synthetic is available")
+        raise SystemExit("no input: neither the TUM RGB-D desk frame nor md3d.data.synthetic is available")
 
     print(f"Point map {W}x{H} -> 64^3 occupancy, median of {args.repeats} runs "
           f"({args.poisson_repeats} for Poisson)\n")

@@ -21,7 +21,7 @@ workers: 1                 # processes producing episodes (same shards for any c
 progress: true
 shards:
   max_count: 1000          # episodes per shard at most
-  max_bytes: 268435456     # bytes per shard at most (DESIGN: 64-512 MB)
+  max_bytes: 268435456     # bytes per shard at most (256 MB)
   shuffle_buffer: 4096     # encoded episodes held for the seeded shuffle before writing
 stages: []                 # labelling stages (_target_ configs, Episode -> Episode | None), in order
 dry_run: false             # list the source's episodes (id, steps, instruction, grasp/release) and stop

@@ -21,7 +21,7 @@ target: null             # [u, v] click where it goes     (keypoint control)
 grasp: null              # [u, v] where on the object the gripper closes (affordance control)
 trajectory: null         # FILE: full-trajectory control; (N, 3) camera points or (N, 2) pixels (.npy/.npz/.json/.csv);
                          #   planning is skipped and the path is used unchanged (a plan.npz of a run works too)
-batch: null              # FILE: jobs.jsonl, one JSON job per line (README "Sampling"); resumable, writes shards
+batch: null              # FILE: jobs.jsonl, one JSON job per line (docs/sampling.md); resumable, writes shards
 slice: null              # with batch: run only jobs slice, slice+num_slices, ... into out_dir/slices/ (-m + SLURM)
 num_slices: 1
 merge: false             # write out_dir/manifest.json over all finished slices (after the slice jobs)
@@ -58,6 +58,6 @@ hydra:
         python sample.py -m hydra/launcher=slurm_sample batch=jobs.jsonl out_dir=DIR 'slice=range(0,64)' num_slices=64
         python sample.py batch=jobs.jsonl out_dir=DIR merge=true     one shard set over the slices
         python sample.py ckpt=EXPORT ...                   a train.py export (its md3d.json sets backbone and frames)
-      The output folder is printed last; README "Sampling" explains the outputs.
+      The output folder is printed last; docs/sampling.md explains the outputs.
     footer: |
       Powered by Hydra (https://hydra.cc). Any key below can be overridden as key=value.

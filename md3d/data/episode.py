@@ -1,4 +1,4 @@
-"""The episode schema (DESIGN.md section 4): one manipulation clip with its 3D labels."""
+"""The episode schema (docs/architecture.md, Episode schema): one manipulation clip with its 3D labels."""
 
 from __future__ import annotations
 

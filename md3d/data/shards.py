@@ -63,7 +63,7 @@ def _png_mask(data: bytes) -> np.ndarray:
 
 
 def episode_to_sample(ep: Episode) -> dict[str, Any]:
-    """Encode an episode as a WebDataset sample dict: `__key__` plus the DESIGN section 4 members as bytes."""
+    """Encode an episode as a WebDataset sample dict: `__key__` plus the episode schema's members as bytes."""
     from md3d.io.video import encode_video
 
     ep.validate()

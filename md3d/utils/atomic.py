@@ -1,6 +1,6 @@
 """Atomic outputs and the out_dir policy: temp beside the final path, rename, never replace what md3d did not make.
 
-The policy every CLI and writer shares (README "What md3d promises about your data"):
+The policy every CLI and writer shares (docs/safety.md, "Data safety and trust"):
 
 - A temporary file or folder is created beside its final path (same filesystem), named after the process that
   owns it (`.NAME.p<pid>h<host>.<random>.tmp.EXT` / `.partial`), and renamed into place when complete.

@@ -113,7 +113,7 @@ def test_trajectory_file_skips_planning_is_used_unchanged_and_same_seed_same_vid
     assert result.motion.source == "trajectory"
     assert json.loads((out / "plan.json").read_text())["source"] == "trajectory"
     # same scene, same motion, same seed (0, the default) -> the same video as the demo run
-    # Equal up to MP4 encoding (x264 is multithreaded, DESIGN.md); both runs use one torch thread (conftest).
+    # Equal up to MP4 encoding (x264 is multithreaded); both runs use one torch thread (conftest).
     a, b = read_video(out / "video.mp4").astype(np.float32), read_video(demo_run / "video.mp4").astype(np.float32)
     assert a.shape == b.shape and np.abs(a - b).mean() < 2.0
 
@@ -151,6 +151,6 @@ def test_demo_uses_the_trained_demo_model_when_present(demo_run, generators, tmp
     result = _run(cfg_overrides, LazyGenerator(compose_cfg(*cfg_overrides)))
     assert json.loads((out / "meta.json").read_text())["estimators"]["weights"] == str(export)
     assert result.num_frames == 14
-    # Equal up to MP4 encoding (x264 is multithreaded, DESIGN.md); both runs use one torch thread (conftest).
+    # Equal up to MP4 encoding (x264 is multithreaded); both runs use one torch thread (conftest).
     a, b = read_video(out / "video.mp4").astype(np.float32), read_video(demo_run / "video.mp4").astype(np.float32)
     assert a.shape == b.shape and np.abs(a - b).mean() < 2.0

@@ -15,7 +15,7 @@ from md3d.geometry import as_intrinsics, scale_intrinsics, unproject
 if TYPE_CHECKING:
     from md3d.data.bridge import BridgeEpisode
 
-# Bridge's main camera (Logitech C920 at 640x480, SimplerEnv's calibration; ../shared/data/bridge_camera/).
+# Bridge's main camera (Logitech C920 at 640x480, SimplerEnv's calibration).
 BRIDGE_C920 = (623.588, 623.588, 319.501, 239.545)
 BRIDGE_C920_SIZE = (640, 480)
 
