@@ -68,6 +68,6 @@ plugins:
             show_root_heading: true
             show_submodules: false
             members_order: source
-            filters: ["!^_"]
+            filters: public
             show_signature_annotations: true
             separate_signature: true

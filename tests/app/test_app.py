@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-pytest.importorskip("gradio")
-pytest.importorskip("gradio_client")
+pytestmark = pytest.mark.slow
 
 torch.set_num_threads(1)
 

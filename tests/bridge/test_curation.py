@@ -168,6 +168,7 @@ def _curate_cli(*args: str) -> subprocess.CompletedProcess:
                           cwd=REPO, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_dry_run_on_the_real_rlds_file_and_a_raw_folder(rlds_dir, raw_root):
     res = _curate_cli("source=bridge_rlds", f"source.path={rlds_dir}", "dry_run=true")
     assert res.returncode == 0, res.stderr

@@ -207,7 +207,7 @@ def test_model_components_fail_clearly_without_weights(tmp_path):
 
 
 def test_yolo_detector_with_ultralytics(tmp_path):
-    pytest.importorskip("ultralytics", reason="ultralytics needs torchvision, which is not installable here")
+    pytest.importorskip("ultralytics", reason="ultralytics is optional (it needs torchvision)")
     from ultralytics import YOLO
 
     weights = tmp_path / "fingers.pt"

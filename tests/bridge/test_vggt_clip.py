@@ -4,12 +4,10 @@ camera, confidence) with a small torch module that returns VGGT-shaped outputs f
 from __future__ import annotations
 
 import numpy as np
-import pytest
+import torch
 
-torch = pytest.importorskip("torch")
-
-from md3d.data.bridge import BridgeEpisode  # noqa: E402
-from md3d.data.labelling.pointmaps import DepthPointMaps, VGGTPointMaps, vggt_outputs_to_clip  # noqa: E402
+from md3d.data.bridge import BridgeEpisode
+from md3d.data.labelling.pointmaps import DepthPointMaps, VGGTPointMaps, vggt_outputs_to_clip
 
 
 class FakeVGGT(torch.nn.Module):

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from md3d.data.curation import curate, split_of
 from md3d.data.shards import read_episodes, read_manifest
@@ -21,6 +22,7 @@ def _labels(out: Path) -> dict:
     return {e.key: e for e in read_episodes(out, decode_frames=False)}
 
 
+@pytest.mark.slow
 def test_curate_cli_end_to_end(tmp_path):
     out = tmp_path / "shards"
     cmd = [sys.executable, "curate.py", "source=synthetic", "num_episodes=3", "seed=5", f"out_dir={out}",
@@ -43,6 +45,7 @@ def test_curate_cli_end_to_end(tmp_path):
         assert all(np.array_equal(getattr(a[k], n), getattr(b[k], n)) for n in LABELS) and a[k].meta == b[k].meta
 
 
+@pytest.mark.slow
 def test_curate_cli_reports_bad_input(tmp_path):
     res = subprocess.run([sys.executable, "curate.py", "num_episodes=0", f"out_dir={tmp_path / 'shards'}",
                           f"hydra.run.dir={tmp_path / 'hydra'}"], cwd=ROOT, capture_output=True, text=True,
@@ -53,6 +56,7 @@ def test_curate_cli_reports_bad_input(tmp_path):
     assert res.returncode == 2 and "out_dir" in res.stderr
 
 
+@pytest.mark.multiprocess
 def test_parallel_curation_matches_serial(tmp_path):
     src = SyntheticSource(3, 2, WORLD)
     serial = curate(src, tmp_path / "s", val_fraction=0.0, progress=False)

@@ -81,6 +81,7 @@ def test_latents_are_loaded_when_asked(shard_dir):
     assert b["latents"].shape == (2, 3, 4, 8, 8)
 
 
+@pytest.mark.multiprocess
 def test_resampled_ddp_epoch_and_workers(shard_dir, monkeypatch):
     monkeypatch.setenv("WORLD_SIZE", "2")
     monkeypatch.setenv("RANK", "1")
@@ -91,6 +92,7 @@ def test_resampled_ddp_epoch_and_workers(shard_dir, monkeypatch):
 
 
 @pytest.mark.filterwarnings("ignore:md3d.data")
+@pytest.mark.multiprocess
 def test_corrupt_sample_is_skipped_and_counted(tmp_path, small_episodes):
     good = [episode_to_sample(e) for e in small_episodes[:3]]
     good[1]["video.mp4"] = good[1]["video.mp4"][:200]

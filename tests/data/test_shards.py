@@ -146,6 +146,7 @@ def test_two_ranks_read_disjoint_shards(tmp_path, small_episodes, monkeypatch):
     assert seen[0] | seen[1] == {e.key for e in small_episodes}
 
 
+@pytest.mark.multiprocess
 def test_more_workers_than_shards(tmp_path, small_episodes):
     import torch
 

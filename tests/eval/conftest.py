@@ -12,10 +12,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def tiny_svd():
     """The random-initialised tiny SVD of conf/backbone/svd_tiny.yaml (one per test module)."""
-    from hydra import compose, initialize_config_dir
-
     from md3d.models import load_backbone
+    from tests.conftest import compose_config
 
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["backbone=svd_tiny"])
-    return load_backbone(cfg.backbone)
+    return load_backbone(compose_config("train", ["backbone=svd_tiny"]).backbone)

@@ -14,13 +14,10 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _module(backbone: str, condition: str):
-    from hydra import compose, initialize_config_dir
-
     from md3d.models import load_backbone
+    from tests.conftest import compose_config
 
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=[f"backbone={backbone}", f"backbone.condition={condition}"])
-    return load_backbone(cfg.backbone)
+    return load_backbone(compose_config("train", [f"backbone={backbone}", f"backbone.condition={condition}"]).backbone)
 
 
 def _tracks(t: int):
@@ -37,6 +34,7 @@ def _condition(g, o, closed, mask):
 
 
 @pytest.mark.parametrize("backbone,frames,latent_frames", [("svd_tiny", 5, 5), ("cogvideox_tiny", 9, 3)])
+@pytest.mark.slow
 def test_first_frame_condition_ignores_the_trajectory(backbone, frames, latent_frames):
     first = torch.randn(4, 8, 8)
     mask = torch.zeros(8, 8)

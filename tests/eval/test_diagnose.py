@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from md3d.eval import diagnose, generate
 
@@ -39,6 +40,7 @@ def test_region_losses_split_the_same_draws(tiny_svd):
     assert out["parts"] > 0 and out["rest"] > 0 and 0 < out["share"] < 1
 
 
+@pytest.mark.slow
 def test_diagnosis_has_every_measurement_and_the_figure_is_drawn(tiny_svd, tmp_path):
     eps = [make_episode(f"disc-{i}", num_frames=5, seed=i) for i in range(2)]
     refs = {e.key: e for e in eps}

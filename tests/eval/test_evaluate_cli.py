@@ -21,8 +21,10 @@ def _evaluate(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_evaluate_end_to_end_on_shifted_videos(tmp_path):
-    shards = pytest.importorskip("md3d.data.shards", reason="data engineer's shard writer not landed")
+    from md3d.data import shards
+
     num_frames, k = 8, 3
     eps = [make_episode(f"disc-{i}", num_frames=num_frames, seed=i) for i in range(3)]
     shards.write_shards(eps, tmp_path / "ref", split="test")

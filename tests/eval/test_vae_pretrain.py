@@ -17,13 +17,13 @@ ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 
 def _tiny_svd_cfg() -> dict:
-    from hydra import compose, initialize_config_dir
+    from tests.conftest import compose_config
 
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("vae_pretrain", overrides=["backbone=svd_tiny", "data_dir=x", "out_dir=y"])
+    cfg = compose_config("vae_pretrain", ["backbone=svd_tiny", "data_dir=x", "out_dir=y"])
     return OmegaConf.to_container(cfg.backbone, resolve=True)
 
 
+@pytest.mark.slow
 def test_pretraining_improves_heldout_reconstruction_and_sets_scaling():
     from md3d.models.components import SVD_COMPONENTS, build_tiny
 
@@ -36,7 +36,7 @@ def test_pretraining_improves_heldout_reconstruction_and_sets_scaling():
 
 
 def test_run_writes_a_loadable_components_folder(tmp_path):
-    shards = pytest.importorskip("md3d.data.shards", reason="data engineer's shard writer not landed")
+    from md3d.data import shards
     from md3d.models.components import SVD_COMPONENTS, load_components
 
     shards.write_shards([make_episode(f"d-{i}", num_frames=6, seed=i) for i in range(3)], tmp_path / "ref")
@@ -59,10 +59,9 @@ def test_decoder_fine_tune_keeps_the_encoder_and_its_latent_scale(components):
     if components == "SVD_COMPONENTS":
         tiny, size, clip = _tiny_svd_cfg()["tiny"], (16, 16), 2
     else:
-        from hydra import compose, initialize_config_dir
+        from tests.conftest import compose_config
 
-        with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-            cfg = compose("vae_pretrain", overrides=["backbone=cogvideox_tiny", "data_dir=x", "out_dir=y"])
+        cfg = compose_config("vae_pretrain", ["backbone=cogvideox_tiny", "data_dir=x", "out_dir=y"])
         tiny, size, clip = OmegaConf.to_container(cfg.backbone, resolve=True)["tiny"], (16, 16), 5
     vae = comp_mod.build_tiny(classes, tiny)["vae"]
     vae.register_to_config(scaling_factor=0.37)

@@ -13,10 +13,9 @@ CONF = Path(__file__).resolve().parents[2] / "conf"
 
 def compose_backbone(name: str, overrides: list[str] | None = None):
     """The composed `conf/backbone/<name>.yaml` (with its defaults)."""
-    from hydra import compose, initialize_config_dir
+    from tests.conftest import compose_config
 
-    with initialize_config_dir(config_dir=str(CONF / "backbone"), version_base="1.3"):
-        return compose(config_name=name, overrides=overrides or [])
+    return compose_config(name, overrides or [], group="backbone")
 
 
 def make_batch(b: int, t: int, size: int, seed: int = 0) -> dict:

@@ -45,6 +45,7 @@ def test_svd_unet_sees_noisy_latents_and_the_edited_latent(svd_cfg):
 
 @pytest.mark.parametrize(("extra", "latent_frames"), [([], 3), (["tiny.transformer.patch_size_t=2",
                                                                "tiny.transformer.ofs_embed_dim=8"], 4)])
+@pytest.mark.slow
 def test_cogvideox_transformer_sees_pooled_condition(extra, latent_frames):
     m = load_backbone(compose_backbone("cogvideox_tiny", ["train.cond_dropout=0", *extra]))
     batch = make_batch(2, 9, 32)
@@ -65,6 +66,7 @@ def test_cogvideox_transformer_sees_pooled_condition(extra, latent_frames):
     ("svd_tiny", 6, ["train.mode=full", "train.lr=1e-3"]),
     ("cogvideox_tiny", 12, ["train.lr=3e-2"]),
 ])
+@pytest.mark.slow
 def test_fixed_batch_overfits(name, steps, overrides):
     m = load_backbone(compose_backbone(name, ["train.cond_dropout=0", "train.warmup_steps=1", *overrides]))
     cfg = m.cfg
@@ -123,6 +125,7 @@ def test_svd_temporal_mode_trains_only_temporal_layers():
     assert any(not p.requires_grad for n, p in m.unet.named_parameters())
 
 
+@pytest.mark.slow
 def test_lora_trains_adapters_and_export_merges_them(tmp_path):
     m = load_backbone(compose_backbone("svd_tiny", ["train.mode=lora", "train.lora_rank=4", "train.lr=1e-2",
                                                     "train.cond_dropout=0"]))

@@ -63,6 +63,7 @@ def test_exports_before_v3_keep_the_papers_condition_and_plain_loss():
 
 
 @pytest.mark.parametrize("name", ["svd_tiny", "cogvideox_tiny"])
+@pytest.mark.slow
 def test_cached_vae_latents_give_the_uncached_losses(name):
     batch = make_batch(2, 5, 16)
     losses = []
@@ -105,6 +106,7 @@ def test_export_version_and_meta_are_checked(tmp_path):
         load_backbone(None, ckpt_dir=tmp_path)
 
 
+@pytest.mark.slow
 def test_micro_batches_of_one_step_draw_different_but_reproducible_randomness():
     def draws(m) -> list[float]:
         m._micro = (-1, 0)
@@ -117,6 +119,7 @@ def test_micro_batches_of_one_step_draw_different_but_reproducible_randomness():
     assert draws(load_backbone(compose_backbone("svd_tiny", ["seed=1"]))) != a
 
 
+@pytest.mark.slow
 def test_lora_keeps_the_frozen_base_in_frozen_dtype_and_trains_fp32_adapters():
     m = load_backbone(compose_backbone("cogvideox_tiny", ["train.mode=lora", "train.lora_rank=4",
                                                           "frozen_dtype=bfloat16", "train.cond_dropout=0"]))
@@ -133,6 +136,7 @@ def test_lora_keeps_the_frozen_base_in_frozen_dtype_and_trains_fp32_adapters():
     opt.step()
 
 
+@pytest.mark.slow
 def test_progress_is_called_after_every_denoising_step():
     for name in ("svd_tiny", "cogvideox_tiny"):
         m = load_backbone(compose_backbone(name))
@@ -152,11 +156,8 @@ def test_generate_reports_the_editing_time_and_rejects_untyped_tracks():
         m.generate(inputs["image"], {"gripper_xyz": np.zeros((5, 3))}, num_inference_steps=1)
 
 
-def test_deepspeed_client_state_without_state_dict_resumes_and_config_excludes_frozen_weights():
-    from hydra import compose, initialize_config_dir
-
-    from .conftest import CONF
-
+@pytest.mark.slow
+def test_deepspeed_client_state_without_state_dict_resumes_and_config_excludes_frozen_weights(hydra_compose):
     m = load_backbone(compose_backbone("svd_tiny", ["train.mode=temporal", "train.ema_decay=0.9"]))
     client = {"epoch": 0, "global_step": 7}  # what DeepSpeedStrategy hands to the hooks: no state_dict
     m.on_save_checkpoint(client)
@@ -164,8 +165,7 @@ def test_deepspeed_client_state_without_state_dict_resumes_and_config_excludes_f
     m.ema.shadow = {n: torch.zeros_like(s) for n, s in m.ema.shadow.items()}
     m.on_load_checkpoint(client)
     assert any(s.abs().sum() > 0 for s in m.ema.shadow.values())
-    with initialize_config_dir(str(CONF), version_base="1.3"):
-        cfg = compose("train", overrides=["trainer=deepspeed"])
+    cfg = hydra_compose("train", ["trainer=deepspeed"])
     assert cfg.trainer.strategy.exclude_frozen_parameters is True and cfg.trainer.strategy.stage == 2
     deepspeed = pytest.importorskip("deepspeed")  # pip install -e .[deepspeed]
     from hydra.utils import instantiate

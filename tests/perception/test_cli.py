@@ -28,6 +28,7 @@ def files(tmp_path_factory, box_scene):
     return d
 
 
+@pytest.mark.slow
 def test_cli_writes_every_output(files, box_scene):
     (u, v), (tu, tv) = box_scene.object_px, box_scene.target_px
     out = files / "out"
@@ -50,6 +51,7 @@ def test_cli_writes_every_output(files, box_scene):
         (["scene=vggt", "scene.checkpoint=/nonexistent/vggt"], "pip install git+https://github.com/facebookresearch/vggt"),
     ],
 )
+@pytest.mark.slow
 def test_cli_bad_input_is_one_line_and_exit_2(files, box_scene, extra, match):
     (u, v), (tu, tv) = box_scene.object_px, box_scene.target_px
     base = [f"image={files / 'rgb.png'}", f"object=[{u},{v}]", f"target=[{tu},{tv}]", "gripper_xyz=[0,0,1]",

@@ -14,7 +14,6 @@ SIZE = (240, 426)  # small renders keep the suite fast; the benchmark runs 1280x
 
 @pytest.fixture(scope="module")
 def clutter():
-    pytest.importorskip("open3d")
     from md3d.perception.benchmark_scenes import cluttered_scene
 
     return {el: cluttered_scene(0, el, SIZE) for el in (45.0, 85.0)}
@@ -116,16 +115,11 @@ def test_bad_gripper_height_is_an_input_error(clicks, match):
         Clicks.from_any(clicks, (10, 10))
 
 
-def test_gripper_height_is_a_perception_config_key():
-    from hydra import compose, initialize_config_dir
-
+def test_gripper_height_is_a_perception_config_key(hydra_compose):
     from md3d.perception.config import clicks_from_config
 
-    from .conftest import ROOT
-
-    with initialize_config_dir(str(ROOT / "conf"), version_base=None):
-        cfg = compose("perception", ["image=x.png", "object=[1,2]", "target=[3,4]", "gripper=[5,6]",
-                                     "gripper_height=0.25"])
+    cfg = hydra_compose("perception", ["image=x.png", "object=[1,2]", "target=[3,4]", "gripper=[5,6]",
+                                       "gripper_height=0.25"])
     clicks = clicks_from_config(cfg)
     assert clicks["gripper_height"] == 0.25 and clicks["gripper"] == [5, 6]
     assert Clicks.from_any({k: v for k, v in clicks.items() if v is not None}, (10, 10)).gripper_height == 0.25
@@ -550,7 +544,6 @@ def test_round_objects_are_completed_from_their_visible_side():
 
 
 def test_round_fit_centres_a_ball_and_a_can_in_the_pipeline():
-    pytest.importorskip("open3d")
     from md3d.perception.benchmark_scenes import cluttered_scene
 
     scene = cluttered_scene(0, 45.0, SIZE)

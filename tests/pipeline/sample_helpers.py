@@ -10,11 +10,10 @@ REPO = Path(__file__).resolve().parents[2]
 def compose_cfg(*overrides: str):
     """conf/sample.yaml composed with `overrides`, as sample.py would see it; a trained demo model lying in
     runs/ is ignored (demo_ckpt=null) unless an override names one, so tests use the tiny backbone."""
-    from hydra import compose, initialize_config_dir
+    from tests.conftest import compose_config
 
     pinned = [] if any(o.startswith("demo_ckpt=") for o in overrides) else ["demo_ckpt=null"]
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return compose("sample", overrides=[*pinned, *overrides])
+    return compose_config("sample", [*pinned, *overrides])
 
 
 def user_overrides(scene: dict, **extra) -> list[str]:

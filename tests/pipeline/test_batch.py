@@ -20,6 +20,7 @@ def _job(scene, **extra):
             "object": c["object"], "target": c["target"], "gripper": c["gripper"], **extra}
 
 
+@pytest.mark.slow
 def test_batch_resumes_and_isolates_a_bad_job(user_scene, generators, tmp_path):
     from md3d.data.shards import read_episodes
 
@@ -86,6 +87,7 @@ def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
     assert jc.image == "/abs.png" and jc.seed == 5 and dict(jc.scene) == other
 
 
+@pytest.mark.slow
 def test_batch_slices_then_merge_into_one_shard_set(user_scene, generators, tmp_path):
     """slice=i num_slices=n runs jobs i, i+n, ... (each slice resumable), merge=true joins their shards."""
     from md3d.data.shards import read_episodes
@@ -115,11 +117,6 @@ def test_batch_slices_then_merge_into_one_shard_set(user_scene, generators, tmp_
         run_batch(compose_cfg(*common, "slice=2"), generators)
 
 
-def test_slurm_sample_launcher_composes():
-    from hydra import compose, initialize_config_dir
-
-    from .sample_helpers import REPO
-
-    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        cfg = compose("sample", overrides=["hydra/launcher=slurm_sample"], return_hydra_config=True)
+def test_slurm_sample_launcher_composes(hydra_compose):
+    cfg = hydra_compose("sample", ["hydra/launcher=slurm_sample"], hydra=True)
     assert cfg.hydra.launcher.gpus_per_node == 1 and "submitit" in cfg.hydra.launcher._target_

@@ -45,6 +45,7 @@ def test_user_image_needs_a_point_map_source(user_scene, tmp_path, capsys):
     _fails(args, capsys, tmp_path / "o", "scene=depth")
 
 
+@pytest.mark.slow
 def test_unreachable_target(user_scene, tmp_path, capsys, monkeypatch):
     """A target walled in on every side (a shell of occupied voxels added to the real perceived scene)."""
     import dataclasses
@@ -77,6 +78,7 @@ def test_missing_checkpoint_and_bad_trajectory(user_scene, tmp_path, capsys):
     _fails(user_overrides(user_scene, trajectory=traj), capsys, tmp_path / "o2", "(N, 3)")
 
 
+@pytest.mark.slow
 def test_cli_exit_code_through_hydra(tmp_path):
     proc = subprocess.run([sys.executable, str(REPO / "sample.py"), f"image={tmp_path / 'none.png'}",
                            "prompt=x", "object=[1,1]", "target=[2,2]", "gripper=[3,3]", "scene=depth",

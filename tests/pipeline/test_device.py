@@ -28,6 +28,7 @@ def test_explicit_choices_and_errors():
             resolve_device("cuda")
 
 
+@pytest.mark.slow
 def test_cpu_offload_hooks_leave_the_video_unchanged(user_scene):
     """cpu_offload's accelerate hooks (execution device = cpu here, cuda on a GPU) give the same frames."""
     import numpy as np

@@ -6,12 +6,14 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from md3d.io import read_video
 
 from .sample_helpers import REPO, compose_cfg, user_overrides
 
 
+@pytest.mark.slow
 def test_cogvideox_export_samples_with_ckpt_alone(tmp_path, capsys):
     """`sample.py ckpt=assets/demo_cogvideox`: no backbone=, frames or size repeated (md3d.json has them)."""
     from md3d.pipeline.cli import sample_main
@@ -42,6 +44,7 @@ def test_export_sampling_prefers_the_sampling_block(tmp_path):
     assert (new.num_frames, new.height, new.width, new.fps) == (14, 32, 48, 7.0)
 
 
+@pytest.mark.slow
 def test_real_image_without_checkpoint_warns_and_progress_is_printed(user_scene, tmp_path, capsys):
     from md3d.pipeline.cli import sample_main
 

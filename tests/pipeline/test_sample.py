@@ -6,6 +6,7 @@ import json
 import re
 
 import numpy as np
+import pytest
 
 from md3d.geometry import project
 from md3d.io import read_video
@@ -13,6 +14,8 @@ from md3d.pipeline.writer import OUTPUT_FILES
 from md3d.viz.overlay import GRIPPER_COLOR
 
 from .sample_helpers import compose_cfg, user_overrides
+
+pytestmark = pytest.mark.slow
 
 
 def _run(overrides, generators):

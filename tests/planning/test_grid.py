@@ -47,6 +47,7 @@ def test_from_points_places_each_point_in_its_voxel():
     assert set(map(tuple, np.argwhere(grid.occupied))) == {(0, 0, 0), (9, 5, 2)}
 
 
+@pytest.mark.slow
 def test_dilate_is_a_euclidean_ball():
     occ = np.zeros((15, 15, 15), dtype=bool)
     occ[7, 7, 7] = True

@@ -16,7 +16,8 @@ UNIT = dict(w_len=1.0, w_acc=1.0, w_cur=1.0, w_col=1.0, eps=1e-6)  # the terms c
 
 
 def _reference():
-    torch = pytest.importorskip("torch")
+    import torch
+
     path = Path(__file__).resolve().parents[2] / "benchmarks" / "reference_planner.py"
     spec = importlib.util.spec_from_file_location("reference_planner", path)
     module = importlib.util.module_from_spec(spec)

@@ -34,6 +34,7 @@ def root(tmp_path_factory):
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+@pytest.mark.slow
 def test_fault_case(case, root):
     observed, ok = fault_matrix.run_case(case, root)
     assert ok, f"{case.name}: expected {case.expected}; observed {observed}"

@@ -17,6 +17,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.multiprocess
 def test_zero2_checkpoint_holds_only_trainable_weights_and_resumes(tmp_path):
     pytest.importorskip("deepspeed")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
@@ -29,19 +30,15 @@ def test_zero2_checkpoint_holds_only_trainable_weights_and_resumes(tmp_path):
     assert res["weights_restored"] and res["ema_restored"] and not res["client_has_state_dict"]
 
 
-def test_trainer_deepspeed_without_the_package_is_one_clear_error(monkeypatch):
+def test_trainer_deepspeed_without_the_package_is_one_clear_error(monkeypatch, hydra_compose):
     import importlib.util
-
-    from hydra import compose, initialize_config_dir
 
     from md3d.errors import InputError
     from md3d.models.training import check_strategy_installed
 
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["trainer=deepspeed"])
+    cfg = hydra_compose("train", ["trainer=deepspeed"])
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "deepspeed" else real(name, *a))
     with pytest.raises(InputError, match=r"pip install -e \.\[deepspeed\]"):
         check_strategy_installed(cfg)
-    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-        check_strategy_installed(compose("train", overrides=["trainer=ddp"]))  # no DeepSpeed needed
+    check_strategy_installed(hydra_compose("train", ["trainer=ddp"]))  # no DeepSpeed needed

@@ -1,0 +1,27 @@
+"""Fixtures shared by every test package: Hydra composition of the configs in conf/."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def compose_config(name: str, overrides: Sequence[str] = (), group: str | None = None,
+                   hydra: bool = False) -> Any:
+    """`conf/<name>.yaml` (or `conf/<group>/<name>.yaml` on its own) composed with `overrides`, as its entry
+    point would compose it; `hydra=True` keeps the `hydra:` node (launchers, run folders)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(CONF / group if group else CONF), version_base="1.3"):
+        return compose(config_name=name, overrides=list(overrides), return_hydra_config=hydra)
+
+
+@pytest.fixture(scope="session")
+def hydra_compose() -> Callable[..., Any]:
+    """`compose_config`: `hydra_compose("train", ["backbone=svd_tiny"])`."""
+    return compose_config
