@@ -4,6 +4,7 @@ lower layer into a higher one. The layer order below is the architecture page's 
 from __future__ import annotations
 
 import ast
+import functools
 from pathlib import Path
 
 import pytest
@@ -70,7 +71,9 @@ def imports(name: str, path: Path, known: dict[str, Path]) -> set[str]:
     return found  # type: ignore[return-value]
 
 
+@functools.cache
 def graph() -> dict[str, set[str]]:
+    """Module -> the md3d modules it imports (read once per test session)."""
     known = modules()
     return {name: imports(name, path, known) for name, path in known.items()}
 
