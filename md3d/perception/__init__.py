@@ -22,8 +22,8 @@ The camera frame is OpenCV's; points are metres when the source is metric (depth
 metric depth models) and up to scale for VGGT, so the grid's lengths are in voxels.
 """
 
-from md3d.perception.objects import Clicks
 from md3d.perception.grid_config import GridConfig
+from md3d.perception.objects import Clicks
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap, PointMapSource
 from md3d.perception.scene import SceneEstimate, perceive, save_scene, scene_summary
