@@ -96,7 +96,7 @@ COMPILING = "compiling kernels"
 @contextlib.contextmanager
 def _stage(timer: StageTimer, name: str) -> Iterator[None]:
     """Time stage `name` without the numba compilation inside it, which goes to its own row (and a line)."""
-    from md3d.utils.jit import compile_clock
+    from md3d.pipeline.jit import compile_clock
 
     with compile_clock() as compiled, timer.stage(name):
         yield
@@ -119,7 +119,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     an unreachable target or an object outside the model's frame fail in seconds. Each stage's time is
     measured around that stage alone; numba's first-use compilation is its own row."""
     from md3d.pipeline.writer import write_plots
-    from md3d.utils.jit import compile_notice
+    from md3d.pipeline.jit import compile_notice
 
     timer = timer or StageTimer()
     out_dir = Path(out_dir)

@@ -8,7 +8,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:
-    from md3d.perception.scene import SceneEstimate
     from md3d.viz.table import TableFrame
 
 CLICK_COLORS = {
@@ -107,14 +106,3 @@ def render_occupancy(
     plt.close(fig)
     return img
 
-
-def render_scene_occupancy(scene: SceneEstimate) -> np.ndarray:
-    """`render_occupancy` for a perception SceneEstimate (markers: object centre, place, gripper start)."""
-    from md3d.viz.table import scene_table_frame
-
-    grid = scene.grid
-    markers = {"object centre": scene.object_centre, "place": scene.place_point, "gripper start": scene.gripper_start}
-    return render_occupancy(
-        grid.occupied, grid.origin, grid.voxel_size, scene.object_voxels, scene.unknown, markers, up=scene.plane.normal,
-        frame=scene_table_frame(scene),
-    )

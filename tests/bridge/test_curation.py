@@ -168,6 +168,7 @@ def _curate_cli(*args: str) -> subprocess.CompletedProcess:
                           cwd=REPO, capture_output=True, text=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_cli_dry_run_on_the_real_rlds_file_and_a_raw_folder(rlds_dir, raw_root):
     res = _curate_cli("source=bridge_rlds", f"source.path={rlds_dir}", "dry_run=true")
     assert res.returncode == 0, res.stderr
@@ -205,7 +206,7 @@ def test_label_sheets_show_the_tracks(labelled, tmp_path):
     (u, v), _ = project(ep.gripper[-1], ep.K)  # the last panel is the last frame: its gripper marker
     assert tuple(sheet[16 + int(round(v)), 3 * w + int(round(u))]) == GRIPPER_COLOR
     write_shards([e for _, _, e in labelled[:2]], tmp_path / "shards")
-    main([str(tmp_path / "shards"), "--count", "1"])
+    main([f"shards={tmp_path / 'shards'}", "count=1"])
     assert len(list((tmp_path / "shards" / "preview").glob("*.png"))) == 1
 
 

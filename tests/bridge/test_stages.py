@@ -25,10 +25,11 @@ from md3d.data.labelling.grounding import (
     parse_boxes,
 )
 from md3d.data.labelling.instruction import parse_object_name
-from md3d.data.labelling.objects import object_from_mask, relatively_static_track
+from md3d.data.labelling.objects import object_from_mask
 from md3d.data.labelling.pointmaps import ClipGeometry
 from md3d.data.labelling.validation import umeyama
 from md3d.errors import CheckpointError
+from md3d.tracks import relatively_static_track
 
 
 def test_grasp_and_release_from_the_commanded_gripper():
@@ -206,7 +207,7 @@ def test_model_components_fail_clearly_without_weights(tmp_path):
 
 
 def test_yolo_detector_with_ultralytics(tmp_path):
-    pytest.importorskip("ultralytics", reason="ultralytics needs torchvision, which is not installable here")
+    pytest.importorskip("ultralytics", reason="ultralytics is optional (it needs torchvision)")
     from ultralytics import YOLO
 
     weights = tmp_path / "fingers.pt"

@@ -139,10 +139,10 @@ def _run(args: list[str], env: dict, cwd: Path, timeout: int = 600) -> subproces
 
 @pytest.fixture(scope="module")
 def warm_cache(tmp_path_factory) -> dict:
-    """A fresh numba cache filled by `make install`'s warm-up (python -m md3d.utils.jit)."""
+    """A fresh numba cache filled by `make install`'s warm-up (python -m md3d.pipeline.jit)."""
     cache = tmp_path_factory.mktemp("numba_cache")
     env = {**os.environ, "NUMBA_CACHE_DIR": str(cache), "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
-    proc = _run(["-m", "md3d.utils.jit"], env, REPO)
+    proc = _run(["-m", "md3d.pipeline.jit"], env, REPO)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "missing from the cache now: none" in proc.stdout
     return env
