@@ -19,6 +19,7 @@ nav:
   - Sampling: sampling.md
   - The app: app.md
   - Perception: perception.md
+  - Perception on real frames: perception_real.md
   - Planning: planning.md
   - Models and training: training.md
   - Data and curation: data.md

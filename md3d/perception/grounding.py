@@ -2,8 +2,8 @@
 
     grounding=words   weight-free: the instruction's colour and shape words ("the red cube", "the blue bowl",
                       "the banana") matched to the objects of the segmenter's label map (md3d.perception)
-    grounding=qwen    Qwen-VL boxes (the curation's stage, md3d.data.labelling.grounding) from local weights
-                      (grounding_model=DIR)
+    grounding=qwen    boxes from a vision-language model passed in as `box_finder` (the pipeline passes the
+                      curation's Qwen-VL stage, md3d.data.labelling.grounding, from grounding_model=DIR)
     grounding=none    clicks only
 
 The instruction is split at its placing preposition ("put the red cube | in | the blue bowl"): the words
@@ -15,6 +15,7 @@ gripper starts `GRIPPER_LIFT` above the object (said in the notes).
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -263,14 +264,13 @@ def ground_words(image: np.ndarray, scene_cfg: Any, prompt: str, clicks: dict[st
     return out, notes
 
 
-def ground_qwen(image: np.ndarray, prompt: str, clicks: dict[str, Any], model_dir: Any,
-                device: str = "cpu") -> tuple[dict[str, Any], list[str]]:
-    """Fill the missing object / target clicks with Qwen-VL boxes (their centres; the object's box too)."""
-    from md3d.data.labelling.grounding import QwenGrounder
+BoxFinder = Callable[[np.ndarray, str, np.ndarray], "Sequence[float] | None"]
+"""(image, name, image centre) -> the named thing's box [u0, v0, u1, v1], or None when it is not found."""
 
-    if not model_dir:
-        raise InputError("grounding=qwen: give grounding_model=DIR, a local Qwen2-VL / Qwen2.5-VL folder")
-    grounder = QwenGrounder(model_dir, device=device, max_distance=2.0)
+
+def ground_qwen(image: np.ndarray, prompt: str, clicks: dict[str, Any],
+                grounder: BoxFinder) -> tuple[dict[str, Any], list[str]]:
+    """Fill the missing object / target clicks with Qwen-VL boxes (their centres; the object's box too)."""
     h, w = image.shape[:2]
     centre = np.array([w / 2.0, h / 2.0])
     out, notes = dict(clicks), []
@@ -289,16 +289,19 @@ def ground_qwen(image: np.ndarray, prompt: str, clicks: dict[str, Any], model_di
 
 
 def ground_clicks(image: np.ndarray, scene_cfg: Any, prompt: str, clicks: dict[str, Any], grounding: str,
-                  grid_cfg: Any = None, segmenter_cfg: Any = None, model_dir: Any = None) -> tuple[dict[str, Any],
-                                                                                                  list[str]]:
+                  grid_cfg: Any = None, segmenter_cfg: Any = None,
+                  box_finder: BoxFinder | None = None) -> tuple[dict[str, Any], list[str]]:
     """The clicks with object / target found from `prompt` where missing (and a gripper start above the
-    object when none is given), and one note per thing found; the clicks unchanged when none is missing."""
+    object when none is given), and one note per thing found; the clicks unchanged when none is missing.
+    `grounding=qwen` needs `box_finder` (md3d.pipeline.inputs builds it from grounding_model=DIR)."""
     grounding = check_grounding(grounding)
     require_clicks(clicks, grounding)
     notes: list[str] = []
     if missing_parts(clicks):
         if grounding == "qwen":
-            clicks, notes = ground_qwen(image, prompt, clicks, model_dir)
+            if box_finder is None:
+                raise InputError("grounding=qwen: give grounding_model=DIR, a local Qwen2-VL / Qwen2.5-VL folder")
+            clicks, notes = ground_qwen(image, prompt, clicks, box_finder)
         else:
             clicks, notes = ground_words(image, scene_cfg, prompt, clicks, grid_cfg, segmenter_cfg)
     if clicks.get("gripper") is None and clicks.get("gripper_xyz") is None:

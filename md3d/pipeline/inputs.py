@@ -122,6 +122,33 @@ def demo_arrays(demo: Any = None) -> dict[str, np.ndarray]:
     return {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
 
 
+def config_value(cfg: Any, key: str, default: Any = None) -> Any:
+    """`cfg[key]` of a mapping or an attribute of an object; `default` when missing or None."""
+    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
+    return default if value is None else value
+
+
+def user_scene_config(cfg: Any, image_path: str) -> Any:
+    """The point-map source of a user image: one that does not fall back to the demo scene."""
+    scene = cfg.scene
+    if str(config_value(scene, "_target_", "")).endswith("SyntheticSource") and config_value(scene, "depth") is None:
+        raise InputError(
+            f"image={image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
+            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
+        )
+    return scene
+
+
+def qwen_box_finder(model_dir: Any) -> Any:
+    """The curation's Qwen-VL grounding stage from a local folder, as perception's box finder (None without
+    a folder: perception then names `grounding_model=DIR`)."""
+    if not model_dir:
+        return None
+    from md3d.data.labelling.grounding import QwenGrounder
+
+    return QwenGrounder(model_dir, device="cpu", max_distance=2.0)
+
+
 def grounded_clicks(cfg: Any, image: np.ndarray, prompt: Any, clicks: dict[str, Any],
                     scene: Any) -> tuple[dict[str, Any], tuple[str, ...]]:
     """`clicks` with object / target found from the instruction when missing (cfg.grounding: words | qwen |
@@ -138,7 +165,7 @@ def grounded_clicks(cfg: Any, image: np.ndarray, prompt: Any, clicks: dict[str, 
     if prompt is None or not str(prompt).strip():
         raise InputError('prompt: empty instruction; give one, e.g. prompt="put the carrot on the plate"')
     found, notes = ground_clicks(image, scene, str(prompt), given, grounding, cfg.get("grid"), cfg.get("segmenter"),
-                                 cfg.get("grounding_model"))
+                                 qwen_box_finder(cfg.get("grounding_model")) if grounding == "qwen" else None)
     for note in notes:
         print(f"md3d: grounding={grounding}: {note}", file=sys.stderr, flush=True)
     return found, tuple(notes)
@@ -172,8 +199,6 @@ def inputs_from_config(cfg: Any) -> SampleInputs:
     from md3d.perception.grounding import missing_parts
 
     if missing_parts(given):
-        from md3d.pipeline.stages import user_scene_config
-
         clicks, notes = grounded_clicks(cfg, image, prompt, clicks, user_scene_config(cfg, str(path)))
     else:
         notes = ()

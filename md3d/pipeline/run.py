@@ -118,8 +118,8 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     right after planning, and the backbone is loaded (once, by `generators`) only after that, so bad clicks,
     an unreachable target or an object outside the model's frame fail in seconds. Each stage's time is
     measured around that stage alone; numba's first-use compilation is its own row."""
-    from md3d.pipeline.writer import write_plots
     from md3d.pipeline.jit import compile_notice
+    from md3d.pipeline.writer import write_plots
 
     timer = timer or StageTimer()
     out_dir = Path(out_dir)

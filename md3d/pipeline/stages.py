@@ -17,7 +17,7 @@ from md3d.errors import InputError
 from md3d.latent_edit.condition import TrajectoryCondition
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
 from md3d.pipeline.framing import FrameFit, check_object_in_frame, fit_condition
-from md3d.pipeline.inputs import SampleInputs
+from md3d.pipeline.inputs import SampleInputs, config_value, user_scene_config
 from md3d.pipeline.progress import Reporter, quiet, step_reporter
 from md3d.pipeline.settings import RunInfo
 
@@ -43,27 +43,11 @@ class Condition:
         return self.trajectory.gripper_radius
 
 
-def _get(cfg: Any, key: str, default: Any = None) -> Any:
-    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
-    return default if value is None else value
-
-
-def user_scene_config(cfg: Any, image_path: str) -> Any:
-    """The point-map source of a user image: one that does not fall back to the demo scene."""
-    scene = cfg.scene
-    if str(_get(scene, "_target_", "")).endswith("SyntheticSource") and _get(scene, "depth") is None:
-        raise InputError(
-            f"image={image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
-            "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
-        )
-    return scene
-
-
 def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
     """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
     scene = cfg.scene
-    target = str(_get(scene, "_target_", ""))
-    if target.endswith("SyntheticSource") and inputs.scene_arrays and _get(scene, "depth") is None:
+    target = str(config_value(scene, "_target_", ""))
+    if target.endswith("SyntheticSource") and inputs.scene_arrays and config_value(scene, "depth") is None:
         from omegaconf import OmegaConf
 
         return {**OmegaConf.to_container(scene, resolve=True), **inputs.scene_arrays}  # demo: rendered once

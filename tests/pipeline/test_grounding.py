@@ -93,12 +93,14 @@ def test_the_banana_and_the_wooden_block_of_a_real_ycb_frame_are_found():
 
 
 def test_qwen_grounding_runs_the_curations_model_path(tmp_path):
+    from md3d.pipeline.inputs import qwen_box_finder
     from tests.bridge.test_qwen_grounding import tiny_qwen as make_tiny  # the curation's tiny Qwen2-VL
 
     model_dir = make_tiny.__wrapped__(_Factory(tmp_path))
     demo, scene = _demo()
     try:
-        clicks, notes = ground_clicks(demo.rgb, scene, demo.instruction, {}, "qwen", model_dir=model_dir)
+        clicks, notes = ground_clicks(demo.rgb, scene, demo.instruction, {}, "qwen",
+                                      box_finder=qwen_box_finder(model_dir))
     except InputError as exc:  # a random model answers no box: said in one line naming both ways
         assert "Qwen-VL found no 'red cube'" in str(exc) and "grounding=words" in str(exc)
     else:
