@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.utils.trust import integer, number
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 SOURCES = ("demo", "depth", "vggt", "depth_model")  # the point-map sources the page offers
@@ -37,7 +38,7 @@ class Choices:
     planner: str = "astar_chomp"
     velocity: str = "sine"
     steps: int = 0  # 0 = the backbone's
-    extra: str = ""  # more key=value overrides, space separated (e.g. scene.checkpoint=/weights/vggt)
+    extra: str = ""  # more key=value settings, space separated (md3d.app.settings; e.g. scene.checkpoint=/weights/vggt)
 
 
 def _list(values: Any) -> str:
@@ -57,37 +58,59 @@ def parse_intrinsics(text: str) -> list[float]:
 
 
 def overrides(choices: Choices, out_dir: Path) -> list[str]:
-    """The sample.py command-line overrides of a run (the page shows them as the equivalent command)."""
+    """The sample.py command-line overrides of a run (the page shows them as the equivalent command).
+
+    Every field is parsed first (md3d.app.settings: registry names, typed clicks and settings, no code), and
+    each override is written from the typed value, so what a client sends never reaches Hydra as text."""
+    from md3d.app.settings import checked_text, literal, parse_clicks, parse_more_settings
+    from md3d.utils.registry import choose
+
     c = choices
     if c.source not in SOURCES:
         raise InputError(f"source: expected one of {', '.join(SOURCES)}, got {c.source!r}")
-    args = [f"planner={c.planner}", f"velocity={c.velocity}", f"seed={int(c.seed)}", f"out_dir={out_dir}"]
-    if not c.ckpt.strip():  # an export names its own backbone
-        args.insert(0, f"backbone={c.backbone}")
+    planner, velocity = choose("planner", c.planner, "planner"), choose("velocity", c.velocity, "velocity")
+    image, depth, ckpt = (checked_text(v, k).strip() for k, v in (("image", c.image), ("depth", c.depth),
+                                                                     ("ckpt", c.ckpt)))
+    prompt = checked_text(c.prompt, "prompt").strip()
+    clicks = parse_clicks(c.clicks)
+    scene = "synthetic" if c.source == "demo" else c.source
+    extra = parse_more_settings(c.extra, {"scene": scene, "segmenter": "convexity", "planner": planner,
+                                          "velocity": velocity})
+    args = [f"planner={planner}", f"velocity={velocity}", f"seed={_int(c.seed, 'seed')}", f"out_dir={out_dir}"]
+    if not ckpt:  # an export names its own backbone
+        args.insert(0, f"backbone={choose('backbone', c.backbone, 'backbone')}")
+    if "segmenter" in extra:  # a group choice comes before the settings of that group
+        args.append(f"segmenter={extra.pop('segmenter')}")
     if c.source != "demo":
-        if not c.image:
+        if not image:
             raise InputError("image: load an image (or pick the built-in demo scene)")
-        args += [f"image={c.image}", f"scene={c.source}"]
+        args += [f"image={literal(image)}", f"scene={c.source}"]
     if c.source == "depth":
-        if not c.depth:
+        if not depth:
             raise InputError("depth: give the depth file of the image (.npy in metres or a 16-bit PNG)")
-        args += [f"scene.depth={c.depth}", f"scene.intrinsics={_list(parse_intrinsics(c.intrinsics))}",
-                 f"scene.depth_scale={float(c.depth_scale):g}"]
-    if c.prompt.strip():
-        args.append(f"prompt={json.dumps(c.prompt.strip())}")
-    for key in CLICK_ORDER:
-        if c.clicks.get(key) is not None:
-            args.append(f"{key}={_list(c.clicks[key])}")
-    if c.clicks.get("gripper_height") is not None:  # the table-click gripper mode (md3d.perception Clicks)
-        args.append(f"gripper_height={float(c.clicks['gripper_height']):g}")
-    if c.ckpt.strip():
-        args.append(f"ckpt={c.ckpt.strip()}")
-    if int(c.num_frames or 0) > 0:
+        scale = number(positive=True)(c.depth_scale, "depth_scale")
+        args += [f"scene.depth={literal(depth)}", f"scene.intrinsics={_list(parse_intrinsics(c.intrinsics))}",
+                 f"scene.depth_scale={scale:g}"]
+    if prompt:
+        args.append(f"prompt={json.dumps(prompt)}")
+    for key in (*CLICK_ORDER, "gripper_height", "gripper_xyz", "box", "object_points"):
+        if clicks.get(key) is not None:  # gripper_height: the table-click gripper mode (md3d.perception Clicks)
+            args.append(f"{key}={literal(clicks[key])}")
+    if ckpt:
+        args.append(f"ckpt={literal(ckpt)}")
+    if _int(c.num_frames or 0, "frames") > 0:
         args.append(f"num_frames={int(c.num_frames)}")
-    if int(c.steps or 0) > 0:
+    if _int(c.steps or 0, "denoising steps") > 0:
         args.append(f"num_inference_steps={int(c.steps)}")
-    args += [a for a in c.extra.split() if a]
+    args += [f"{k}={literal(v)}" for k, v in extra.items()]
     return args
+
+
+def _int(value: Any, where: str) -> int:
+    """An integer field of the page (a number box sends floats)."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    return integer()(value, where)
 
 
 def compose(args: list[str]) -> Any:

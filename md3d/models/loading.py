@@ -33,6 +33,9 @@ def read_export_meta(ckpt_dir: str | Path) -> dict:
         meta = json.loads(meta_path.read_text())
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise CheckpointError(f"{meta_path}: not readable JSON ({exc})") from exc
+    from md3d.utils.trust import refuse_code
+
+    refuse_code(meta, str(meta_path), CheckpointError)  # an export is passed around: its md3d.json is data
     if not isinstance(meta, dict) or meta.get("format") != EXPORT_FORMAT:
         raise CheckpointError(f"{meta_path}: format {meta.get('format') if isinstance(meta, dict) else None!r} "
                               f"is not {EXPORT_FORMAT!r}")

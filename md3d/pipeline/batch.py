@@ -1,9 +1,10 @@
 """Batch synthesis: many jobs from a jobs.jsonl, resumable, failures recorded, episodes written as shards.
 
-Each line of the jobs file is one JSON object with the single-run keys (image, prompt, object, target,
-gripper, grasp, gripper_xyz, box, seed, trajectory, num_frames) and optionally a per-job point-map source:
-`depth`, `intrinsics`, `depth_scale` (merged into `scene`, switching to scene=depth when the configured
-source has no depth) or a whole `scene` mapping; `id` names the job folder. Relative paths are relative to
+Each line of the jobs file is one JSON object with the single-run keys (md3d.pipeline.jobspec: image, prompt,
+the clicks, seed, trajectory, num_frames) and optionally a per-job point-map source: `depth`, `intrinsics`,
+`depth_scale` (merged into `scene`, switching to scene=depth when the configured source has no depth) or
+`scene` (a conf/scene preset name, or `{"name": ..., its settings}`); `id` names the job folder (letters,
+digits, '-', '_'; a bad or repeated id fails that job only). Relative paths are relative to
 the jobs file. A job's folder appears only when the job has finished (atomic rename), and its done.json
 records a hash of its job line, so a rerun skips exactly the finished jobs whose line is unchanged (an
 edited line is redone); temp folders of jobs killed mid-way are removed at the start of the next run. A
@@ -28,16 +29,12 @@ from typing import Any
 from md3d.errors import InputError, Md3dError
 from md3d.pipeline.folders import DONE_MARKER, is_done
 from md3d.pipeline.inputs import inputs_from_config
+from md3d.pipeline.jobspec import PATH_KEYS, SCENE_KEYS, JobSpec, check_line, job_folder_name, parse_job
 from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
 from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, clean_stale, read_marker, write_marker, write_text_atomic
 
-JOB_KEYS = ("image", "prompt", "object", "target", "gripper", "grasp", "gripper_xyz", "box", "seed",
-            "trajectory", "num_frames")
-SCENE_KEYS = ("depth", "intrinsics", "depth_scale")
-PATH_KEYS = ("image", "trajectory", "depth")
-DEPTH_SOURCE = {"_target_": "md3d.perception.sources.DepthSource", "depth": None, "intrinsics": None,
-                "depth_scale": 1000.0}
+DEPTH_PRESET = "depth"  # the point-map source a job's depth / intrinsics / depth_scale switch to
 
 
 @dataclass
@@ -54,7 +51,8 @@ class BatchSummary:
 
 
 def read_jobs(path: str | Path) -> list[dict[str, Any]]:
-    """Parse a jobs.jsonl (blank lines and '#' comments skipped); InputError names a malformed line."""
+    """Parse a jobs.jsonl (blank lines and '#' comments skipped); InputError names a malformed line, and a
+    line with an unknown key or code (`_target_`, an interpolation: md3d.pipeline.jobspec) refuses the file."""
     p = Path(path)
     if not p.is_file():
         raise InputError(f"batch: no such jobs file {p}")
@@ -67,26 +65,34 @@ def read_jobs(path: str | Path) -> list[dict[str, Any]]:
             job = json.loads(text)
         except json.JSONDecodeError as exc:
             raise InputError(f"batch: {p.name} line {number}: not JSON ({exc.msg})") from exc
-        if not isinstance(job, dict):
-            raise InputError(f"batch: {p.name} line {number}: expected a JSON object, got {type(job).__name__}")
-        unknown = sorted(set(job) - set(JOB_KEYS) - set(SCENE_KEYS) - {"id", "scene"})
-        if unknown:
-            raise InputError(f"batch: {p.name} line {number}: unknown keys {unknown}")
+        check_line(job, f"batch: {p.name} line {number}")
         job["_line"] = number
         jobs.append(job)
     if not jobs:
         raise InputError(f"batch: {p.name} has no jobs")
-    ids = [job_id(j, i) for i, j in enumerate(jobs)]
-    dup = sorted({i for i in ids if ids.count(i) > 1})
-    if dup:
-        raise InputError(f"batch: {p.name}: duplicate job ids {dup}")
     return jobs
 
 
+def job_names(jobs: list[dict[str, Any]]) -> list[tuple[str | None, str | None]]:
+    """(folder name, None) per job, or (None, reason) for an id that is not a safe folder name or that
+    more than one line uses (each such job fails alone; the others go on)."""
+    named: list[tuple[str | None, str | None]] = []
+    for index, job in enumerate(jobs):
+        try:
+            named.append((job_folder_name(job.get("id"), index), None))
+        except InputError as exc:
+            named.append((None, str(exc)))
+    count: dict[str, int] = {}
+    for name, _ in named:
+        if name is not None:
+            count[name] = count.get(name, 0) + 1
+    return [(None, f"id: {name!r} is used by more than one job (ids must be unique within the file)")
+            if name is not None and count[name] > 1 else (name, why) for name, why in named]
+
+
 def job_id(job: dict[str, Any], index: int) -> str:
-    """The job's folder name: its `id` (letters, digits, '-', '_'), else its position, zero-padded."""
-    raw = job.get("id")
-    return f"{index:05d}" if raw is None else re.sub(r"[^A-Za-z0-9_-]", "_", str(raw))
+    """The job's folder name (md3d.pipeline.jobspec.job_folder_name); InputError for a bad id."""
+    return job_folder_name(job.get("id"), index)
 
 
 def job_hash(job: dict[str, Any]) -> str:
@@ -113,33 +119,48 @@ def record_job_hash(folder: Path, digest: str) -> None:
     write_text_atomic(path, json.dumps(done, indent=1) + "\n")
 
 
+def _plain_value(value: Any) -> Any:
+    """Tuples of a JobSpec as the lists a config holds."""
+    return [_plain_value(v) for v in value] if isinstance(value, tuple) else value
+
+
 def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) -> Any:
-    """The run config of one job: `cfg` with the job's keys (paths resolved against `base_dir`); a job
-    without a seed gets `cfg.seed + index`, so the jobs of a batch differ yet repeat exactly."""
+    """The run config of one job: `cfg` with the job's typed keys (md3d.pipeline.jobspec; paths resolved
+    against `base_dir`); a job without a seed gets `cfg.seed + index`, so the jobs of a batch differ yet
+    repeat exactly. A point-map source named by the job is md3d's own preset (conf/scene/) with its settings."""
     from omegaconf import OmegaConf
+
+    from md3d.utils.registry import preset
+
+    spec: JobSpec = parse_job(job, int(job.get("_line", 0)))
 
     def resolve(value: Any) -> Any:
         return value if value is None or Path(str(value)).is_absolute() else str(base_dir / str(value))
 
     job_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     job_cfg.batch = None
-    overrides = {k: (resolve(job[k]) if k in PATH_KEYS else job[k]) for k in JOB_KEYS if k in job}
+    skip = {"line", "id", "scene", *SCENE_KEYS}
+    overrides = {k: _plain_value(resolve(v) if k in PATH_KEYS else v) for k, v in vars(spec).items()
+                 if k not in skip and v is not None}
     overrides.setdefault("image", None)
     overrides.setdefault("seed", int(cfg.get("seed") or 0) + index)
     if overrides["image"] is None:
         raise InputError("image: every batch job needs an image")
-    scene = dict(job.get("scene") or {})
-    if "_target_" in scene:  # a whole other point-map source replaces the configured one
-        job_cfg.scene = OmegaConf.create({})
-    scene.update({k: job[k] for k in SCENE_KEYS if k in job})
+    choice = spec.scene
+    if choice is not None and choice.name is not None:  # another point-map source, md3d's own preset
+        job_cfg.scene = OmegaConf.create(preset("scene", choice.name))
+    scene = dict(choice.params) if choice is not None else {}
+    unknown = sorted(set(scene) - {k for k in job_cfg.scene if not str(k).startswith("_")})
+    if unknown:
+        raise InputError(f"scene: unknown keys {unknown} for the configured point-map source")
+    scene.update({k: _plain_value(getattr(spec, k)) for k in SCENE_KEYS if getattr(spec, k) is not None})
     if "depth" in scene:
         scene["depth"] = resolve(scene["depth"])
         if isinstance(scene.get("intrinsics"), str):
             scene["intrinsics"] = resolve(scene["intrinsics"])
         if "depth" not in job_cfg.scene or "Synthetic" in str(job_cfg.scene.get("_target_", "")):
-            job_cfg.scene = OmegaConf.create(DEPTH_SOURCE)
-    job_cfg = OmegaConf.merge(job_cfg, {**overrides, "scene": scene})
-    return job_cfg
+            job_cfg.scene = OmegaConf.create(preset("scene", DEPTH_PRESET))
+    return OmegaConf.merge(job_cfg, {**overrides, "scene": scene})
 
 
 def batch_slice(cfg: Any) -> tuple[int, int]:
@@ -184,8 +205,19 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
     failures: list[dict[str, Any]] = []
     label = "md3d batch" if num_slices == 1 else f"md3d batch slice {slice_index}/{num_slices}"
     bar = tqdm(mine, desc=label, unit="job")
+    named = job_names(jobs)
+
+    def fail(name: Any, job: dict[str, Any], reason: str) -> None:
+        summary.failed[str(name)] = reason
+        failures.append({"id": name, "line": job["_line"], "image": job.get("image"), "reason": reason})
+        write_text_atomic(failures_file, "".join(json.dumps(f) + "\n" for f in failures))
+        bar.write(f"job {name} (line {job['_line']}) failed: {reason}")
+
     for index, job in bar:
-        name = job_id(job, index)
+        name, bad_id = named[index]
+        if name is None:  # not a safe, unique folder name: this job fails, the others go on
+            fail(job.get("id"), job, str(bad_id))
+            continue
         folder = out / "jobs" / name
         digest = job_hash(job)
         if finished_with(folder, digest):
@@ -198,17 +230,13 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
             record_job_hash(folder, digest)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept
-            reason = _one_line(exc)
-            summary.failed[name] = reason
-            failures.append({"id": name, "line": job["_line"], "image": job.get("image"), "reason": reason})
-            write_text_atomic(failures_file, "".join(json.dumps(f) + "\n" for f in failures))
-            bar.write(f"job {name} (line {job['_line']}) failed: {reason}")
+            fail(name, job, _one_line(exc))
     if not failures and failures_file.exists():
         failures_file.unlink()
     shards = out / "shards" if num_slices == 1 else slice_dir(out, slice_index, num_slices)
     with timer.stage("shards"):
-        names = [job_id(j, i) for i, j in mine]
-        digests = {job_id(j, i): job_hash(j) for i, j in mine}
+        names = [str(named[i][0]) for i, _ in mine if named[i][0] is not None]
+        digests = {str(named[i][0]): job_hash(j) for i, j in mine if named[i][0] is not None}
         summary.num_episodes = write_batch_shards(out, names, digests, shards)
     summary.timings = dict(timer.seconds)
     write_text_atomic(batch_file, json.dumps({

@@ -111,6 +111,10 @@ def read_trajectory_file(path: str | os.PathLike) -> dict[str, np.ndarray]:
         k = next((k for k in keys if k in data), None)
         if k is not None:
             out[name] = _numbers(data[k], k, p, dtype)
+    for name in ("points", "object"):
+        if name in out and not np.all(np.isfinite(out[name])):
+            raise InputError(f"trajectory: {p.name}: '{name}' has NaN or infinite values (every row must be "
+                             "finite numbers)")
     if "closed" in out:
         if not np.isin(out["closed"], (0.0, 1.0)).all():
             raise InputError(f"trajectory: {p.name}: closed flags must be 0/1 or true/false")

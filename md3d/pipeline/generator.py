@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from md3d.errors import CheckpointError
+from md3d.errors import CheckpointError, InputError
 from md3d.pipeline.device import resolve_device, resolve_dtype
 
 
@@ -21,6 +21,23 @@ class ExportSampling:
     fps: float
 
 
+SAMPLING_BLOCK_KEYS = ("backbone", "num_frames", "height", "width", "fps")  # md3d.json's `sampling` block
+
+
+def _sampling_block(block: Any, where: str) -> dict[str, Any]:
+    """md3d.json's `sampling` block, typed (md3d.utils.trust): only its documented keys, plain values."""
+    from md3d.utils.trust import Field, choice, integer, number, parse_fields
+
+    fields = (Field("backbone", choice(("svd", "cogvideox"))), Field("num_frames", integer(2)),
+              Field("height", integer(1)), Field("width", integer(1)), Field("fps", number(positive=True)))
+    if not isinstance(block, dict):
+        raise CheckpointError(f"{where}: expected a mapping, got {type(block).__name__}")
+    try:
+        return parse_fields(block, fields, where, CheckpointError)
+    except InputError as exc:
+        raise CheckpointError(str(exc)) from None
+
+
 def export_sampling(ckpt: str | Path) -> ExportSampling:
     """The sampling settings of a train.py export: md3d.json's `sampling` block when present, else its
     `backbone` and `config` (`num_frames`, `height`, `width`, `sampling.fps` or `fps_default`)."""
@@ -28,7 +45,7 @@ def export_sampling(ckpt: str | Path) -> ExportSampling:
 
     meta = read_export_meta(ckpt)
     config = meta.get("config") or {}
-    block = meta.get("sampling") or {}
+    block = _sampling_block(meta.get("sampling") or {}, f"{ckpt}/md3d.json: sampling")
     fps = block.get("fps") or (config.get("sampling") or {}).get("fps") or config.get("fps_default") or 8
     try:
         return ExportSampling(

@@ -80,6 +80,7 @@ def check_sample_settings(cfg: Any) -> Any:
     frames = _optional_int(cfg, "num_frames", 2)
     if frames is not None:
         limits.check("max_frames", frames, f"num_frames={frames}")
+    check_model_limits(cfg, limits, frames_given=frames is not None)
     _optional_int(cfg, "num_inference_steps", 1)
     if cfg.get("trajectory"):
         from md3d.pipeline.control import read_trajectory_file
@@ -95,6 +96,26 @@ def check_sample_settings(cfg: Any) -> Any:
             raise InputError(f"{key}: expected a {'positive' if key == 'fps' else 'non-negative'} number "
                              f"(or null for the default), got {value!r}")
     return limits
+
+
+def check_model_limits(cfg: Any, limits: Any, frames_given: bool) -> None:
+    """The limits against what the model would be asked for when no `num_frames` is given: an export's
+    md3d.json (frames and frame size; it came with the export, not from the user) or the backbone config."""
+    from md3d.pipeline.generator import checkpoint, export_sampling
+
+    ckpt = checkpoint(cfg)
+    if ckpt is not None and Path(ckpt).is_dir():
+        export = export_sampling(ckpt)
+        where = f"ckpt: {Path(ckpt).name}/md3d.json"
+        if not frames_given and not cfg.get("trajectory"):
+            limits.check("max_frames", export.num_frames, f"{where} asks for {export.num_frames} frames")
+        limits.check("max_image_pixels", export.height * export.width,
+                     f"{where} asks for {export.width}x{export.height} frames")
+        return
+    backbone = cfg.get("backbone") or {}
+    value = backbone.get("num_frames") if hasattr(backbone, "get") else None
+    if not frames_given and not cfg.get("trajectory") and isinstance(value, int) and not isinstance(value, bool):
+        limits.check("max_frames", value, f"backbone.num_frames={value}")
 
 
 def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:

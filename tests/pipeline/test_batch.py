@@ -81,9 +81,12 @@ def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
     assert jc.image == str(tmp_path / "a.png") and jc.seed == 13
     assert jc.scene._target_.endswith("DepthSource") and jc.scene.depth == str(tmp_path / "d.npy")
     assert list(jc.scene.intrinsics) == [1, 2, 3, 4] and jc.batch is None
-    other = {"_target_": "md3d.perception.sources.VGGTSource", "checkpoint": "/w"}
+    other = {"name": "vggt", "checkpoint": "/w"}  # a conf/scene preset by name: md3d's own _target_
     jc = job_config(cfg, {"image": "/abs.png", "seed": 5, "scene": other}, tmp_path, index=1)
-    assert jc.image == "/abs.png" and jc.seed == 5 and dict(jc.scene) == other
+    assert jc.image == "/abs.png" and jc.seed == 5
+    assert jc.scene._target_ == "md3d.perception.sources.VGGTSource" and jc.scene.checkpoint == "/w"
+    jc = job_config(cfg, {"image": "/abs.png", "scene": "vggt"}, tmp_path)
+    assert jc.scene._target_.endswith("VGGTSource")
 
 
 def test_batch_slices_then_merge_into_one_shard_set(user_scene, generators, tmp_path):
