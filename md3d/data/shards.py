@@ -104,6 +104,9 @@ def sample_to_episode(sample: dict[str, Any], decode_frames: bool = True) -> Epi
         raise DataError(f"{key}: meta.json is not valid JSON ({exc})") from exc
     if not isinstance(meta, dict):
         raise DataError(f"{key}: meta.json must hold an object")
+    from md3d.utils.trust import refuse_code
+
+    refuse_code(meta, f"{key}: meta.json", DataError)  # shards are passed around: their labels are data
     gripper = _npy_load(sample["gripper.npy"], f"{key}: gripper.npy")
     if decode_frames:
         frames = decode_video(bytes(sample["video.mp4"]))

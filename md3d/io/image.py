@@ -11,7 +11,6 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.utils.atomic import atomic_path
 
-
 _SIXTEEN_BIT = ("I;16", "I;16B", "I;16L", "I;16N")
 
 

@@ -141,6 +141,21 @@ def checkpoint_plugins(trainer_cfg: Any) -> list[Any]:
     return [AtomicCheckpointIO()]
 
 
+def resumable_checkpoint(run_dir: Path) -> Path | None:
+    """The checkpoint a rerun into `run_dir` should resume from: `last.ckpt`, else the newest one; None
+    when the run stopped before its first checkpoint."""
+    folder = Path(run_dir) / "checkpoints"
+    if (folder / "last.ckpt").exists():
+        return folder / "last.ckpt"
+    found = sorted((p for p in folder.glob("*.ckpt") if not p.name.startswith(".")), key=lambda p: p.stat().st_mtime)
+    return found[-1] if found else None
+
+
+def launching_process() -> bool:
+    """True in the process that was started by the user (not a DDP worker Lightning or torchrun launched)."""
+    return os.environ.get("LOCAL_RANK", "0") == "0" and os.environ.get("RANK", "0") == "0"
+
+
 def write_skip_report(run_dir: Path, skipped: int) -> None:
     """Report the unreadable samples skipped in this run: one stderr line and run_dir/skips.json."""
     import json

@@ -66,12 +66,31 @@ def check_strategy_installed(cfg: Any) -> None:
 
 
 def run_training(cfg: Any) -> dict[str, Any]:
+    """`fit_and_export` holding the run folder's lock (md3d.utils.lock), taken by the launching process
+    only (its DDP workers run inside it): a second train.py into the same run folder is refused."""
+    import contextlib
+
+    from md3d.models.checkpointing import launching_process
+    from md3d.utils.lock import output_lock
+
+    lock = output_lock(cfg.run_dir, "run folder (hydra.run.dir)") if launching_process() else contextlib.nullcontext()
+    with lock:
+        return fit_and_export(cfg)
+
+
+def fit_and_export(cfg: Any) -> dict[str, Any]:
     """Fit the backbone on the DataModule of `cfg.data`, then export it (rank 0); returns the output paths."""
     import lightning as L
     from hydra.utils import instantiate
 
     from md3d.models import load_backbone
-    from md3d.models.checkpointing import TRAIN_KIND, check_checkpoint, checkpoint_plugins, write_skip_report
+    from md3d.models.checkpointing import (
+        TRAIN_KIND,
+        check_checkpoint,
+        checkpoint_plugins,
+        resumable_checkpoint,
+        write_skip_report,
+    )
     from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
     from md3d.utils.cli import instantiate_checked
 
@@ -80,11 +99,13 @@ def run_training(cfg: Any) -> dict[str, Any]:
         if not Path(ckpt_path).is_dir():  # DeepSpeed's checkpoint is a folder, which it checks itself
             check_checkpoint(ckpt_path)
     run_dir = Path(cfg.run_dir)
-    prepare_out_dir(run_dir, TRAIN_KIND, resume=bool(ckpt_path), what="run folder (hydra.run.dir)",
+    prepare_out_dir(run_dir, TRAIN_KIND, resume=True, what="run folder (hydra.run.dir)",
                     foreign=(".hydra", "train.log"))
-    if ckpt_path is None and read_marker(run_dir) is not None:
-        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; resume it with "
-                         f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'} or choose a new hydra.run.dir")
+    earlier = resumable_checkpoint(run_dir)  # a run stopped before its first checkpoint is simply rerun
+    if ckpt_path is None and read_marker(run_dir) is not None and (earlier or (run_dir / "export").exists()):
+        advice = f"resume it with ckpt_path={earlier}" if earlier else "it finished (export/)"
+        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; {advice}, or "
+                         "choose a new hydra.run.dir")
     run_dir.mkdir(parents=True, exist_ok=True)
     if read_marker(run_dir) is None:
         write_marker(run_dir, TRAIN_KIND)
@@ -98,7 +119,12 @@ def run_training(cfg: Any) -> dict[str, Any]:
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,
                           callbacks=build_callbacks(cfg), **({"plugins": plugins} if plugins else {}))
     try:
-        trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        try:
+            trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+        except SystemExit:  # Lightning ends a Ctrl-C with sys.exit(1): report it as the interruption it is
+            if trainer.interrupted:
+                raise KeyboardInterrupt from None
+            raise
         export_dir = export_trained(module, trainer, run_dir / "export") if cfg.get("export", True) else None
     finally:
         finish_loggers(logger)

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import re
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -176,7 +175,7 @@ def batch_slice(cfg: Any) -> tuple[int, int]:
     return index, num
 
 
-def _slice_suffix(index: int, num: int) -> str:
+def slice_suffix(index: int, num: int) -> str:
     return "" if num == 1 else f"-{index:05d}-of-{num:05d}"
 
 
@@ -194,7 +193,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
     slice_index, num_slices = batch_slice(cfg)
     mine = [(i, j) for i, j in enumerate(jobs) if i % num_slices == slice_index]
     out = Path(default_out_dir(cfg))
-    suffix = _slice_suffix(slice_index, num_slices)
+    suffix = slice_suffix(slice_index, num_slices)
     failures_file, batch_file = out / f"failures{suffix}.jsonl", out / f"batch{suffix}.json"
     summary = BatchSummary(out_dir=out)
     out.mkdir(parents=True, exist_ok=True)

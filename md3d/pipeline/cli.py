@@ -35,7 +35,24 @@ def merge_batch(cfg: Any) -> Path:
 
 
 def sample_main(cfg: Any) -> Path:
-    """Run `cfg` (single job or `batch=`), print the stage timings, and print the output folder last."""
+    """Run `cfg` (single job or `batch=`) holding the output's lock (md3d.utils.lock: a second process
+    into the same out_dir, or batch slice, is refused), print the stage timings and the output folder last.
+    SIGTERM is handled like Ctrl-C: the temporary folder is removed and one line says so."""
+    from md3d.pipeline.outputs import default_out_dir
+    from md3d.utils.cli import interrupt_on_sigterm
+    from md3d.utils.lock import output_lock
+
+    interrupt_on_sigterm()
+    tag = ""
+    if cfg.get("batch") and not cfg.get("merge"):
+        from md3d.pipeline.batch import batch_slice, slice_suffix
+
+        tag = slice_suffix(*batch_slice(cfg))
+    with output_lock(default_out_dir(cfg), tag=tag):
+        return _sample(cfg)
+
+
+def _sample(cfg: Any) -> Path:
     from omegaconf import OmegaConf
 
     from md3d.pipeline.generator import LazyGenerator

@@ -7,8 +7,11 @@ The policy every CLI and writer shares (README "What md3d promises about your da
 - An md3d output folder carries a marker (`.md3d-output.json`, with its kind). `atomic_dir` replaces an
   existing folder only when it is empty or an md3d output of the same kind; a regular file or a folder
   with someone else's files is never moved or deleted (`OutputError`).
+- A finished output's marker lists its files; replacing it (`overwrite=true`) is refused, naming them,
+  when anything else is in it (a user's notes beside the videos), and when the marker lists nothing.
 - `prepare_out_dir` is the CLI boundary check (before any work): it also refuses to replace an earlier
   md3d output unless `overwrite=true`, and refuses an unwritable location, each with one line.
+- An `out_dir` that is a symbolic link is written through: the output replaces what the link points to.
 - Temp files/folders left by a killed process on this host are removed by the next atomic write into the
   same folder (`clean_stale`); ones from other hosts are reported, not touched.
 """
@@ -98,10 +101,50 @@ def _user_entries(folder: Path, foreign: tuple[str, ...] = FOREIGN_OK) -> list[s
                   if e.name != MARKER and e.name not in foreign and not _STALE.match(e.name))
 
 
-def describe_existing(path: str | os.PathLike, kind: str, foreign: tuple[str, ...] = FOREIGN_OK) -> str | None:
-    """Why `atomic_dir(path, kind)` may not replace `path` (None when it may: absent, empty, same kind)."""
+def listing(folder: Path, foreign: tuple[str, ...] = FOREIGN_OK) -> list[str]:
+    """Every file and folder under `folder` (relative, '/'-separated) but the marker, stale temps and
+    `foreign` entries: what a finished output's marker records as md3d's own."""
+    out: list[str] = []
+    for name in _user_entries(folder, foreign):
+        out.append(name)
+        path = folder / name
+        if path.is_dir() and not path.is_symlink():
+            out += sorted(str(p.relative_to(folder)).replace(os.sep, "/") for p in path.rglob("*"))
+    return out
+
+
+def resolved(path: str | os.PathLike) -> Path:
+    """`path`, or where it points when it is a symbolic link (an output is written through the link)."""
     final = Path(path)
-    if not final.exists() and not final.is_symlink():
+    return Path(os.path.realpath(final)) if final.is_symlink() else final
+
+
+def _shown(names: list[str]) -> str:
+    return ", ".join(names[:3]) + (f", ... ({len(names)} in all)" if len(names) > 3 else "")
+
+
+def not_written_by_md3d(folder: Path, marker: dict[str, Any], foreign: tuple[str, ...] = FOREIGN_OK) -> str | None:
+    """Why replacing the md3d output `folder` would delete something md3d did not write there (None when
+    everything in it is in its marker's file list)."""
+    files = marker.get("files")
+    if not isinstance(files, list):
+        return (f"{folder} holds an md3d {marker['kind']} output that records no list of its files (an older "
+                "md3d wrote it), so md3d cannot tell its files from yours; move it away or choose another out_dir")
+    extra = sorted(set(listing(folder, foreign)) - {str(f) for f in files})
+    if not extra:
+        return None
+    tops = sorted({e.split("/", 1)[0] + ("/" if "/" in e else "") for e in extra})
+    return (f"{folder} holds files md3d did not write beside its earlier output ({_shown(tops)}); md3d never "
+            "deletes them: move them away or choose another out_dir")
+
+
+def describe_existing(path: str | os.PathLike, kind: str, foreign: tuple[str, ...] = FOREIGN_OK,
+                      replacing: bool = True) -> str | None:
+    """Why `atomic_dir(path, kind)` may not replace `path` (None when it may: absent, empty, same kind and
+    nothing in it but the files its marker lists). `replacing=False`: a folder that is continued, not
+    replaced (a batch, a training run), so files added beside md3d's are no reason to refuse."""
+    final = resolved(path)
+    if not final.exists():
         return None
     if not final.is_dir():
         return f"{final} is an existing file, not a folder; md3d never moves or deletes it (choose another out_dir)"
@@ -110,12 +153,11 @@ def describe_existing(path: str | os.PathLike, kind: str, foreign: tuple[str, ..
     if marker is None:
         if not entries:
             return None
-        shown = ", ".join(entries[:3]) + (", ..." if len(entries) > 3 else "")
-        return (f"{final} holds files md3d did not write ({shown}); md3d never replaces such a folder "
+        return (f"{final} holds files md3d did not write ({_shown(entries)}); md3d never replaces such a folder "
                 "(choose a new or empty out_dir)")
     if marker["kind"] != kind:
         return f"{final} holds an md3d {marker['kind']} output, not a {kind} one (choose another out_dir)"
-    return None
+    return not_written_by_md3d(final, marker, foreign) if replacing else None
 
 
 def prepare_out_dir(path: str | os.PathLike, kind: str, overwrite: bool = False, resume: bool = False,
@@ -124,8 +166,8 @@ def prepare_out_dir(path: str | os.PathLike, kind: str, overwrite: bool = False,
     a folder with someone else's files, an md3d output of another kind, an earlier output of this kind
     unless `overwrite` (or `resume`: the folder is continued, e.g. a batch or a run), and an unwritable place.
     `foreign` names entries another tool put there first (Hydra's `.hydra`, its job log)."""
-    final = Path(path)
-    reason = describe_existing(final, kind, foreign)
+    final = resolved(path)
+    reason = describe_existing(final, kind, foreign, replacing=not resume)
     if reason:
         raise OutputError(f"{what}: {reason}")
     if final.is_dir() and read_marker(final) is not None and not (overwrite or resume):
@@ -245,7 +287,7 @@ def atomic_dir(path: str | os.PathLike, kind: str = "output", **marker: Any) -> 
     `path` may be absent, an empty folder or an md3d output of the same `kind` (swapped out, then deleted);
     anything else raises OutputError before the work starts, and again at the end if it changed meanwhile.
     """
-    final = Path(path)
+    final = resolved(path)
     reason = describe_existing(final, kind)
     if reason:
         raise OutputError(reason)
@@ -260,6 +302,7 @@ def atomic_dir(path: str | os.PathLike, kind: str = "output", **marker: Any) -> 
     try:
         write_marker(tmp, kind, **marker)
         yield tmp
+        write_marker(tmp, kind, **marker, files=listing(tmp))  # what a later overwrite may delete
         reason = describe_existing(final, kind)
         if reason:
             keep_tmp = True

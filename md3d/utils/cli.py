@@ -18,6 +18,26 @@ UNWRITABLE = {errno.EACCES: "permission denied", errno.EPERM: "not permitted", e
               errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded"}
 
 
+EXIT_TERMINATED = 143  # 128 + SIGTERM, what a shell reports for a process ended by SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so every cleanup (temp folders, locks) runs."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
+def interrupt_on_sigterm() -> None:
+    """From now on SIGTERM (a scheduler's stop, `kill PID`) raises Terminated in the main thread."""
+    import signal
+    import threading
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
     """Print `error: message` on stderr and exit with `code`."""
     print(f"error: {message}", file=sys.stderr, flush=True)
@@ -43,6 +63,8 @@ def reports_errors(fn: F) -> F:
             fail(os_error_line(exc))
         except OmegaConfBaseException as exc:
             fail(f"config: {str(exc).splitlines()[0]}")
+        except Terminated:
+            fail("terminated (SIGTERM); nothing unfinished was kept", code=EXIT_TERMINATED)
         except KeyboardInterrupt:
             fail("interrupted", code=130)
         return None

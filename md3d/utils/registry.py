@@ -15,7 +15,7 @@ from md3d.errors import InputError
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def names(group: str) -> tuple[str, ...]:
     """The preset names of a config group (the yaml files in conf/<group>/)."""
     return tuple(sorted(p.stem for p in (CONF_DIR / group).glob("*.yaml")))
@@ -30,7 +30,7 @@ def choose(group: str, value: Any, where: str | None = None) -> str:
     return value
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _preset(group: str, name: str) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
