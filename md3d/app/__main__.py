@@ -1,9 +1,56 @@
-"""`python -m md3d.app`: serve the app on 127.0.0.1:7860 (GRADIO_SERVER_NAME / GRADIO_SERVER_PORT override)."""
+"""`python -m md3d.app`: serve the app on 127.0.0.1:7860 (GRADIO_SERVER_NAME / GRADIO_SERVER_PORT override).
+
+MD3D_APP_AUTH=user:password (or the path of a file with one user:password per line) asks for a login;
+served on another address than loopback without one, the app says so in a `warning:` line at start.
+"""
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
 import os
+import sys
+from pathlib import Path
+
+from md3d.errors import InputError
+
+
+def app_auth(value: str | None) -> list[tuple[str, str]] | None:
+    """The logins of MD3D_APP_AUTH: `user:password`, or a file of such lines ('#' comments); None unset."""
+    if not value:
+        return None
+    path = Path(value)
+    lines = path.read_text().splitlines() if path.is_file() else [value]
+    logins = []
+    for line in (x.strip() for x in lines):
+        if not line or line.startswith("#"):
+            continue
+        user, sep, password = line.partition(":")
+        if not sep or not user or not password:
+            where = f"{path} " if path.is_file() else ""
+            raise InputError(f"MD3D_APP_AUTH: {where}expected user:password (or a file of such lines)")
+        logins.append((user, password))
+    if not logins:
+        raise InputError(f"MD3D_APP_AUTH: {path} holds no user:password line")
+    return logins
+
+
+def is_loopback(host: str) -> bool:
+    """True for an address only this machine can reach (127.x, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def open_warning(host: str, auth: list | None) -> str | None:
+    """The start-up warning for a page anyone on the network can use, else None."""
+    if auth or is_loopback(host):
+        return None
+    return (f"the app listens on {host} without a login: anyone who can reach it can run jobs and read its run "
+            "folders; set MD3D_APP_AUTH=user:password (or a file of such lines)")
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -19,13 +66,21 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--demo-frames", type=int, default=0, help="frames of that run (0 = the model's)")
     parser.add_argument("--demo-steps", type=int, default=0, help="denoising steps of that run (0 = the model's)")
     args = parser.parse_args(argv)
+    try:
+        auth = app_auth(os.environ.get("MD3D_APP_AUTH"))
+    except (InputError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    warning = open_warning(args.host, auth)
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr, flush=True)
 
     from md3d.app.session import AppSession
     from md3d.app.ui import build_app
 
     session = AppSession(args.out_root)
     build_app(session, args.run_demo_on_load, args.demo_frames, args.demo_steps).queue().launch(server_name=args.host, server_port=args.port,
-                                      allowed_paths=[str(session.out_root)])
+                                      allowed_paths=[str(session.out_root)], auth=auth)
 
 
 if __name__ == "__main__":
