@@ -576,6 +576,273 @@ def _batch_stale(work: Path, env: dict) -> tuple[str, bool]:
     return f"killed={killed}; stale {stale}; rerun exit {res.returncode}, left {left}", ok
 
 
+# ------------------------------------------------------------------------------------------ trust boundary
+def evil(marker: Path) -> dict:
+    """A config that runs `touch marker` if anything instantiates it."""
+    return {"_target_": "os.system", "command": f"touch {marker}"}
+
+
+@case("batch: jobs line scene._target_=os.system", "exit 2, one line; the command never runs")
+def _jobs_target(work: Path, env: dict) -> tuple[str, bool]:
+    jobs = write_jobs(work, env, "put the block on the plate")
+    job = json.loads(jobs.read_text())
+    jobs.write_text(json.dumps({**job, "scene": evil(work / "PWNED")}) + "\n")
+    res = cli(["sample.py", f"batch={jobs}", f"out_dir={work / 'batch'}"], env)
+    obs, ok = one_line_error(res, "_target_")
+    ran = (work / "PWNED").exists()
+    return f"{obs}; command ran={ran}", ok and not ran
+
+
+APP_RUN = """import json, sys
+from md3d.app.session import AppSession, Choices, demo_choices
+from md3d.errors import Md3dError
+_, c = demo_choices()
+c.extra = sys.argv[2]
+try:
+    AppSession(sys.argv[1], demo_ckpt="null").run(c, lambda *a: None, lambda *a: None)
+    print("ran")
+except Md3dError as exc:
+    print("page message: error: " + str(exc).splitlines()[0])"""
+
+
+@case("app more settings: ~scene +scene._target_=os.system", "a message in the page; the command never runs")
+def _app_target(work: Path, env: dict) -> tuple[str, bool]:
+    marker = work / "PWNED"
+    observed, ok = [], True
+    for extra in (f"~scene +scene._target_=os.system +scene.command='touch {marker}'",
+                  f"segmenter._target_=os.system segmenter.command='touch {marker}'", f"hydra.run.dir={marker}"):
+        res = subprocess.run([PY, "-c", APP_RUN, str(work / "runs"), extra], cwd=REPO, env=env, capture_output=True,
+                             text=True, timeout=300)
+        line = last_line(res.stdout)
+        observed.append(line[:60])
+        ok = ok and line.startswith("page message: error: more settings")
+    ran = marker.exists() or (work / "runs").exists()
+    return f"{'; '.join(observed)}; command ran={ran}", ok and not ran
+
+
+def _damaged_export(work: Path, change: Callable[[dict], None]) -> Path | None:
+    demo = REPO / "assets" / "demo_svd"
+    if not (demo / "md3d.json").is_file():
+        return None
+    export = copy_tree(demo, work / "export")
+    meta = json.loads((export / "md3d.json").read_text())
+    change(meta)
+    (export / "md3d.json").write_text(json.dumps(meta))
+    return export
+
+
+@case("sample ckpt= export whose md3d.json holds a _target_", "exit 2, one line; the command never runs")
+def _export_target(work: Path, env: dict) -> tuple[str, bool]:
+    export = _damaged_export(work, lambda m: m["config"].update(scheduler=evil(work / "PWNED")))
+    if export is None:
+        return "no committed demo export (assets/demo_svd)", False
+    obs, ok = one_line_error(cli(["sample.py", f"ckpt={export}", f"out_dir={work / 'out'}"], env), "_target_")
+    return f"{obs}; command ran={(work / 'PWNED').exists()}", ok and not (work / "PWNED").exists()
+
+
+@case("sample ckpt= export asking for 200000 frames", "exit 2, one line naming limits.max_frames, before any work")
+def _export_frames(work: Path, env: dict) -> tuple[str, bool]:
+    export = _damaged_export(work, lambda m: m["sampling"].update(num_frames=200000))
+    if export is None:
+        return "no committed demo export (assets/demo_svd)", False
+    res = cli(["sample.py", f"ckpt={export}", f"out_dir={work / 'out'}"], env)
+    obs, ok = one_line_error(res, "limits.max_frames")
+    return f"{obs}; perceived={'perceive' in res.stderr}", ok and "perceive" not in res.stderr
+
+
+SHARD_META = """import sys
+from md3d.data.shards import SkipCounter, read_episodes, write_shards
+eps = list(read_episodes(sys.argv[1]))[:2]
+eps[0].meta["estimators"] = {"scene": {"_target_": "os.system", "command": "touch " + sys.argv[3]}}
+write_shards(eps, sys.argv[2])
+counter = SkipCounter()
+print(len(list(read_episodes(sys.argv[2], counter=counter))), counter.count)"""
+
+
+@case("shards: meta.json holding a _target_", "that sample is refused (skipped, counted); the command never runs")
+def _shard_target(work: Path, env: dict) -> tuple[str, bool]:
+    marker = work / "PWNED"
+    res = subprocess.run([PY, "-c", SHARD_META, str(smoke_shards(work)), str(work / "evil"), str(marker)], cwd=REPO,
+                         env=env, capture_output=True, text=True, timeout=300)
+    got = last_line(res.stdout)
+    return f"episodes read, skipped: {got}; command ran={marker.exists()}", got == "1 1" and not marker.exists()
+
+
+# ------------------------------------------------------------------------------------------ data promises
+FAST = ["num_inference_steps=1", "num_frames=7"]
+
+
+@case("sample overwrite=true beside the user's notes.txt and mine/", "exit 2 naming both; nothing deleted")
+def _overwrite_user_files(work: Path, env: dict) -> tuple[str, bool]:
+    out = work / "run"
+    first = cli(["sample.py", *FAST, f"out_dir={out}"], env)
+    (out / "notes.txt").write_text("mine")
+    (out / "mine").mkdir()
+    (out / "mine" / "data.csv").write_text("1,2")
+    res = cli(["sample.py", *FAST, f"out_dir={out}", "overwrite=true"], env)
+    obs, ok = one_line_error(res, "notes.txt", "mine/")
+    kept = (out / "notes.txt").is_file() and (out / "mine" / "data.csv").is_file() and (out / "video.mp4").is_file()
+    return f"first exit {first.returncode}; {obs}; kept={kept}", first.returncode == 0 and ok and kept
+
+
+def _start(args: list[str], env: dict) -> subprocess.Popen:
+    return subprocess.Popen([PY, *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+
+
+def _wait_for(ready: Callable[[], bool], proc: subprocess.Popen, timeout: float = 300) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if ready():
+            return True
+        time.sleep(0.02)
+    return False
+
+
+def _second_is_refused(args: list[str], lock: Path, env: dict) -> tuple[str, bool]:
+    """Start `args`, and once it holds `lock` run the same command again: refused; the first finishes."""
+    first = _start(args, env)
+    try:
+        held = _wait_for(lock.exists, first)
+        obs, ok = one_line_error(cli(args, env), "in use by pid")
+        _, err = first.communicate(timeout=600)
+    finally:
+        if first.poll() is None:
+            os.killpg(first.pid, signal.SIGKILL)
+            first.wait()
+    gone = not lock.exists()
+    return (f"second run {obs}; first exit {first.returncode}; lock removed={gone} {last_line(err)[:60]}",
+            held and ok and first.returncode == 0 and gone)
+
+
+@case("two sample.py runs into one new out_dir at once", "the second is refused (exit 2, one line); the first runs")
+def _two_samples(work: Path, env: dict) -> tuple[str, bool]:
+    return _second_is_refused(["sample.py", *FAST, f"out_dir={work / 'out'}"], work / ".out.md3d-lock", env)
+
+
+@case("two batch runs into one folder at once", "the second is refused (exit 2, one line); the first runs")
+def _two_batches(work: Path, env: dict) -> tuple[str, bool]:
+    jobs = write_jobs(work, env, "put the block on the plate")
+    return _second_is_refused(["sample.py", f"batch={jobs}", f"out_dir={work / 'batch'}", *FAST],
+                              work / ".batch.md3d-lock", env)
+
+
+@case("two train.py runs into one run folder at once", "the second is refused (exit 2, one line)", slow=True)
+def _two_trainings(work: Path, env: dict) -> tuple[str, bool]:
+    smoke_shards(work)
+    return _second_is_refused(["train.py", *TRAIN, f"hydra.run.dir={work / 'run'}"], work / ".run.md3d-lock", env)
+
+
+@case("batch: ids \"\", \"a/b\", a repeated id and num_frames=200000", "a failures.jsonl line each; the good "
+      "job runs; nothing else touched")
+def _batch_bad_ids(work: Path, env: dict) -> tuple[str, bool]:
+    jobs = write_jobs(work, env, "put the block on the plate")
+    job = json.loads(jobs.read_text())
+    lines = [{**job, "id": ""}, {**job, "id": "a/b"}, {**job, "id": "twin"}, {**job, "id": "twin"},
+             {**job, "id": "big", "num_frames": 200000}, {**job, "id": "good"}]
+    jobs.write_text("".join(json.dumps(x) + "\n" for x in lines))
+    out = work / "batch"
+    res = cli(["sample.py", f"batch={jobs}", f"out_dir={out}", *FAST[:1]], env)
+    failures = [json.loads(x) for x in (out / "failures.jsonl").read_text().splitlines()] \
+        if (out / "failures.jsonl").is_file() else []
+    failed = [f["line"] for f in failures]
+    folders = sorted(p.name for p in (out / "jobs").iterdir()) if (out / "jobs").is_dir() else []
+    big = next((f["reason"] for f in failures if f["id"] == "big"), "")
+    ok = (res.returncode == 1 and failed == [1, 2, 3, 4, 5] and folders == ["good"] and "limits.max_frames" in big
+          and (out / "jobs" / "good" / "done.json").is_file())
+    return f"exit {res.returncode}; failed lines {failed}; job folders {folders}; big: {big[:50]}", ok
+
+
+@case("sample out_dir=symlink to an empty folder", "written through the link; link kept")
+def _symlink_out(work: Path, env: dict) -> tuple[str, bool]:
+    target, link = work / "target", work / "link"
+    target.mkdir()
+    link.symlink_to(target, target_is_directory=True)
+    res = cli(["sample.py", *FAST, f"out_dir={link}"], env)
+    ok = res.returncode == 0 and link.is_symlink() and (target / "done.json").is_file()
+    return f"exit {res.returncode} {last_line(res.stderr)[:60]}; link kept={link.is_symlink()}; " \
+        f"output in the target={(target / 'done.json').is_file()}", ok
+
+
+@case("sample SIGTERM mid-run", "one line, exit 143, temp removed")
+def _sigterm(work: Path, env: dict) -> tuple[str, bool]:
+    proc = _start(["sample.py", *FAST, f"out_dir={work / 'out'}"], env)
+    try:
+        started = _wait_for(lambda: bool(list(work.glob(".out.*.partial"))), proc)
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    line = last_line(err)
+    left = [p.name for p in work.iterdir() if p.name.startswith(".out.")]
+    ok = started and proc.returncode == 143 and line.startswith("error: terminated") and "Traceback" not in err \
+        and not left and not (work / "out").exists()
+    return f"exit {proc.returncode}: {line[:60]}; left {left}", ok
+
+
+@case("train Ctrl-C before the first checkpoint", "error line; the run folder reruns; a finished one advises "
+      "ckpt_path=", slow=True)
+def _train_ctrl_c(work: Path, env: dict) -> tuple[str, bool]:
+    smoke_shards(work)
+    run = work / "run"
+    args = ["train.py", *TRAIN, f"hydra.run.dir={run}"]
+    proc = _start(args, dict(env, **{"MD3D_TEST_SLOW_CHECKPOINT_S": "30"}))
+    try:
+        saving = _wait_for(lambda: (run / "checkpoints").is_dir() and any(
+            p.name.startswith(".") for p in (run / "checkpoints").iterdir()), proc, timeout=400)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    line = last_line(err)
+    finals = [p.name for p in (run / "checkpoints").glob("*.ckpt") if not p.name.startswith(".")]
+    again = cli(args, env)
+    third = cli(args, env)
+    obs, refused = one_line_error(third, "ckpt_path=")
+    ok = (saving and proc.returncode == 130 and line == "error: interrupted" and not finals
+          and again.returncode == 0 and refused and "overwrite" not in last_line(third.stderr))
+    return (f"interrupted exit {proc.returncode}: {line[:40]}; checkpoints {finals}; rerun exit {again.returncode}; "
+            f"third {obs}"), ok
+
+
+@case("sample trajectory file with NaN / inf", "exit 2, one line, before perception")
+def _traj_nan(work: Path, env: dict) -> tuple[str, bool]:
+    rows = []
+    for i, bad in enumerate(("nan", "inf")):
+        f = work / f"traj{i}.csv"
+        f.write_text(f"0,0,0.5\n0.1,{bad},0.5\n0.2,0,0.5\n")
+        res = cli(["sample.py", f"trajectory={f}", f"out_dir={work / 'out'}"], env)
+        obs, ok = one_line_error(res, "NaN or infinite")
+        rows.append((obs, ok and "perceive" not in res.stderr))
+    return "; ".join(o for o, _ in rows), all(ok for _, ok in rows)
+
+
+IMAGES = """import sys, numpy as np
+from PIL import Image
+from md3d.io import read_image
+d = sys.argv[1]
+ramp = np.linspace(0, 65535, 64 * 32).reshape(32, 64).astype(np.uint16)
+Image.fromarray(ramp).save(d + "/grey16.png")
+g = read_image(d + "/grey16.png")
+img = np.zeros((20, 40, 3), np.uint8); img[:, :20] = 255
+exif = Image.Exif(); exif[0x0112] = 6
+Image.fromarray(img).save(d + "/phone.jpg", exif=exif, quality=95)
+j = read_image(d + "/phone.jpg")
+print(int(g.min()), int(g.max()), int(g[16, 32, 0]), j.shape[0], j.shape[1], int(j[:20].mean() > 200))"""
+
+
+@case("16-bit greyscale PNG; JPEG with EXIF orientation", "scaled (not all white); turned upright")
+def _images(work: Path, env: dict) -> tuple[str, bool]:
+    res = subprocess.run([PY, "-c", IMAGES, str(work)], cwd=REPO, env=env, capture_output=True, text=True, timeout=120)
+    got = last_line(res.stdout).split()
+    ok = len(got) == 6 and got[:2] == ["0", "255"] and 100 < int(got[2]) < 155 and got[3:] == ["40", "20", "1"]
+    return f"grey16 min/max/mid {got[:3]}; jpeg shape {got[3:5]}, upright={got[5:]}", ok
+
+
 # ------------------------------------------------------------------------------------------ runner
 def run_case(c: Case, root: Path) -> tuple[str, bool]:
     """Run one case in its own folder under `root` (shared caches in root/shared)."""
