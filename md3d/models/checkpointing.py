@@ -152,8 +152,9 @@ def resumable_checkpoint(run_dir: Path) -> Path | None:
 
 
 def launching_process() -> bool:
-    """True in the process that was started by the user (not a DDP worker Lightning or torchrun launched)."""
-    return os.environ.get("LOCAL_RANK", "0") == "0" and os.environ.get("RANK", "0") == "0"
+    """True in the process that was started by the user, not a DDP worker that Lightning, torchrun or srun
+    launched (their LOCAL_RANK / RANK / SLURM_PROCID is set and not 0)."""
+    return all(os.environ.get(var, "0") == "0" for var in ("LOCAL_RANK", "RANK", "SLURM_PROCID"))
 
 
 def write_skip_report(run_dir: Path, skipped: int) -> None:

@@ -118,8 +118,10 @@ def test_a_second_process_is_refused_and_a_dead_ones_lock_is_cleared(tmp_path):
 def test_training_takes_the_lock_only_in_the_launching_process(monkeypatch):
     from md3d.models.checkpointing import launching_process
 
-    monkeypatch.delenv("LOCAL_RANK", raising=False)
-    monkeypatch.delenv("RANK", raising=False)
+    for var in ("LOCAL_RANK", "RANK", "SLURM_PROCID"):
+        monkeypatch.delenv(var, raising=False)
+    assert launching_process()
+    monkeypatch.setenv("SLURM_PROCID", "0")  # a one-task SLURM job: Lightning launches the workers
     assert launching_process()
     monkeypatch.setenv("LOCAL_RANK", "1")
     assert not launching_process()
