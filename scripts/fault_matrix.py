@@ -699,9 +699,10 @@ def _wait_for(ready: Callable[[], bool], proc: subprocess.Popen, timeout: float 
     return False
 
 
-def _second_is_refused(args: list[str], lock: Path, env: dict) -> tuple[str, bool]:
-    """Start `args`, and once it holds `lock` run the same command again: refused; the first finishes."""
-    first = _start(args, env)
+def _second_is_refused(args: list[str], lock: Path, env: dict, first_env: dict | None = None) -> tuple[str, bool]:
+    """Start `args` (with `first_env`), and once it holds `lock` run the same command again: refused; the
+    first finishes."""
+    first = _start(args, first_env or env)
     try:
         held = _wait_for(lock.exists, first)
         obs, ok = one_line_error(cli(args, env), "in use by pid")
@@ -730,7 +731,9 @@ def _two_batches(work: Path, env: dict) -> tuple[str, bool]:
 @case("two train.py runs into one run folder at once", "the second is refused (exit 2, one line)", slow=True)
 def _two_trainings(work: Path, env: dict) -> tuple[str, bool]:
     smoke_shards(work)
-    return _second_is_refused(["train.py", *TRAIN, f"hydra.run.dir={work / 'run'}"], work / ".run.md3d-lock", env)
+    slow = dict(env, **{"MD3D_TEST_SLOW_CHECKPOINT_S": "20"})  # the first run is still saving when the second starts
+    return _second_is_refused(["train.py", *TRAIN, f"hydra.run.dir={work / 'run'}"], work / ".run.md3d-lock", env,
+                              slow)
 
 
 @case("batch: ids \"\", \"a/b\", a repeated id and num_frames=200000", "a failures.jsonl line each; the good "
