@@ -6,7 +6,9 @@
 
 Each case prints: case, expected, observed, PASS/FAIL; the exit code is 1 if any case fails. Kills are
 SIGKILL at a chosen moment (after the first shard, during a checkpoint save: the test-only hook
-MD3D_TEST_SLOW_CHECKPOINT_S pauses each save halfway). tests/safety runs the same cases under pytest.
+MD3D_TEST_SLOW_CHECKPOINT_S pauses each save halfway); SIGTERM and Ctrl-C (SIGINT) mid-run, a second process
+into the same output, and payloads that would `touch` a marker file if a jobs line, the app, an export or
+a shard could run code. tests/safety runs the same cases under pytest.
 """
 
 from __future__ import annotations

@@ -42,13 +42,12 @@ def sample_main(cfg: Any) -> Path:
     from md3d.utils.cli import interrupt_on_sigterm
     from md3d.utils.lock import output_lock
 
-    interrupt_on_sigterm()
     tag = ""
     if cfg.get("batch") and not cfg.get("merge"):
         from md3d.pipeline.batch import batch_slice, slice_suffix
 
         tag = slice_suffix(*batch_slice(cfg))
-    with output_lock(default_out_dir(cfg), tag=tag):
+    with interrupt_on_sigterm(), output_lock(default_out_dir(cfg), tag=tag):
         return _sample(cfg)
 
 

@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any, TypeVar
 
 from md3d.errors import Md3dError
@@ -29,13 +30,20 @@ def _on_sigterm(signum: int, frame: Any) -> None:
     raise Terminated()
 
 
-def interrupt_on_sigterm() -> None:
-    """From now on SIGTERM (a scheduler's stop, `kill PID`) raises Terminated in the main thread."""
+@contextlib.contextmanager
+def interrupt_on_sigterm() -> Iterator[None]:
+    """Within the block SIGTERM (a scheduler's stop, `kill PID`) raises Terminated in the main thread."""
     import signal
     import threading
 
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, _on_sigterm)
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:

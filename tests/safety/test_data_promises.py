@@ -225,14 +225,12 @@ def test_sigterm_is_reported_like_ctrl_c(capsys):
     from md3d.utils.cli import interrupt_on_sigterm, reports_errors
 
     def run() -> None:
-        interrupt_on_sigterm()
-        os.kill(os.getpid(), signal.SIGTERM)
-        time.sleep(5)
+        with interrupt_on_sigterm():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
 
     previous = signal.getsignal(signal.SIGTERM)
-    try:
-        with pytest.raises(SystemExit) as exit_info:
-            reports_errors(run)()
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    with pytest.raises(SystemExit) as exit_info:
+        reports_errors(run)()
     assert exit_info.value.code == 143 and capsys.readouterr().err.startswith("error: terminated")
+    assert signal.getsignal(signal.SIGTERM) is previous  # put back after the block

@@ -20,11 +20,16 @@ _spec.loader.exec_module(fault_matrix)
 # Cases that only repeat, more slowly, what a faster case or a unit test here already shows: the overwrite
 # rule and an edited batch line (test_out_dir_policy), stale-temp removal of a killed batch job (the same
 # clean_stale as the curate kill below), a truncated or malicious checkpoint and an empty shard folder
-# (test_checkpoint_safety, test_data_safety), a damaged export (loaded by the same code as the demo).
+# (test_checkpoint_safety, test_data_safety), a damaged export (loaded by the same code as the demo); the
+# injections into the app, an export and a shard (test_trust_boundary, tests/app/test_app_security), the
+# batch and training locks (the sample lock below and test_data_promises), NaN trajectories (test_data_promises).
 NOT_IN_CI = {"sample rerun into its own output", "batch: job killed mid-way leaves a .partial",
              "batch: edited job line (same id) is redone", "train resume from a half-written checkpoint",
              "train ckpt_path=malicious pickle", "train on an empty shard folder",
-             "sample ckpt= export with a truncated weight file"}
+             "sample ckpt= export with a truncated weight file", "app more settings: ~scene +scene._target_=os.system",
+             "sample ckpt= export whose md3d.json holds a _target_", "shards: meta.json holding a _target_",
+             "two batch runs into one folder at once", "two train.py runs into one run folder at once",
+             "sample trajectory file with NaN / inf"}
 CASES = [c for c in fault_matrix.CASES if c.name not in NOT_IN_CI]
 
 
