@@ -103,8 +103,8 @@ def fit_and_export(cfg: Any) -> dict[str, Any]:
                     foreign=(".hydra", "train.log"))
     earlier = resumable_checkpoint(run_dir)  # a run stopped before its first checkpoint is simply rerun
     if ckpt_path is None and read_marker(run_dir) is not None and (earlier or (run_dir / "export").exists()):
-        advice = f"resume it with ckpt_path={earlier}" if earlier else "it finished (export/)"
-        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; {advice}, or "
+        advice = f"resume it with ckpt_path={earlier} or" if earlier else "it finished (export/):"
+        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; {advice} "
                          "choose a new hydra.run.dir")
     run_dir.mkdir(parents=True, exist_ok=True)
     if read_marker(run_dir) is None:
