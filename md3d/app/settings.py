@@ -3,8 +3,9 @@
 Anyone who can reach the page is a client, not the person who started the app, so nothing it sends is
 passed to Hydra as it stands. The dropdowns are names from md3d's registry (conf/<group>/), the clicks are
 md3d.utils.trust's click fields, and the "more settings" box takes `key=value` pairs whose keys are
-`MORE_SETTINGS` or a setting of the chosen preset (`scene.checkpoint`, `segmenter.model_dir`, ...). Override
-syntax (`~key`, `+key`, `hydra.*`, `group/option`), `_target_` and interpolations are refused with one line.
+`MORE_SETTINGS`, `grid.*` or a setting of the chosen preset (`scene.checkpoint`, `segmenter.model_dir`, ...);
+`limits.*` stay the server's. Override syntax (`~key`, `+key`, `hydra.*`, `group/option`), `_target_` and
+interpolations are refused with one line.
 """
 
 from __future__ import annotations
@@ -22,7 +23,6 @@ from md3d.utils.trust import (
     boolean,
     box,
     choice,
-    integer,
     number,
     numbers,
     object_points,
@@ -92,23 +92,13 @@ def parse_more_settings(box_text: str, presets: dict[str, str]) -> dict[str, Any
             out[key] = value
         elif group == "grid" and setting in GRID_KEYS:
             out[key] = value
-        elif group == "limits" and setting in _limit_keys():
-            out[key] = integer(1)(value, where)
         elif group in PRESET_GROUPS:
             raise InputError(f"{where}: not a setting of {group} {chosen[group]} (its settings: "
                              f"{', '.join(settable_keys(group, chosen[group])) or 'none'})")
         else:
-            raise InputError(f"{where}: not a setting the app takes ({', '.join(plain_fields)}, grid.*, limits.*, "
+            raise InputError(f"{where}: not a setting the app takes ({', '.join(plain_fields)}, grid.*, "
                              f"or a setting of the chosen {'/'.join(PRESET_GROUPS)} such as scene.checkpoint)")
     return out
-
-
-def _limit_keys() -> tuple[str, ...]:
-    from dataclasses import fields
-
-    from md3d.utils.limits import Limits
-
-    return tuple(f.name for f in fields(Limits))
 
 
 def parse_clicks(clicks: Any) -> dict[str, Any]:

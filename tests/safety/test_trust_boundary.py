@@ -129,7 +129,8 @@ def test_app_more_settings_target_through_every_group(tmp_path, group):
 
 @pytest.mark.parametrize("extra", ["hydra.run.dir=/tmp/x", "hydra/launcher=basic", "scene.depth=${oc.env:HOME}",
                                    "out_dir=/etc", "ckpt=/tmp/x", "demo_ckpt=/tmp", "batch=/tmp/jobs.jsonl",
-                                   "segmenter.model_dir=/w", "scene.checkpoint=/w", "nonsense", "'unclosed"])
+                                   "segmenter.model_dir=/w", "scene.checkpoint=/w", "nonsense", "'unclosed",
+                                   "limits.max_frames=1000000000"])  # the limits are the server's
 def test_app_more_settings_outside_the_whitelist(tmp_path, extra):
     _app_refused(tmp_path, "more settings", extra=extra)
 
@@ -155,12 +156,12 @@ def test_app_clicks_prompt_and_paths_carry_no_code(tmp_path):
 def test_app_settings_that_are_documented_still_compose(tmp_path):
     from md3d.app.session import AppSession
 
-    choices = _choices(extra="segmenter=geometric segmenter.cell_size=0.5 grid.shape=[32,32,32] limits.max_frames=64",
+    choices = _choices(extra="segmenter=geometric segmenter.cell_size=0.5 grid.shape=[32,32,32]",
                        clicks={"object": [76, 128], "target": [184, 117], "gripper": [116, 25],
                                "box": [60, 110, 90, 140]})
     cfg, args = AppSession(tmp_path / "runs").config(choices, tmp_path / "out")
     assert cfg.segmenter._target_.endswith("GeometricSegmenter") and cfg.segmenter.cell_size == 0.5
-    assert list(cfg.grid.shape) == [32, 32, 32] and cfg.limits.max_frames == 64 and list(cfg.box) == [60, 110, 90, 140]
+    assert list(cfg.grid.shape) == [32, 32, 32] and list(cfg.box) == [60, 110, 90, 140]
     vggt = _choices(source="vggt", image="x.png", extra="scene.checkpoint=/weights/vggt")
     cfg, _ = AppSession(tmp_path / "runs").config(vggt, tmp_path / "out")
     assert cfg.scene.checkpoint == "/weights/vggt" and cfg.scene._target_.endswith("VGGTSource")
