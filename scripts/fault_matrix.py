@@ -687,9 +687,14 @@ def _overwrite_user_files(work: Path, env: dict) -> tuple[str, bool]:
     return f"first exit {first.returncode}; {obs}; kept={kept}", first.returncode == 0 and ok and kept
 
 
+def _terminal_signals() -> None:
+    """In the child: Ctrl-C as in a terminal (a background shell job inherits SIGINT ignored)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _start(args: list[str], env: dict) -> subprocess.Popen:
     return subprocess.Popen([PY, *args], cwd=REPO, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True, start_new_session=True)
+                            text=True, start_new_session=True, preexec_fn=_terminal_signals)
 
 
 def _wait_for(ready: Callable[[], bool], proc: subprocess.Popen, timeout: float = 300) -> bool:
