@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import errno
 import functools
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from typing import Any, TypeVar
 
 from md3d.errors import Md3dError
@@ -18,6 +19,33 @@ EXIT_BAD_INPUT = 2
 # OSErrors that mean "this place cannot be written" (the user's to fix): one line, exit 2.
 UNWRITABLE = {errno.EACCES: "permission denied", errno.EPERM: "not permitted", errno.EROFS: "read-only filesystem",
               errno.ENOSPC: "no space left on device", errno.EDQUOT: "disk quota exceeded"}
+
+
+EXIT_TERMINATED = 143  # 128 + SIGTERM, what a shell reports for a process ended by SIGTERM
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so every cleanup (temp folders, locks) runs."""
+
+
+def _on_sigterm(signum: int, frame: Any) -> None:
+    raise Terminated()
+
+
+@contextlib.contextmanager
+def interrupt_on_sigterm() -> Iterator[None]:
+    """Within the block SIGTERM (a scheduler's stop, `kill PID`) raises Terminated in the main thread."""
+    import signal
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def fail(message: str, code: int = EXIT_BAD_INPUT) -> None:
@@ -45,6 +73,8 @@ def reports_errors(fn: F) -> F:
             fail(os_error_line(exc))
         except OmegaConfBaseException as exc:
             fail(f"config: {str(exc).splitlines()[0]}")
+        except Terminated:
+            fail("terminated (SIGTERM); nothing unfinished was kept", code=EXIT_TERMINATED)
         except KeyboardInterrupt:
             fail("interrupted", code=130)
         return None
