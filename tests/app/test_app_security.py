@@ -102,13 +102,13 @@ def test_auth_setting_and_the_open_address_warning(tmp_path, monkeypatch, capsys
     seen = {}
     monkeypatch.setattr(gr.Blocks, "launch", lambda self, **kw: seen.update(kw))
     monkeypatch.delenv("MD3D_APP_AUTH", raising=False)
-    main(["--host", "0.0.0.0", "--out-root", str(tmp_path / "runs")])
+    main(["host=0.0.0.0", f"out_root={tmp_path / 'runs'}"])
     err = capsys.readouterr().err
     assert err.startswith("warning: the app listens on 0.0.0.0 without a login") and seen["auth"] is None
     monkeypatch.setenv("MD3D_APP_AUTH", str(logins))
-    main(["--host", "0.0.0.0", "--out-root", str(tmp_path / "runs")])
+    main(["host=0.0.0.0", f"out_root={tmp_path / 'runs'}"])
     assert "warning" not in capsys.readouterr().err and seen["auth"] == [("ann", "one"), ("bob", "two")]
     monkeypatch.setenv("MD3D_APP_AUTH", "no-colon")
     with pytest.raises(SystemExit) as exit_info:
-        main(["--out-root", str(tmp_path / "runs")])
+        main([f"out_root={tmp_path / 'runs'}"])
     assert exit_info.value.code == 2 and capsys.readouterr().err.startswith("error: MD3D_APP_AUTH")
