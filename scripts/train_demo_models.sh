@@ -9,6 +9,11 @@
 #   INIT=assets REGION_WEIGHT=4 MD3D_TRAIN_TIME=00:01:10:00 STAGES="train" scripts/train_demo_models.sh
 #                                   # fine-tune both conditions from the committed demo weights (same init)
 #   DEVICE=cuda PARALLEL=3 MD3D_TRAIN_TIME=00:00:10:00 scripts/train_demo_models.sh   # on a GPU
+#   SIZE=128 RUN=runs/demo128 INIT=assets STAGES="data levels" scripts/train_demo_models.sh
+#                                   # the committed VAEs' round trip of 128x128 held-out videos (no training)
+#   SIZE=128 RUN=runs/demo128 INIT=assets BACKBONES=svd REGION_WEIGHT=4 STAGES=train \
+#     MD3D_TRAIN_TIME=00:01:30:00 nice -n 19 scripts/train_demo_models.sh   # both conditions at 128x128
+#                                   # from the 64x64 weights (RESUME=1 continues them)
 #
 # Stages: data (synthetic train + held-out shards), vae (VAE pre-training as an autoencoder), train (the
 # denoiser on the frozen VAE: edited-latent model and the first-frame ablation; RESUME=1 continues each
@@ -17,11 +22,15 @@
 # episodes with their own tracks, re-planned with the linear planner, and re-planned to pick another object
 # of the same first frame: a motion the image does not suggest; plus the no-motion level and the VAE round
 # trip), evaluate (evaluate.py table), diagnose (python -m md3d.eval.diagnose: why the object is lost),
-# docs (docs/results.md + docs/results.json). Each model trains for MD3D_TRAIN_TIME wall time.
+# docs (docs/results.md + docs/results.json), levels (python -m md3d.eval.diagnose vae_only=true: the
+# VAE round trip and the no-motion level of the held-out videos at SIZE, for INIT's exports or, without
+# INIT, this run's). Each model trains for MD3D_TRAIN_TIME wall time.
 # Recipe knobs (docs/results.md, "Why the object was lost"): REGION_WEIGHT (loss weight of the object's and
 # gripper's latent cells; 1 = plain loss), DECODER_REGION_WEIGHT (the same for the decoder's reconstruction
 # loss), OBJECT_SOURCE (keep = the paper's edit | erase), CACHE_LATENTS (frozen-VAE latents kept in
-# memory), INIT (a folder with demo_<backbone>/ exports: both conditions start from the same weights).
+# memory), INIT (a folder with demo_<backbone>/ exports: both conditions start from the same weights),
+# SIZE (frame height and width of the data and the models: the networks are convolutional, so 64x64
+# weights fine-tune at 128), CKPT_EVERY (steps between resumable checkpoints; the latest one is kept).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -48,12 +57,15 @@ OBJECT_SOURCE=${OBJECT_SOURCE:-keep}
 CACHE_LATENTS=${CACHE_LATENTS:-true}
 INIT=${INIT:-}                          # e.g. assets: init_from=assets/demo_<backbone> instead of the VAE run
 DEVICE=${DEVICE:-cpu}
+SIZE=${SIZE:-64}
+CKPT_EVERY=${CKPT_EVERY:-500}
 TRAIN_ARGS=${TRAIN_ARGS:-}              # more train.py overrides for every denoiser
 TRAINER=$([ "$DEVICE" = cuda ] && echo gpu || echo cpu)
 export MD3D_TRAIN_TIME=${MD3D_TRAIN_TIME:-00:00:15:00}
 export MD3D_DEMO_DIR=$RUN
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}   # one thread per process: far faster on a shared CPU
-WORLD="source.world.image_size=[64,64] source.world.num_frames=9 source.world.nthreads=1"
+WORLD="source.world.image_size=[$SIZE,$SIZE] source.world.num_frames=9 source.world.nthreads=1"
+AT_SIZE="backbone.height=$SIZE backbone.width=$SIZE"
 
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 # generate skips finished episodes: drop a generated folder older than any file of the model that made it.
@@ -108,6 +120,7 @@ if has train; then
       $PY train.py experiment="demo_$b" condition="$cond" $start logger=csv trainer="$TRAINER" \
         backbone.train.ema_decay="$EMA_DECAY" backbone.train.region_weight="$REGION_WEIGHT" \
         backbone.train.cache_latents="$CACHE_LATENTS" backbone.object_latent.source="$OBJECT_SOURCE" \
+        $AT_SIZE callbacks.checkpoint.every_n_train_steps="$CKPT_EVERY" callbacks.checkpoint.save_top_k=1 \
         hydra.run.dir="$out" $resume $data $TRAIN_ARGS \
         >> "$RUN/logs/train_${b}_$cond.log" 2>&1 &
       jobs_run=$((jobs_run + 1))
@@ -124,7 +137,7 @@ if has decoder; then
     [ -n "$INIT" ] && src="$INIT/demo_$b"
     log "decoder: $b from $src (<= $DECODER_MINUTES min, encoder and latent scale kept)"
     $PY -m md3d.models.vae_pretrain experiment="demo_$b" data_dir="$RUN/data/train" out_dir="$RUN/vae_${b}_decoder" \
-      backbone.pretrained="$src" vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
+      backbone.pretrained="$src" $AT_SIZE vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
       vae.region_weight="$DECODER_REGION_WEIGHT" \
       > "$RUN/logs/vae_${b}_decoder.log" 2>&1 &
   done
@@ -160,6 +173,17 @@ if has generate; then
   b=$(set -- $BACKBONES; echo "$1")             # levels without a model (any export gives the layout)
   gen no_motion edited mode=static
   gen no_motion_other_object edited mode=static trajectory=other_object
+  wait
+fi
+
+if has levels; then
+  for b in $BACKBONES; do
+    model="$RUN/${b}_edited/export"
+    [ -n "$INIT" ] && model="$INIT/demo_$b"
+    log "levels: $b VAE round trip and no-motion level at ${SIZE}x$SIZE ($model)"
+    $PY -m md3d.eval.diagnose ckpt="$model" reference="$RUN/data/test" out_dir="$RUN/levels_$b" \
+      "size=[$SIZE,$SIZE]" vae_only=true > "$RUN/logs/levels_$b.log" 2>&1 &
+  done
   wait
 fi
 

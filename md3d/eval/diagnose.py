@@ -10,13 +10,16 @@ Each measurement isolates one hypothesis (docs/results.md, "Why the object was l
   and whether an object-coloured blob is still at the start cells once the plan has moved it away;
 - generated videos: the same tracker on a model's videos, with the object's visible fraction and its
   start-ghost rate;
-- VAE: the reference videos encoded and decoded (a perfect denoiser's output) under the same tracker;
+- VAE: the reference videos encoded and decoded (a perfect denoiser's output) under the same tracker,
+  beside the no-motion level (the first frame repeated); `size=[H,W]` runs the module at another
+  resolution (the VAE and the UNet are convolutional), and `vae_only=true` measures only these two;
 - loss weighting: the model's denoising loss on the object's and gripper's cells against the rest's,
   and the share of the cells (hence of the plain loss) they are;
 - tracker: its error on the reference videos split into carried and free frames (fingers occlude).
 
     python -m md3d.eval.diagnose ckpt=EXPORT reference=SHARDS out_dir=DIR [generated={name: DIR}]
         [trajectories=[other_object,reference]] [figure=3]   # figure: diagnosis.png of the first 3 scenes
+        [size=[128,128]] [vae_only=true]   # the VAE round trip and no-motion level only, at 128x128
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from md3d.data.episode import Episode
+from md3d.errors import InputError
 from md3d.eval.generate import Tracks, episode_tracks, vae_roundtrip
 from md3d.eval.pipeline import Generated, evaluate_episode, load_generated, match_key
 from md3d.eval.trackers import ColorTracker
@@ -206,19 +210,48 @@ def _mean(rows: list[dict], key: str) -> float:
     return float(np.mean(vals)) if vals else float("nan")
 
 
+@contextlib.contextmanager
+def at_resolution(module: Any, size: tuple[int, int] | None) -> Iterator[Any]:
+    """`module` encoding, denoising and decoding at `size` (H, W) instead of its trained resolution (its
+    networks are convolutional; only the config sets the frame size), restored on exit; None: unchanged."""
+    original = module.config
+    if size is not None:
+        module.config = dataclasses.replace(original, height=int(size[0]), width=int(size[1]))
+    try:
+        yield module
+    finally:
+        module.config = original
+
+
+def vae_levels(module: Any, references: Mapping[str, Episode]) -> dict[str, dict[str, float]]:
+    """The reference videos themselves (`reference`: the tracker floor), through the VAE (`vae_roundtrip`)
+    and the first frame repeated (`no_motion`), each scored against the reference tracks, with the share
+    of the object's pixels that keep its colour (`colour_match` of frame 0; `colour_match_reference` on
+    the original frame)."""
+    rows: dict[str, list[dict]] = {"reference": [], "vae_roundtrip": [], "no_motion": []}
+    for ep in references.values():
+        tracks = episode_tracks(ep, "reference")
+        videos = {"reference": ep.frames, "vae_roundtrip": vae_roundtrip(module, ep),
+                  "no_motion": np.repeat(ep.frames[:1], ep.num_frames, axis=0)}
+        for name, video in videos.items():
+            rows[name].append({**dataclasses.asdict(video_stats(video, ep, tracks)),
+                               "colour_match": colour_match(video[0], ep),
+                               "colour_match_reference": colour_match(ep.frames[0], ep)})
+    return {name: {k: _mean(r, k) for k in r[0]} if r else {} for name, r in rows.items()}
+
+
 def diagnose(module: Any, references: Mapping[str, Episode], trajectories: tuple[str, ...] = ("other_object",),
-             generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0) -> dict[str, Any]:
+             generated: Mapping[str, Mapping[str, Generated]] | None = None, seed: int = 0,
+             vae_only: bool = False) -> dict[str, Any]:
     """Every measurement of the module docstring, per trajectory kind; per-episode rows and means.
-    `generated` videos (name -> key -> video) were made with the first kind's tracks and are scored there."""
-    out: dict[str, Any] = {"trajectories": {}, "tracker_floor": {}}
+    `generated` videos (name -> key -> video) were made with the first kind's tracks and are scored there.
+    `vae_only`: the VAE round trip and the no-motion level alone (`vae_levels`)."""
+    out: dict[str, Any] = {"resolution": [module.config.height, module.config.width], **vae_levels(module, references)}
+    if vae_only:
+        return out
+    out["trajectories"] = {}
     floors = [tracker_floor(ep) for ep in references.values()]
     out["tracker_floor"] = {k: _mean(floors, k) for k in ("carried", "free")}
-    vae = []
-    for ep in references.values():
-        video = vae_roundtrip(module, ep)
-        vae.append({**dataclasses.asdict(video_stats(video, ep, episode_tracks(ep, "reference"))),
-                    "colour_match": colour_match(video[0], ep), "colour_match_reference": colour_match(ep.frames[0], ep)})
-    out["vae_roundtrip"] = {k: _mean(vae, k) for k in vae[0]} if vae else {}
     losses = [region_losses(module, ep) for ep in references.values()]
     out["region_loss"] = {k: _mean(losses, k) for k in ("parts", "rest", "share")}
     for kind in trajectories:
@@ -252,22 +285,34 @@ def run(cfg: Any) -> Path:
     from md3d.utils.atomic import write_text_atomic
 
     module = load_backbone(None, ckpt_dir=cfg.ckpt)
+    size = None if cfg.get("size") is None else list(cfg.size)
+    if size is not None and (len(size) != 2 or not all(
+            isinstance(v, int) and v > 0 and v % module.spatial_factor == 0 for v in size)):
+        raise InputError(f"size: expected [H, W], positive multiples of {module.spatial_factor}, got {size}")
     refs = load_references(cfg.reference, cfg.get("max_episodes"))
     gens = {name: load_generated(path) for name, path in (cfg.get("generated") or {}).items()}
-    result = diagnose(module, refs, tuple(cfg.get("trajectories") or ("other_object",)), gens, int(cfg.get("seed", 0)))
+    vae_only = bool(cfg.get("vae_only", False))
     out = Path(cfg.out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_text_atomic(out / "diagnosis.json", json.dumps(result, indent=1) + "\n")
-    if int(cfg.get("figure") or 0) > 0:
-        kind = tuple(cfg.get("trajectories") or ("other_object",))[0]
-        keys = [r["key"] for r in result["trajectories"][kind]["episodes"] if "skipped" not in r][: int(cfg.figure)]
-        print(diagnostic_figure(module, refs, out / "diagnosis.png", keys, kind, gens, int(cfg.get("seed", 0))))
+    with at_resolution(module, size):
+        result = diagnose(module, refs, tuple(cfg.get("trajectories") or ("other_object",)), gens,
+                          int(cfg.get("seed", 0)), vae_only)
+        out.mkdir(parents=True, exist_ok=True)
+        write_text_atomic(out / "diagnosis.json", json.dumps(result, indent=1) + "\n")
+        print(f"resolution {result['resolution']}")
+        print(f"reference videos (tracker floor): {result['reference']}")
+        print(f"reference videos through the VAE, against their tracks: {result['vae_roundtrip']}")
+        print(f"first frame repeated (no motion), against the same tracks: {result['no_motion']}")
+        if vae_only:
+            return out / "diagnosis.json"
+        if int(cfg.get("figure") or 0) > 0:
+            kind = tuple(cfg.get("trajectories") or ("other_object",))[0]
+            keys = [r["key"] for r in result["trajectories"][kind]["episodes"] if "skipped" not in r][: int(cfg.figure)]
+            print(diagnostic_figure(module, refs, out / "diagnosis.png", keys, kind, gens, int(cfg.get("seed", 0))))
     for kind, res in result["trajectories"].items():
         print(f"[{kind}]")
         for k, v in res["mean"].items():
             print(f"  {k:40s} {v:8.3f}")
     print(f"tracker floor on reference videos (object px): {result['tracker_floor']}")
-    print(f"reference videos through the VAE, against their tracks: {result['vae_roundtrip']}")
     print(f"denoising loss on the object/gripper cells vs the rest: {result['region_loss']}")
     return out / "diagnosis.json"
 

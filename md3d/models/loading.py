@@ -58,8 +58,9 @@ def _merge(exported: dict, override: dict) -> dict:
 
 
 SAMPLING_KEYS = ("sampling", "val", "seed")  # what a config may change on an export it samples from
-TRAINING_KEYS = (*SAMPLING_KEYS, "train", "gripper_latent", "object_latent", "condition")  # ... and on one
-# it continues training (init_from=: e.g. fine-tune into the first_frame ablation or the erase variant)
+TRAINING_KEYS = (*SAMPLING_KEYS, "train", "gripper_latent", "object_latent", "condition", "height", "width")
+# ... and on one it continues training (init_from=: e.g. fine-tune into the first_frame ablation, the erase
+# variant, or at another frame size: the networks are convolutional)
 
 
 def load_backbone(backbone_cfg: Any, ckpt_dir: str | Path | None = None,
@@ -68,8 +69,8 @@ def load_backbone(backbone_cfg: Any, ckpt_dir: str | Path | None = None,
 
     The export's own config gives the architecture and how its condition is built; the non-null entries
     of `backbone_cfg` for sampling / val / seed override it (so `sample.py backbone.sampling.num_inference_steps=...`
-    still works), and with `for_training` (train.py init_from=) also for train, gripper_latent, object_latent and
-    condition.
+    still works), and with `for_training` (train.py init_from=) also for train, gripper_latent, object_latent,
+    condition, height and width.
     """
     cfg = to_plain(backbone_cfg) if backbone_cfg is not None else {}
     if ckpt_dir is not None:

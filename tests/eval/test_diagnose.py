@@ -53,3 +53,18 @@ def test_diagnosis_has_every_measurement_and_the_figure_is_drawn(tiny_svd, tmp_p
     png = diagnose.diagnostic_figure(tiny_svd, refs, tmp_path / "fig.png", list(refs), trajectory="reference")
     assert png.stat().st_size > 1000
     json.dumps(result)
+
+
+def test_vae_levels_at_twice_the_resolution_and_restored(tiny_svd):
+    eps = [make_episode(f"disc-{i}", num_frames=5, seed=i) for i in range(2)]
+    refs = {e.key: e for e in eps}
+    size = (tiny_svd.config.height, tiny_svd.config.width)
+    with diagnose.at_resolution(tiny_svd, (2 * size[0], 2 * size[1])) as module:
+        result = diagnose.diagnose(module, refs, vae_only=True)
+        assert generate.vae_roundtrip(module, eps[0]).shape[1:3] == (2 * size[0], 2 * size[1])
+    assert (tiny_svd.config.height, tiny_svd.config.width) == size
+    assert result["resolution"] == [2 * size[0], 2 * size[1]] and set(result) == {"resolution", "reference", "vae_roundtrip",
+                                                                             "no_motion"}
+    still = result["no_motion"]
+    assert still["colour_match"] == still["colour_match_reference"] > 0.9  # the first frame repeated keeps it
+    assert result["reference"]["object"] < still["object"]  # the moving reference beats the frozen video
