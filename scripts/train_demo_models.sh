@@ -30,7 +30,9 @@
 # loss), OBJECT_SOURCE (keep = the paper's edit | erase), CACHE_LATENTS (frozen-VAE latents kept in
 # memory), INIT (a folder with demo_<backbone>/ exports: both conditions start from the same weights),
 # SIZE (frame height and width of the data and the models: the networks are convolutional, so 64x64
-# weights fine-tune at 128), CKPT_EVERY (steps between resumable checkpoints; the latest one is kept).
+# weights fine-tune at 128; INIT's demo_<backbone>_<SIZE> export is used where there is one), CKPT_EVERY
+# and CKPT_KEEP (steps between resumable checkpoints, and how many are kept besides last.ckpt), VAE_PART (the decoder stage fine-tunes
+# the decoder, or with `all` the encoder too: a new latent space, so it is not installed in trained exports).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -59,6 +61,8 @@ INIT=${INIT:-}                          # e.g. assets: init_from=assets/demo_<ba
 DEVICE=${DEVICE:-cpu}
 SIZE=${SIZE:-64}
 CKPT_EVERY=${CKPT_EVERY:-500}
+CKPT_KEEP=${CKPT_KEEP:--1}              # step checkpoints kept besides last.ckpt (-1: all, 1: the latest)
+VAE_PART=${VAE_PART:-decoder}           # decoder stage: decoder (latent space kept) | all (encoder too)
 TRAIN_ARGS=${TRAIN_ARGS:-}              # more train.py overrides for every denoiser
 TRAINER=$([ "$DEVICE" = cuda ] && echo gpu || echo cpu)
 export MD3D_TRAIN_TIME=${MD3D_TRAIN_TIME:-00:00:15:00}
@@ -68,6 +72,8 @@ WORLD="source.world.image_size=[$SIZE,$SIZE] source.world.num_frames=9 source.wo
 AT_SIZE="backbone.height=$SIZE backbone.width=$SIZE"
 
 has() { [[ " $STAGES " == *" $1 "* ]]; }
+# INIT's export of backbone $1: demo_<backbone>_<SIZE> where INIT has one for this frame size, else demo_<backbone>.
+init_export() { if [ -f "$INIT/demo_$1_$SIZE/md3d.json" ]; then echo "$INIT/demo_$1_$SIZE"; else echo "$INIT/demo_$1"; fi; }
 # generate skips finished episodes: drop a generated folder older than any file of the model that made it.
 stale() { [ ! -f "$2/summary.json" ] || [ -n "$(find "$1" -newer "$2/summary.json" -print -quit)" ]; }
 fresh() { if stale "$1" "$2"; then rm -rf "$2"; fi; }
@@ -115,12 +121,12 @@ if has train; then
         continue
       fi
       start="backbone.pretrained=$RUN/vae_$b"
-      [ -n "$INIT" ] && start="init_from=$INIT/demo_$b"
+      [ -n "$INIT" ] && start="init_from=$(init_export "$b")"
       log "train: $b condition=$cond for $MD3D_TRAIN_TIME ${resume:+(resumed)} from ${start#*=}"
       $PY train.py experiment="demo_$b" condition="$cond" $start logger=csv trainer="$TRAINER" \
         backbone.train.ema_decay="$EMA_DECAY" backbone.train.region_weight="$REGION_WEIGHT" \
         backbone.train.cache_latents="$CACHE_LATENTS" backbone.object_latent.source="$OBJECT_SOURCE" \
-        $AT_SIZE callbacks.checkpoint.every_n_train_steps="$CKPT_EVERY" callbacks.checkpoint.save_top_k=1 \
+        $AT_SIZE callbacks.checkpoint.every_n_train_steps="$CKPT_EVERY" callbacks.checkpoint.save_top_k="$CKPT_KEEP" \
         hydra.run.dir="$out" $resume $data $TRAIN_ARGS \
         >> "$RUN/logs/train_${b}_$cond.log" 2>&1 &
       jobs_run=$((jobs_run + 1))
@@ -134,15 +140,17 @@ if has decoder; then
   for b in $BACKBONES; do
     [ -f "$RUN/vae_${b}_decoder/vae_pretrain.json" ] && continue   # done: only installed below
     src="$RUN/vae_$b"
-    [ -n "$INIT" ] && src="$INIT/demo_$b"
-    log "decoder: $b from $src (<= $DECODER_MINUTES min, encoder and latent scale kept)"
+    [ -n "$INIT" ] && src=$(init_export "$b")
+    log "decoder: $b from $src (<= $DECODER_MINUTES min, vae.train_part=$VAE_PART)"
     $PY -m md3d.models.vae_pretrain experiment="demo_$b" data_dir="$RUN/data/train" out_dir="$RUN/vae_${b}_decoder" \
-      backbone.pretrained="$src" $AT_SIZE vae.train_part=decoder vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
+      backbone.pretrained="$src" $AT_SIZE vae.train_part="$VAE_PART" vae.steps=100000 vae.max_minutes="$DECODER_MINUTES" \
       vae.region_weight="$DECODER_REGION_WEIGHT" \
       > "$RUN/logs/vae_${b}_decoder.log" 2>&1 &
   done
   wait
+  # A new encoder is a new latent space: only a decoder fine-tune is installed in trained denoisers' exports.
   for b in $BACKBONES; do
+    [ "$VAE_PART" = decoder ] || break
     for cond in edited first_frame; do
       exp="$RUN/${b}_$cond/export"
       [ -d "$exp" ] || continue
@@ -179,7 +187,7 @@ fi
 if has levels; then
   for b in $BACKBONES; do
     model="$RUN/${b}_edited/export"
-    [ -n "$INIT" ] && model="$INIT/demo_$b"
+    [ -n "$INIT" ] && model=$(init_export "$b")
     log "levels: $b VAE round trip and no-motion level at ${SIZE}x$SIZE ($model)"
     $PY -m md3d.eval.diagnose ckpt="$model" reference="$RUN/data/test" out_dir="$RUN/levels_$b" \
       "size=[$SIZE,$SIZE]" vae_only=true > "$RUN/logs/levels_$b.log" 2>&1 &
