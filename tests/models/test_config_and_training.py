@@ -230,3 +230,14 @@ def test_sampling_from_an_export_keeps_how_its_condition_was_built(tmp_path):
     assert sampled.config.gripper_latent.bias_scale == 0.25  # the export's, not the YAML's
     assert sampled.config.sampling.fps == 3.0 and sampled.config.sampling.num_inference_steps == 7
     assert load_backbone(yaml, ckpt_dir=out, for_training=True).config.gripper_latent.bias_scale == 0.5
+
+
+def test_init_from_takes_the_configs_frame_size_sampling_keeps_the_exports(tmp_path):
+    m = load_backbone(compose_backbone("svd_tiny"))
+    out = m.export(tmp_path / "e")
+    bigger = compose_backbone("svd_tiny", ["height=32", "width=32"])
+    trained = load_backbone(bigger, ckpt_dir=out, for_training=True)
+    assert (trained.config.height, trained.config.width) == (32, 32)
+    assert trained._prepare_image(np.zeros((16, 16, 3), np.uint8)).shape == (3, 32, 32)
+    torch.testing.assert_close(trained.unet.state_dict(), m.unet.state_dict())  # the same weights
+    assert load_backbone(bigger, ckpt_dir=out).config.height == 16  # sampling: the export's own size
