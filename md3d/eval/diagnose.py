@@ -128,25 +128,6 @@ def colour_match(frame: np.ndarray, ep: Episode) -> float:
     return float(ColorTracker().colour_mask(frame, np.asarray(rgb, np.float32))[mask].mean())
 
 
-def carried_colour(frames: np.ndarray, ep: Episode) -> float:
-    """Fraction of the pixels of the object's projected sphere, outside the gripper's, that pass the
-    colour tracker's object colour test in the carried frames of `frames` (the reference's tracks): how
-    recognisable the object still is while it moves."""
-    from md3d.latent_edit import trajectory_masks
-
-    rgb = ep.meta.get("object_rgb")
-    closed = np.asarray(ep.closed, bool)
-    if rgb is None or not closed.any():
-        return float("nan")
-    h, w = frames.shape[1:3]
-    cond = Tracks(ep.gripper, ep.object, ep.closed, "reference").condition(ep).to_resolution(h, w)
-    obj, grip = (m.numpy() for m in trajectory_masks(h, w, cond, 1))
-    tracker, colour = ColorTracker(), np.asarray(rgb, np.float32)
-    hits = [tracker.colour_mask(frames[t], colour)[obj[t] & ~grip[t]] for t in np.nonzero(closed)[0]]
-    hits = np.concatenate(hits) if hits else np.zeros(0, bool)
-    return float(hits.mean()) if hits.size else float("nan")
-
-
 def tracker_floor(ep: Episode) -> dict[str, float]:
     """The colour tracker's object error on the reference video, in carried and in free frames."""
     from md3d.eval.metrics import trajectory_errors
@@ -246,7 +227,7 @@ def vae_levels(module: Any, references: Mapping[str, Episode]) -> dict[str, dict
     """The reference videos themselves (`reference`: the tracker floor), through the VAE (`vae_roundtrip`)
     and the first frame repeated (`no_motion`), each scored against the reference tracks, with the share
     of the object's pixels that keep its colour (`colour_match` of frame 0; `colour_match_reference` on
-    the original frame; `carried_colour` while it is carried)."""
+    the original frame)."""
     rows: dict[str, list[dict]] = {"reference": [], "vae_roundtrip": [], "no_motion": []}
     for ep in references.values():
         tracks = episode_tracks(ep, "reference")
@@ -254,7 +235,7 @@ def vae_levels(module: Any, references: Mapping[str, Episode]) -> dict[str, dict
                   "no_motion": np.repeat(ep.frames[:1], ep.num_frames, axis=0)}
         for name, video in videos.items():
             rows[name].append({**dataclasses.asdict(video_stats(video, ep, tracks)),
-                               "colour_match": colour_match(video[0], ep), "carried_colour": carried_colour(video, ep),
+                               "colour_match": colour_match(video[0], ep),
                                "colour_match_reference": colour_match(ep.frames[0], ep)})
     return {name: {k: _mean(r, k) for k in r[0]} if r else {} for name, r in rows.items()}
 

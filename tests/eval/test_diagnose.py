@@ -47,7 +47,7 @@ def test_diagnosis_has_every_measurement_and_the_figure_is_drawn(tiny_svd, tmp_p
     for key in ("object_cells", "condition_keep_object", "condition_erase_object", "condition_keep_ghost"):
         assert key in mean
     assert set(result["vae_roundtrip"]) == {"robot", "object", "object_visible", "ghost", "colour_match",
-                                            "colour_match_reference", "carried_colour"}
+                                            "colour_match_reference"}
     assert result["vae_roundtrip"]["colour_match_reference"] > 0.9
     assert tiny_svd.config.object_latent.source == "keep"  # restored after the erase measurement
     png = diagnose.diagnostic_figure(tiny_svd, refs, tmp_path / "fig.png", list(refs), trajectory="reference")
@@ -68,4 +68,3 @@ def test_vae_levels_at_twice_the_resolution_and_restored(tiny_svd):
     still = result["no_motion"]
     assert still["colour_match"] == still["colour_match_reference"] > 0.9  # the first frame repeated keeps it
     assert result["reference"]["object"] < still["object"]  # the moving reference beats the frozen video
-    assert result["reference"]["carried_colour"] > still["carried_colour"]  # the frozen object stays behind
