@@ -240,3 +240,14 @@ def test_an_export_records_what_it_was_trained_on(tmp_path):
     m.train_sources.update(k.split("-", 1)[0] for k in batch_keys)  # what training_step collects from batch["key"]
     meta = json.loads((m.export(tmp_path / "e") / "md3d.json").read_text())
     assert meta["data"] == {"sources": ["synthetic"], "image_size": [16, 16], "num_frames": m.config.num_frames}
+
+
+def test_init_from_takes_the_configs_frame_size_sampling_keeps_the_exports(tmp_path):
+    m = load_backbone(compose_backbone("svd_tiny"))
+    out = m.export(tmp_path / "e")
+    bigger = compose_backbone("svd_tiny", ["height=32", "width=32"])
+    trained = load_backbone(bigger, ckpt_dir=out, for_training=True)
+    assert (trained.config.height, trained.config.width) == (32, 32)
+    assert trained._prepare_image(np.zeros((16, 16, 3), np.uint8)).shape == (3, 32, 32)
+    torch.testing.assert_close(trained.unet.state_dict(), m.unet.state_dict())  # the same weights
+    assert load_backbone(bigger, ckpt_dir=out).config.height == 16  # sampling: the export's own size
