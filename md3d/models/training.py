@@ -65,29 +65,39 @@ def check_strategy_installed(cfg: Any) -> None:
         raise InputError("trainer=deepspeed needs DeepSpeed, which is not installed: pip install -e .[deepspeed]")
 
 
+def claim_run_dir(run_dir: Path, resume: bool) -> None:
+    """The run folder's checks and marker, in the launching process only (`is_launching_process`): a new
+    run needs a new (or empty) folder, a resumed one continues its own; the marker says it is md3d's."""
+    from md3d.models.checkpointing import TRAIN_KIND
+    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+
+    if not resume and read_marker(run_dir) is not None:
+        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; resume it with "
+                         f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'} or choose a new hydra.run.dir")
+    prepare_out_dir(run_dir, TRAIN_KIND, resume=resume, what="run folder (hydra.run.dir)",
+                    foreign=(".hydra", "train.log"))
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if read_marker(run_dir) is None:
+        write_marker(run_dir, TRAIN_KIND)
+
+
 def run_training(cfg: Any) -> dict[str, Any]:
     """Fit the backbone on the DataModule of `cfg.data`, then export it (rank 0); returns the output paths."""
     import lightning as L
     from hydra.utils import instantiate
 
     from md3d.models import load_backbone
-    from md3d.models.checkpointing import TRAIN_KIND, check_checkpoint, checkpoint_plugins, write_skip_report
-    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+    from md3d.models.checkpointing import check_checkpoint, checkpoint_plugins, write_skip_report
     from md3d.utils.cli import instantiate_checked
+    from md3d.utils.launch import is_launching_process
 
     ckpt_path = cfg.get("ckpt_path")
     if ckpt_path and ckpt_path != "last":
         if not Path(ckpt_path).is_dir():  # DeepSpeed's checkpoint is a folder, which it checks itself
             check_checkpoint(ckpt_path)
     run_dir = Path(cfg.run_dir)
-    prepare_out_dir(run_dir, TRAIN_KIND, resume=bool(ckpt_path), what="run folder (hydra.run.dir)",
-                    foreign=(".hydra", "train.log"))
-    if ckpt_path is None and read_marker(run_dir) is not None:
-        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; resume it with "
-                         f"ckpt_path={run_dir / 'checkpoints' / 'last.ckpt'} or choose a new hydra.run.dir")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if read_marker(run_dir) is None:
-        write_marker(run_dir, TRAIN_KIND)
+    if is_launching_process():  # the ranks a launcher starts join the folder the launching process claimed
+        claim_run_dir(run_dir, resume=bool(ckpt_path))
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
     check_strategy_installed(cfg)
