@@ -188,7 +188,9 @@ class VideoBackboneModule(L.LightningModule):
 
     def diffusion_loss(self, latents: torch.Tensor, cond: torch.Tensor, context: dict,
                        generator: torch.Generator, weights: torch.Tensor | None = None) -> torch.Tensor:
-        """The denoising loss of one batch; `weights` (B, T', 1, h, w), mean 1 per sample, weight its cells."""
+        """The denoising loss of one batch (fp32 latents and condition; the noisy input and the target are
+        built in fp32, then cast to the denoiser's dtype); `weights` (B, T', 1, h, w), mean 1 per sample,
+        weight its cells."""
         raise NotImplementedError
 
     def sample_latents(self, cond: torch.Tensor, context: dict, num_frames: int, num_inference_steps: int,
@@ -342,8 +344,9 @@ class VideoBackboneModule(L.LightningModule):
                 drop = (torch.rand(b, generator=generator) < p).to(frames.device)
                 cond, context = self.drop_condition(cond, context, drop)
             weights = self.region_weights(batch, latents.shape)
-        return self.diffusion_loss(latents.to(self.dtype_of_denoiser), cond.to(self.dtype_of_denoiser),
-                                   context, generator, weights)
+        # fp32 latents and condition: the noise is added and the target built in fp32 (in bfloat16, the
+        # small noise levels round away); the backbone casts the denoiser's input to its dtype
+        return self.diffusion_loss(latents.float(), cond.float(), context, generator, weights)
 
     def align_frame_masks(self, masks: torch.Tensor) -> torch.Tensor:
         """Per-frame cell masks (T, h, w) in the latent's time layout (T', h, w); SVD's is per frame."""
@@ -459,6 +462,15 @@ class VideoBackboneModule(L.LightningModule):
         sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: min(1.0, (s + 1) / warmup))
         return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
 
+    def configure_gradient_clipping(self, optimizer: torch.optim.Optimizer, gradient_clip_val: float | None = None,
+                                    gradient_clip_algorithm: str | None = None) -> None:
+        """Clip as the trainer is configured; under FSDP the norm is the whole model's, over every rank's
+        shards (the root FSDP module's `clip_grad_norm_`, which Lightning's FSDP precision refuses to do)."""
+        from md3d.models.training import fsdp_clip_grad_norm
+
+        if not fsdp_clip_grad_norm(self._strategy, gradient_clip_val, gradient_clip_algorithm):
+            super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)
+
     # ---- checkpoints: only what trains (frozen weights come from the pretrained folder) -------------
     def on_save_checkpoint(self, checkpoint: dict) -> None:
         """Keep only trainable weights (+ EMA, the EMA's step, the training fps) in Lightning checkpoints.
@@ -510,20 +522,11 @@ class VideoBackboneModule(L.LightningModule):
 
     # ---- export --------------------------------------------------------------------------------------
     def export_components(self) -> dict[str, Any]:
-        """The components as they are saved by `export` (LoRA merged into the denoiser)."""
+        """The components as `export` saves them: a LoRA denoiser merged into an fp32 copy (on the CPU)."""
+        from md3d.models.lora_merge import merged_lora_copy
+
         comps = {n: getattr(self, n) for n in self.component_spec()}
-        from peft.tuners.tuners_utils import BaseTunerLayer
-
-        den = self.denoiser
-        if any(isinstance(m, BaseTunerLayer) for m in den.modules()):
-            from diffusers.utils import recurse_remove_peft_layers
-
-            den = copy.deepcopy(den)
-            for m in den.modules():
-                if isinstance(m, BaseTunerLayer):
-                    m.merge()
-            recurse_remove_peft_layers(den)
-        comps[self.denoiser_name] = den
+        comps[self.denoiser_name] = merged_lora_copy(self.denoiser)
         return comps
 
     pipeline_class: ClassVar[str] = ""  # the diffusers pipeline that loads an export
@@ -538,11 +541,12 @@ class VideoBackboneModule(L.LightningModule):
         raise InputError("backbone.sampling.fps is null (the fps of the training clips), but this model has not "
                          "been trained here; set backbone.sampling.fps=<frames per second>")
 
-    def model_index(self) -> dict[str, Any]:
-        """diffusers' model_index.json for the export, so `<Pipeline>.from_pretrained(export)` loads it."""
+    def model_index(self, comps: dict[str, Any] | None = None) -> dict[str, Any]:
+        """diffusers' model_index.json for the export (of `comps`, by default `export_components()`), so
+        `<Pipeline>.from_pretrained(export)` loads it."""
         import diffusers
 
-        comps = self.export_components()
+        comps = self.export_components() if comps is None else comps
         index: dict[str, Any] = {"_class_name": self.pipeline_class, "_diffusers_version": diffusers.__version__}
         for name in self.pipeline_components:
             obj = self.noise_scheduler if name == "scheduler" else comps[name]
@@ -566,9 +570,10 @@ class VideoBackboneModule(L.LightningModule):
         if global_step is None:
             global_step = int(self.global_step) if self._trainer is not None else 0
         with self.ema_weights(), atomic_dir(directory) as tmp:
-            save_components(self.export_components(), tmp)
+            comps = self.export_components()  # once: a LoRA denoiser is a merged copy
+            save_components(comps, tmp)
             self.noise_scheduler.save_pretrained(tmp / "scheduler")
-            (tmp / "model_index.json").write_text(json.dumps(self.model_index(), indent=2))
+            (tmp / "model_index.json").write_text(json.dumps(self.model_index(comps), indent=2))
             meta = {"format": EXPORT_FORMAT, "version": EXPORT_VERSION, "backbone": self.backbone_name,
                     "global_step": int(global_step), "config": cfg,
                     "sampling": {"backbone": self.backbone_name, "num_frames": self.config.num_frames,

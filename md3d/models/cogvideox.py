@@ -207,16 +207,20 @@ class CogVideoXModule(VideoBackboneModule):
                                 image_rotary_emb=self._rope(x.shape[-2], x.shape[-1], x.shape[1], x.device),
                                 return_dict=False)[0]
 
+    def training_timesteps(self, b: int, generator: torch.Generator) -> torch.Tensor:
+        """Training timesteps, uniform over the scheduler's `num_train_timesteps`."""
+        n_train = int(self.noise_scheduler.config.num_train_timesteps)
+        return torch.randint(0, n_train, (b,), generator=generator)
+
     def diffusion_loss(self, latents: torch.Tensor, cond: torch.Tensor, context: dict,
                        generator: torch.Generator, weights: torch.Tensor | None = None) -> torch.Tensor:
         """v-prediction MSE at uniformly drawn training timesteps (equal to CogVideoX's x0 loss / (1 - abar))."""
-        b = latents.shape[0]
-        n_train = int(self.noise_scheduler.config.num_train_timesteps)
-        t = torch.randint(0, n_train, (b,), generator=generator).to(latents.device)
+        latents = latents.float()
+        t = self.training_timesteps(latents.shape[0], generator).to(latents.device)
         noise = _randn(tuple(latents.shape), generator, latents)
-        noisy = self.noise_scheduler.add_noise(latents, noise, t)
-        pred = self._transformer(torch.cat([noisy, cond.to(noisy.dtype)], dim=2), context["text"], t).float()
-        target = self.noise_scheduler.get_velocity(latents.float(), noise.float(), t)
+        noisy = self.noise_scheduler.add_noise(latents, noise, t)  # fp32: alphas_cumprod take the latents' dtype
+        pred = self._transformer(torch.cat([noisy, cond.float()], dim=2), context["text"], t).float()
+        target = self.noise_scheduler.get_velocity(latents, noise, t)
         if weights is None:
             return F.mse_loss(pred, target)
         return (weights.to(pred.device, torch.float32) * (pred - target) ** 2).mean()

@@ -204,11 +204,25 @@ def mark_lora_layers(module: Any) -> None:
                 sub._md3d_lora = True
 
 
+def fsdp_clip_grad_norm(strategy: Any, max_norm: float | None, algorithm: str | None) -> bool:
+    """Clip the gradients' total norm through the root FSDP module (`clip_grad_norm_` reduces the norm over
+    every rank's shards) when `strategy` is FSDP and clipping by norm is asked; True when it clipped."""
+    from lightning.pytorch.strategies import FSDPStrategy
+
+    if not isinstance(strategy, FSDPStrategy) or not max_norm or (algorithm or "norm") != "norm":
+        return False
+    strategy.model.clip_grad_norm_(float(max_norm))
+    return True
+
+
 def fsdp_strategy(**kwargs: Any) -> Any:
     """Lightning's FSDPStrategy that leaves the frozen components (VAE, text / image encoders) out of
     the sharding (`ignored_states`): they are never trained and may be in another dtype (frozen_dtype)
     than the denoiser, which FSDP's flat parameters do not allow. They are moved to the device as is.
     On CPU (gloo, e.g. the tests) FSDP is given `device_id=cpu`, which Lightning leaves unset."""
+    import contextlib
+    import dataclasses
+
     import torch
     from lightning.pytorch.strategies import FSDPStrategy
 
@@ -230,6 +244,33 @@ def fsdp_strategy(**kwargs: Any) -> Any:
             for m in frozen:
                 m.to(self.root_device)
             return wrapped
+
+        @property
+        def mixed_precision_config(self) -> Any:
+            """Lightning's, except that the batch reaches the module in its own dtypes: FSDP casts the root
+            module's floating inputs to the compute dtype by default, which would round the cameras and the
+            3D tracks of the trajectory condition to bfloat16 (the model casts what the denoiser takes;
+            autocast matches the dtypes inside it)."""
+            config = super().mixed_precision_config
+            if config is not None:
+                config = dataclasses.replace(config, cast_root_forward_inputs=False)
+            return config
+
+        def _autocast(self) -> Any:
+            """Autocast on a CPU as Lightning's FSDP precision does on CUDA (its autocast is CUDA-only), so
+            the layers of the units FSDP holds in the compute dtype take the fp32 inputs the same way."""
+            precision = str(getattr(self.precision_plugin, "precision", ""))
+            if self.root_device.type != "cpu" or "mixed" not in precision:
+                return contextlib.nullcontext()
+            return torch.autocast("cpu", dtype=torch.bfloat16 if precision.startswith("bf16") else torch.float16)
+
+        def training_step(self, *args: Any, **kwargs: Any) -> Any:
+            with self._autocast():
+                return super().training_step(*args, **kwargs)
+
+        def validation_step(self, *args: Any, **kwargs: Any) -> Any:
+            with self._autocast():
+                return super().validation_step(*args, **kwargs)
 
         def lightning_module_state_dict(self) -> dict[str, Any]:
             """The full state dict on rank 0; offloading to the CPU only from an accelerator (FSDP's
