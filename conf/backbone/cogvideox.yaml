@@ -59,6 +59,9 @@ train:
                             #   diffusion loss, as the paper; > 1 weights the small moving parts up)
   cache_latents: false      # keep the frozen VAE's latent distribution of every training frame in memory
                             #   (keyed by the frame's content): later epochs skip the VAE, same result
+  cache_text: true          # the T5 embedding of every instruction of the shards, computed once before the
+                            #   first step and kept in CPU memory by text: T5-XXL (9.5 GB in bf16) then
+                            #   leaves the GPU (about 1.9 MB of CPU memory per distinct instruction)
 val:
   num_videos: 2
   num_inference_steps: 50

@@ -77,6 +77,24 @@ class EpisodeDataModule(LightningDataModule):
         if self.skip_counter is None:
             self.skip_counter = SkipCounter(self.max_skips)
 
+    def instructions(self) -> list[str] | None:
+        """Every instruction of the training and validation shards (sorted), or None when a shard cannot be
+        read (the reader skips it in training; the list would be incomplete). For text-embedding caches."""
+        import tarfile
+
+        from md3d.data.shards import resolve_shards, shard_instructions
+
+        texts: set[str] = set()
+        for spec, split in ((self.train_shards, self.train_split), (self.val_shards, self.val_split)):
+            if spec is None:
+                continue
+            for path in resolve_shards(spec, split, self.allow_partial):
+                try:
+                    texts |= shard_instructions(path)
+                except (OSError, tarfile.TarError, ValueError):
+                    return None
+        return sorted(texts)
+
     @property
     def skipped(self) -> int:
         """Corrupt or incomplete samples skipped so far (all workers)."""

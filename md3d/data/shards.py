@@ -472,3 +472,19 @@ def read_episodes(spec: str | os.PathLike | Sequence, split: str | None = None,
     """Iterate the episodes of shards in order (no shuffling), skipping and counting corrupt samples."""
     yield from episode_pipeline(spec, split, counter=counter, decode_frames=decode_frames,
                                 allow_partial=allow_partial)
+
+
+def shard_instructions(path: str | os.PathLike) -> set[str]:
+    """The instructions of a shard's episodes, read from their meta.json members alone (tarfile seeks over
+    the videos); OSError / tarfile.TarError / ValueError when the shard cannot be read."""
+    import tarfile
+
+    texts: set[str] = set()
+    with tarfile.open(path, "r:") as tar:
+        for member in tar:
+            if member.isfile() and member.name.endswith(".meta.json"):
+                handle = tar.extractfile(member)
+                meta = json.loads(handle.read()) if handle is not None else {}
+                if isinstance(meta, dict) and isinstance(meta.get("instruction"), str):
+                    texts.add(meta["instruction"])
+    return texts

@@ -401,6 +401,21 @@ class VideoBackboneModule(L.LightningModule):
             self.train_fps.extend(float(v) for v in torch.as_tensor(fps).reshape(-1).tolist())
         return loss
 
+    def on_fit_start(self) -> None:
+        """With `train.cache_text`, embed the data's instructions once (`cache_instructions`) before the
+        first step, so the text encoder can leave the GPU (not when the shards cannot all be listed: then
+        it stays and the cache fills as texts come)."""
+        if not self.config.train.cache_text:
+            return
+        datamodule = getattr(self.trainer, "datamodule", None)
+        listing = getattr(datamodule, "instructions", None)
+        texts = listing() if listing is not None else None
+        if texts is not None:
+            self.cache_instructions(list(texts))
+
+    def cache_instructions(self, prompts: list[str]) -> None:
+        """Keep the text embeddings of `prompts` (backbones with a text encoder to cache override this)."""
+
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
         """Update the EMA once per optimizer step (not per accumulated micro-batch)."""
         if self.ema is not None and int(self.global_step) > self._ema_step:

@@ -18,6 +18,7 @@ from md3d.latent_edit import (
 )
 from md3d.models.base import ProgressFn, VideoBackboneModule, denoising_progress
 from md3d.models.components import COGVIDEOX_COMPONENTS
+from md3d.models.latent_cache import TextEmbeddingCache
 
 
 def _randn(shape: tuple[int, ...], generator: torch.Generator | None, like: torch.Tensor) -> torch.Tensor:
@@ -47,6 +48,7 @@ class CogVideoXModule(VideoBackboneModule):
         self.tokenizer = components["tokenizer"]
         if self.config.vae_tiling:
             self.vae.enable_tiling()
+        self.text_cache = TextEmbeddingCache() if self.config.train.cache_text else None
         if self.transformer.config.in_channels != 2 * self.vae.config.latent_channels:
             raise InputError(f"CogVideoX transformer in_channels={self.transformer.config.in_channels} must be "
                              f"twice the VAE's latent_channels={self.vae.config.latent_channels}")
@@ -156,10 +158,30 @@ class CogVideoXModule(VideoBackboneModule):
     def _max_text_len(self) -> int:
         return int(self.config.max_sequence_length or self.transformer.config.max_text_seq_length)
 
-    def _encode_text(self, prompts: list[str], device: torch.device) -> torch.Tensor:
+    def _run_text_encoder(self, prompts: list[str]) -> torch.Tensor:
+        """T5 on the device it is on (the GPU, or the CPU once the text cache covers the data)."""
         ids = self.tokenizer(prompts, padding="max_length", max_length=self._max_text_len(), truncation=True,
                              add_special_tokens=True, return_tensors="pt").input_ids
-        return self.text_encoder(ids.to(device))[0]
+        return self.text_encoder(ids.to(self.text_encoder.device))[0]
+
+    def _encode_text(self, prompts: list[str], device: torch.device) -> torch.Tensor:
+        if self.text_cache is None:
+            return self._run_text_encoder(prompts).to(device)
+        return self.text_cache.lookup(prompts, self._run_text_encoder, device)
+
+    def cache_instructions(self, prompts: list[str], batch_size: int = 8) -> None:
+        """Encode `prompts` (and the empty prompt, the guidance negative) into the text cache, then keep
+        T5 on the CPU: training and validation need no T5 on the GPU while the cache covers their texts
+        (a text it lacks is encoded on the CPU). Not under ZeRO-3, which partitions T5 like the rest."""
+        if self.text_cache is None:
+            return
+        todo = sorted({"", *prompts} - set(self.text_cache._store))
+        with torch.no_grad():
+            for i in range(0, len(todo), batch_size):
+                self._encode_text(todo[i: i + batch_size], torch.device("cpu"))
+        strategy = self._strategy
+        if not (strategy is not None and getattr(strategy, "zero_stage_3", False)):
+            self.text_encoder.to("cpu")
 
     def encode_context(self, image: torch.Tensor, prompts: list[str], fps: torch.Tensor) -> dict[str, torch.Tensor]:
         """T5 embeddings of the instructions (B, L, D)."""

@@ -118,6 +118,8 @@ class TrainConfig:
     gradient_checkpointing: bool
     region_weight: float
     cache_latents: bool
+    cache_text: bool = False  # instruction embeddings by text; the text encoder leaves the GPU once they cover
+    #                           the training and validation instructions (CogVideoX's T5)
 
     def __post_init__(self) -> None:
         if self.mode not in TRAIN_MODES:
@@ -130,6 +132,7 @@ class TrainConfig:
         self.cond_dropout = float(self.cond_dropout)
         self.region_weight = _positive("backbone.train.region_weight", self.region_weight)
         self.cache_latents = bool(self.cache_latents)
+        self.cache_text = bool(self.cache_text)
         self.betas = [float(b) for b in self.betas]
         self.lora_targets = list(self.lora_targets)
 
