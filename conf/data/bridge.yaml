@@ -4,8 +4,9 @@ train_shards: ${oc.env:MD3D_DATA,data}/bridge   # folder (split below), glob, br
 val_shards: ${.train_shards}
 train_split: train
 val_split: val
-image_size: [320, 448]     # model resolution (height, width); set to the backbone's (e.g. 576x1024 for SVD)
-num_frames: 14
+image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's resolution (height, width): frames
+                                                         #   are resized + centre-cropped, K follows
+num_frames: ${backbone.num_frames}                       # the backbone's clip length
 stride: 1                  # Bridge is 5 Hz; stride 2 halves the frame rate for longer motions
 start_jitter: 4
 batch_size: 1

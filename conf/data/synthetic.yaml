@@ -5,8 +5,9 @@ train_shards: ${oc.env:MD3D_DATA,data}/synthetic_small   # folder (split below),
 val_shards: ${.train_shards}
 train_split: train
 val_split: val
-image_size: [64, 64]       # model resolution (height, width): frames are resized + centre-cropped, K follows
-num_frames: 14
+image_size: ["${backbone.height}", "${backbone.width}"]   # the backbone's resolution (height, width): frames
+                                                         #   are resized + centre-cropped, K follows
+num_frames: ${backbone.num_frames}                       # the backbone's clip length
 stride: 1
 start_jitter: 0            # training clips may start up to this many frames late (never after the grasp)
 batch_size: 2

@@ -211,6 +211,8 @@ class VideoBackboneModule(L.LightningModule):
 
     def _load_components(self) -> dict[str, Any]:
         tiny, pretrained = self.config.tiny, self.config.pretrained
+        if pretrained == "???":  # the backbone YAML's mandatory value, left unset
+            pretrained = None
         spec = self.component_spec()
         if pretrained:
             return load_components(spec, pretrained)

@@ -29,11 +29,42 @@ def build_logger(cfg: Any, run_dir: Path) -> Any:
     return instantiate(cfg.logger)
 
 
-def build_callbacks(cfg: Any) -> list:
-    """Instantiate every entry of `cfg.callbacks` (a name -> config mapping)."""
+def build_callbacks(cfg: Any, logger: Any = True) -> list:
+    """Instantiate every entry of `cfg.callbacks` (a name -> config mapping). With
+    `trainer.enable_progress_bar=false` (cluster logs) the progress bar gives way to plain step lines;
+    without a logger (logger=none) the learning-rate monitor, which writes to it, is left out."""
     from hydra.utils import instantiate
+    from lightning.pytorch.callbacks import LearningRateMonitor, ProgressBar
 
-    return [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and c.get("_target_")]
+    from md3d.utils.training_progress import StepLogLines
+
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and c.get("_target_")]
+    if not logger:
+        callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
+    if (cfg.get("trainer") or {}).get("enable_progress_bar", True) is False:
+        bars = [c for c in callbacks if isinstance(c, ProgressBar)]
+        callbacks = [c for c in callbacks if not isinstance(c, ProgressBar)]
+        if bars:
+            callbacks.append(StepLogLines())
+    return callbacks
+
+
+def quiet_lightning() -> None:
+    """Silence two Lightning messages that say nothing about an md3d run: the warning that modules are in
+    eval mode at the start of training (md3d keeps its frozen VAE / text and image encoders in eval mode on
+    purpose) and the "Tip: ... install litlogger / litmodels" advertisements (rank_zero_info lines)."""
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode")
+
+    class _NoTips(logging.Filter):
+        def filter(self, record: logging.LogRecord) -> bool:
+            return not str(record.getMessage()).lstrip().startswith("\N{ELECTRIC LIGHT BULB} Tip:")
+
+    logger = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(type(f).__name__ == "_NoTips" for f in logger.filters):  # once per process (multirun jobs)
+        logger.addFilter(_NoTips())
 
 
 def finish_loggers(logger: Any) -> None:
@@ -98,6 +129,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
     run_dir = Path(cfg.run_dir)
     if is_launching_process():  # the ranks a launcher starts join the folder the launching process claimed
         claim_run_dir(run_dir, resume=bool(ckpt_path))
+    quiet_lightning()
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
     check_strategy_installed(cfg)
@@ -106,7 +138,7 @@ def run_training(cfg: Any) -> dict[str, Any]:
     logger = build_logger(cfg, run_dir)
     plugins = checkpoint_plugins(cfg.trainer)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,
-                          callbacks=build_callbacks(cfg), **({"plugins": plugins} if plugins else {}))
+                          callbacks=build_callbacks(cfg, logger), **({"plugins": plugins} if plugins else {}))
     try:
         trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
         export_dir = export_trained(module, trainer, run_dir / "export") if cfg.get("export", True) else None

@@ -1,7 +1,8 @@
 """Lightning callbacks for what a training run shows and leaves: a step-budget progress bar, final metrics.
 
 `StepProgressBar` counts optimizer steps against `trainer.max_steps` across epochs (Lightning's own bar
-counts batches per epoch, which reads oddly with max_epochs=-1 and on resume); `FinalMetrics` writes the
+counts batches per epoch, which reads oddly with max_epochs=-1 and on resume); `StepLogLines` prints a line
+per logging interval in its place when the bar is off; `FinalMetrics` writes the
 last logged metrics to `run_dir/final_metrics.json`, which the sweep summary (md3d.utils.sweep) collects.
 """
 
@@ -13,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from lightning.pytorch.callbacks import Callback, TQDMProgressBar
+from lightning.pytorch.utilities import rank_zero_only
 
 
 class StepProgressBar(TQDMProgressBar):
@@ -55,6 +57,32 @@ class StepProgressBar(TQDMProgressBar):
             super().on_train_epoch_end(trainer, pl_module)
         elif not self.train_progress_bar.disable:
             self.train_progress_bar.set_postfix(self.get_metrics(trainer, pl_module))
+
+
+class StepLogLines(Callback):
+    """Without a progress bar (`trainer.enable_progress_bar=false`, e.g. cluster logs): one line per
+    `trainer.log_every_n_steps` optimizer steps, `train: step N/<max_steps> (epoch E) <metrics>`, on rank 0."""
+
+    def __init__(self) -> None:
+        self._last = -1
+
+    @rank_zero_only
+    def on_train_batch_end(self, trainer: Any, pl_module: Any, outputs: Any, batch: Any, batch_idx: int) -> None:
+        """Print the line when the optimizer step count reaches a multiple of log_every_n_steps (or the end)."""
+        step = int(trainer.global_step)
+        every = max(1, int(getattr(trainer, "log_every_n_steps", 1) or 1))
+        budget = StepProgressBar._budget(trainer)
+        if step == self._last or not (step % every == 0 or step == budget):
+            return
+        self._last = step
+        metrics = []
+        for key, value in sorted(trainer.progress_bar_metrics.items()):
+            try:
+                metrics.append(f"{key}={float(value):.4g}")
+            except (TypeError, ValueError):
+                continue
+        total = f"/{budget}" if budget else ""
+        print(f"train: step {step}{total} (epoch {trainer.current_epoch}) {' '.join(metrics)}".rstrip(), flush=True)
 
 
 class FinalMetrics(Callback):

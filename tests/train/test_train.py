@@ -132,3 +132,24 @@ def test_bad_checkpoint_path_is_one_line_error(env, tmp_path):
                          text=True, timeout=300)
     assert res.returncode == 2
     assert res.stderr.strip().splitlines()[-1].startswith("error: ckpt_path")
+
+
+def test_progress_bar_off_prints_step_lines_and_no_lightning_noise(env, tmp_path):
+    """trainer.enable_progress_bar=false (cluster logs): no bar, one line per log_every_n_steps (1 here), and
+    neither Lightning's eval-mode warning nor its logger tip."""
+    res = _train(["experiment=smoke_svd", "trainer.max_steps=2", "trainer.enable_progress_bar=false",
+                  f"hydra.run.dir={tmp_path / 'run'}"], env)
+    out = res.stdout + res.stderr
+    assert "train: step 1/2" in out and "train: step 2/2" in out and "train/loss=" in out
+    assert "it/s" not in out  # no tqdm bar
+    assert "in eval mode" not in out and "Tip:" not in out
+
+
+def test_data_follows_the_backbone_and_missing_weights_are_one_line(env, tmp_path):
+    """The base config sizes the data by the backbone, so a real backbone gets as far as its weights."""
+    res = subprocess.run([sys.executable, "train.py", "backbone=cogvideox", f"hydra.run.dir={tmp_path / 'run'}"],
+                         cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len([ln for ln in lines if ln.startswith("error:")]) == 1
+    assert lines[-1].startswith("error: backbone.pretrained is not set") and "backbone.pretrained=" in lines[-1]
