@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.multiprocess
 
 
 def test_zero2_checkpoint_holds_only_trainable_weights_and_resumes(tmp_path):

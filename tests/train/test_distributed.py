@@ -11,9 +11,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import torch
 
 ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.multiprocess
 WORKER = ROOT / "tests" / "train" / "dist_worker.py"
 
 
