@@ -10,7 +10,8 @@ memory tracker (torch.distributed._tools.mem_tracker.MemTracker) after a warm-up
 exists as in every later step: the denoiser's forward (bf16 autocast, as Lightning's bf16-mixed), backward and
 AdamW step from the latents, and, each on its own, the frozen encoders' no-grad calls a step makes (the VAE on
 the first frame, and T5 on the instruction unless the text cache holds it). Attention is the CPU flash kernel,
-which like the GPU's keeps no (L, L) matrix. The step's peak is the resident weights plus the largest of the
+which like the GPU's keeps no (L, L) matrix. CogVideoX's step is traced with 1 and 2 of its 42 blocks and
+extrapolated (every figure grows by the same amount per block). The step's peak is the resident weights plus the largest of the
 phases. Rows print as they finish; the anchor row is cogvideox-factory's published figure for the same step
 (CogVideoX-5B I2V, LoRA r64, 49x480x720, batch 1, gradient checkpointing, precomputed latents and embeddings).
 A model, not a measurement: benchmarks/gpu_fullsize_step.py measures the step on a GPU.
@@ -140,21 +141,32 @@ def _step(module: torch.nn.Module, opt: torch.optim.Optimizer, latents: torch.Te
     opt.zero_grad(set_to_none=True)
 
 
-def _step_rows(model: Model, module: torch.nn.Module, latents: torch.Tensor, cond: torch.Tensor,
-               context: dict) -> float:
-    """Trace a step after a warm-up step; add the denoiser rows; return the step's own peak (GiB)."""
+def _step_peak(module: torch.nn.Module, latents: torch.Tensor, cond: torch.Tensor, context: dict
+               ) -> dict[str, float]:
+    """Trace a step after a warm-up step: the peak GiB by category, and the denoiser's weights."""
     opt = module.configure_optimizers()["optimizer"]
     module.train()
     _step(module, opt, latents, cond, context)  # creates AdamW's state, as after the first step of a run
     peak = _trace(lambda: _step(module, opt, latents, cond, context), (module.denoiser, opt))
     den = module.denoiser
-    model.add("denoiser weights, frozen", _module_gib(den, trainable=False))
-    model.add("denoiser weights, trainable", _module_gib(den, trainable=True),
-              f"{sum(p.numel() for p in den.parameters() if p.requires_grad) / 1e6:.1f} M parameters")
+    return {**peak, "frozen": _module_gib(den, trainable=False), "trainable": _module_gib(den, trainable=True),
+            "n_trainable": float(sum(p.numel() for p in den.parameters() if p.requires_grad))}
+
+
+def _extrapolate(one: dict[str, float], two: dict[str, float], n: int) -> dict[str, float]:
+    """Every figure at `n` blocks from its values at 1 and 2 blocks: weights, gradients, optimizer state
+    and the checkpointed block inputs grow by the same amount per block."""
+    return {k: one[k] + (n - 1) * (two[k] - one[k]) for k in one}
+
+
+def _step_rows(model: Model, peak: dict[str, float], checkpointing: bool, note: str = "") -> float:
+    """Add the denoiser rows of a traced (or extrapolated) step; return the step's own peak (GiB)."""
+    model.add("denoiser weights, frozen", peak["frozen"])
+    model.add("denoiser weights, trainable", peak["trainable"], f"{peak['n_trainable'] / 1e6:.1f} M parameters")
     model.add("gradients (peak)", peak.get("Gradient", 0.0))
     model.add("optimizer state (AdamW)", peak.get("Optstate", 0.0))
     model.add("activations + temporaries (peak)", peak.get("Activation", 0.0) + peak.get("Temp", 0.0),
-              "gradient checkpointing" if module.config.train.gradient_checkpointing else "")
+              ("gradient checkpointing" if checkpointing else "") + note)
     return peak["Total"]
 
 
@@ -211,17 +223,24 @@ def cogvideox(rank: int | None, mode: object, layers: int | None = None) -> Mode
     r = cfg["train"]["lora_rank"]
     model = Model(f"CogVideoX-5B I2V, LoRA r{r}, {cfg['num_frames']}x{cfg['height']}x{cfg['width']}, batch 1")
     print(model.title, flush=True)
-    with torch.device("meta"):
-        arch = {**COGVIDEOX_5B_I2V, **({"num_layers": layers} if layers else {})}
-        comps = {"transformer": CogVideoXTransformer3DModel(**arch), "vae": AutoencoderKLCogVideoX(),
-                 "text_encoder": T5EncoderModel(T5Config(**T5_XXL)), "tokenizer": tiny_t5_tokenizer()}
-        m = CogVideoXModule(cfg, components=comps)
-    fake_on_cpu(m, mode)
     h, w = cfg["height"] // 8, cfg["width"] // 8
     t = (cfg["num_frames"] - 1) // 4 + 1
+    blocks = layers or COGVIDEOX_5B_I2V["num_layers"]
+    peaks = []
+    for n in (1, 2) if blocks > 2 else (blocks,):  # 42 traced blocks take long on fake tensors: see _extrapolate
+        with torch.device("meta"):
+            comps = {"transformer": CogVideoXTransformer3DModel(**{**COGVIDEOX_5B_I2V, "num_layers": n}),
+                     "vae": AutoencoderKLCogVideoX(), "text_encoder": T5EncoderModel(T5Config(**T5_XXL)),
+                     "tokenizer": tiny_t5_tokenizer()}
+            m = CogVideoXModule(cfg, components=comps)
+        fake_on_cpu(m, mode)
+        with mode:
+            lat = torch.randn(1, t, 16, h, w)
+            peaks.append(_step_peak(m, lat, torch.randn_like(lat), {"text": torch.randn(1, 226, 4096)}))
+    peak = _extrapolate(*peaks, blocks) if len(peaks) == 2 else peaks[0]
+    note = f"; traced at 1 and 2 of {blocks} blocks, linear in blocks" if len(peaks) == 2 else ""
+    step_peak = _step_rows(model, peak, bool(cfg["train"]["gradient_checkpointing"]), note)
     with mode:
-        lat = torch.randn(1, t, 16, h, w)
-        step_peak = _step_rows(model, m, lat, torch.randn_like(lat), {"text": torch.randn(1, 226, 4096)})
         first = _no_grad_peak(lambda: m.encode_first_frame(torch.randn(1, 3, cfg["height"], cfg["width"]), None))
     vae = _module_gib(m.vae)
     model.add("VAE weights (first frame every step)", vae, "resident")
@@ -256,7 +275,8 @@ def svd(mode: object) -> Model:
     with mode:
         lat = torch.randn(1, cfg["num_frames"], 4, cfg["height"] // 8, cfg["width"] // 8)
         ctx = {"image_embeds": torch.randn(1, 1, 1024), "added_time_ids": torch.tensor([[4.0, 127.0, 0.02]])}
-        step_peak = _step_rows(model, m, lat, torch.randn_like(lat), ctx)
+        step_peak = _step_rows(model, _step_peak(m, lat, torch.randn_like(lat), ctx),
+                               bool(cfg["train"]["gradient_checkpointing"]))
         first = _no_grad_peak(lambda: m.encode_first_frame(torch.randn(1, 3, cfg["height"], cfg["width"]), None))
     vae, clip = _module_gib(m.vae), _module_gib(m.image_encoder)
     model.add("VAE weights", vae, "resident")

@@ -141,7 +141,7 @@ def test_progress_bar_off_prints_step_lines_and_no_lightning_noise(env, tmp_path
                   f"hydra.run.dir={tmp_path / 'run'}"], env)
     out = res.stdout + res.stderr
     assert "train: step 1/2" in out and "train: step 2/2" in out and "train/loss=" in out
-    assert "it/s" not in out  # no tqdm bar
+    assert "steps:" not in out and "Training:" not in out  # neither md3d's step bar nor Lightning's
     assert "in eval mode" not in out and "Tip:" not in out
 
 
