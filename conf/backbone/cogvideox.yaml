@@ -44,8 +44,8 @@ object_latent:
                             #   table's mean latent in later frames; docs/results.md measures both)
 train:
   mode: lora                # full | lora (temporal is SVD-only)
-  lora_rank: 128
-  lora_alpha: 128
+  lora_rank: 64             # 49x480x720 LoRA step modelled at 18.7 GiB (20.1 GB) with these defaults; r128: 19.5 GiB,
+  lora_alpha: 64            #   r32: 18.3 GiB (benchmarks/memory_model.py; cogvideox-factory's r64: ~20.8 GB)
   lora_targets: [to_q, to_k, to_v, to_out.0]
   lr: 1.0e-4
   betas: [0.9, 0.95]
