@@ -106,15 +106,16 @@ def _tracker() -> object:
 
 
 def fake_on_cpu(module: torch.nn.Module, mode: object) -> torch.nn.Module:
-    """Replace the meta-device parameters and buffers of `module` by fake CPU tensors of `mode` (same
-    shapes, dtypes and requires_grad; no memory), in place."""
+    """Replace the parameters and buffers of `module` (meta-device ones, or a few real ones such as
+    new LoRA layers) by fake CPU tensors of `mode` (same shapes, dtypes and requires_grad), in place."""
     from torch._subclasses.fake_tensor import FakeTensor
 
     cpu = torch.device("cpu")
     for m in module.modules():
         for k, p in list(m._parameters.items()):
             if p is not None:
-                m._parameters[k] = torch.nn.Parameter(FakeTensor(mode, p.data, cpu), requires_grad=p.requires_grad)
+                fake = FakeTensor(mode, p.data.to("meta"), cpu)
+                m._parameters[k] = torch.nn.Parameter(fake, requires_grad=p.requires_grad)
         for k, b in list(m._buffers.items()):
             if b is not None:
                 m._buffers[k] = FakeTensor(mode, b.to("meta"), cpu)
@@ -232,7 +233,7 @@ def cogvideox(rank: int | None, mode: object, layers: int | None = None) -> Mode
             comps = {"transformer": CogVideoXTransformer3DModel(**{**COGVIDEOX_5B_I2V, "num_layers": n}),
                      "vae": AutoencoderKLCogVideoX(), "text_encoder": T5EncoderModel(T5Config(**T5_XXL)),
                      "tokenizer": tiny_t5_tokenizer()}
-            m = CogVideoXModule(cfg, components=comps)
+        m = CogVideoXModule(cfg, components=comps)  # its scheduler on the CPU; the new LoRA layers too, then fake
         fake_on_cpu(m, mode)
         with mode:
             lat = torch.randn(1, t, 16, h, w)
@@ -270,7 +271,7 @@ def svd(mode: object) -> Model:
         comps = {"unet": UNetSpatioTemporalConditionModel(num_frames=25), "vae": AutoencoderKLTemporalDecoder(),
                  "image_encoder": CLIPVisionModelWithProjection(CLIPVisionConfig(**CLIP_VIT_H)),
                  "feature_extractor": CLIPImageProcessor()}
-        m = SVDModule(cfg, components=comps)
+    m = SVDModule(cfg, components=comps)
     fake_on_cpu(m, mode)
     with mode:
         lat = torch.randn(1, cfg["num_frames"], 4, cfg["height"] // 8, cfg["width"] // 8)

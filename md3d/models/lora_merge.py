@@ -20,8 +20,8 @@ def has_lora(module: torch.nn.Module) -> bool:
 
 
 def _cpu_fp32(t: torch.Tensor) -> torch.Tensor:
-    t = t.detach()
-    return t.to("cpu", torch.float32) if t.is_floating_point() else t.to("cpu", copy=True)
+    t = t.detach()  # copy=True: an fp32 CPU tensor must not be shared with the trained module
+    return t.to("cpu", torch.float32 if t.is_floating_point() else t.dtype, copy=True)
 
 
 def fp32_cpu_copy(module: torch.nn.Module) -> torch.nn.Module:

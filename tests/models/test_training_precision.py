@@ -71,6 +71,13 @@ def test_lora_merges_into_an_fp32_copy_and_keeps_small_updates():
     keeps it, and leaves the trained module as it was."""
     from md3d.models.lora_merge import merged_lora_copy
 
+    plain, delta = _lora_linear(64, 1e-2)
+    with torch.no_grad():
+        plain[0].base_layer.weight.data = plain[0].base_layer.weight.data.float()  # an fp32 base on the CPU
+    base = plain[0].base_layer.weight.detach().clone()
+    merged = merged_lora_copy(plain)
+    assert torch.equal(plain[0].base_layer.weight, base)  # the copy shares no storage with the trained layer
+    assert _lost_share(merged[0].weight, base, delta) < 1e-3
     for ratio in (1e-3, 1e-2):
         net, delta = _lora_linear(256, ratio)
         base = net[0].base_layer.weight.detach().clone()
