@@ -268,7 +268,9 @@ def svd(mode: object) -> Model:
     model = Model(f"SVD img2vid, full fine-tune, {cfg['num_frames']}x{cfg['height']}x{cfg['width']}, batch 1")
     print(model.title, flush=True)
     with torch.device("meta"):
-        comps = {"unet": UNetSpatioTemporalConditionModel(num_frames=25), "vae": AutoencoderKLTemporalDecoder(),
+        vae = AutoencoderKLTemporalDecoder(down_block_types=("DownEncoderBlock2D",) * 4, layers_per_block=2,
+                                           block_out_channels=(128, 256, 512, 512))  # SVD's (the default is tiny)
+        comps = {"unet": UNetSpatioTemporalConditionModel(num_frames=25), "vae": vae,
                  "image_encoder": CLIPVisionModelWithProjection(CLIPVisionConfig(**CLIP_VIT_H)),
                  "feature_extractor": CLIPImageProcessor()}
     m = SVDModule(cfg, components=comps)
