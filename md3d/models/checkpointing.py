@@ -151,12 +151,6 @@ def resumable_checkpoint(run_dir: Path) -> Path | None:
     return found[-1] if found else None
 
 
-def launching_process() -> bool:
-    """True in the process that was started by the user, not a DDP worker that Lightning, torchrun or srun
-    launched (their LOCAL_RANK / RANK / SLURM_PROCID is set and not 0)."""
-    return all(os.environ.get(var, "0") == "0" for var in ("LOCAL_RANK", "RANK", "SLURM_PROCID"))
-
-
 def write_skip_report(run_dir: Path, skipped: int) -> None:
     """Report the unreadable samples skipped in this run: one stderr line and run_dir/skips.json."""
     import json

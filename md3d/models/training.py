@@ -29,11 +29,42 @@ def build_logger(cfg: Any, run_dir: Path) -> Any:
     return instantiate(cfg.logger)
 
 
-def build_callbacks(cfg: Any) -> list:
-    """Instantiate every entry of `cfg.callbacks` (a name -> config mapping)."""
+def build_callbacks(cfg: Any, logger: Any = True) -> list:
+    """Instantiate every entry of `cfg.callbacks` (a name -> config mapping). With
+    `trainer.enable_progress_bar=false` (cluster logs) the progress bar gives way to plain step lines;
+    without a logger (logger=none) the learning-rate monitor, which writes to it, is left out."""
     from hydra.utils import instantiate
+    from lightning.pytorch.callbacks import LearningRateMonitor, ProgressBar
 
-    return [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and c.get("_target_")]
+    from md3d.utils.training_progress import StepLogLines
+
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and c.get("_target_")]
+    if not logger:
+        callbacks = [c for c in callbacks if not isinstance(c, LearningRateMonitor)]
+    if (cfg.get("trainer") or {}).get("enable_progress_bar", True) is False:
+        bars = [c for c in callbacks if isinstance(c, ProgressBar)]
+        callbacks = [c for c in callbacks if not isinstance(c, ProgressBar)]
+        if bars:
+            callbacks.append(StepLogLines())
+    return callbacks
+
+
+def quiet_lightning() -> None:
+    """Silence two Lightning messages that say nothing about an md3d run: the warning that modules are in
+    eval mode at the start of training (md3d keeps its frozen VAE / text and image encoders in eval mode on
+    purpose) and the "Tip: ... install litlogger / litmodels" advertisements (rank_zero_info lines)."""
+    import logging
+    import warnings
+
+    warnings.filterwarnings("ignore", message=r"Found \d+ module\(s\) in eval mode")
+
+    class _NoTips(logging.Filter):
+        def filter(self, record: logging.LogRecord) -> bool:
+            return not str(record.getMessage()).lstrip().startswith("\N{ELECTRIC LIGHT BULB} Tip:")
+
+    logger = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(type(f).__name__ == "_NoTips" for f in logger.filters):  # once per process (multirun jobs)
+        logger.addFilter(_NoTips())
 
 
 def finish_loggers(logger: Any) -> None:
@@ -65,15 +96,35 @@ def check_strategy_installed(cfg: Any) -> None:
         raise InputError("trainer=deepspeed needs DeepSpeed, which is not installed: pip install -e .[deepspeed]")
 
 
+def claim_run_dir(run_dir: Path, ckpt_path: Any) -> None:
+    """The run folder's checks and marker, in the launching process only (`is_launching_process`): a run
+    stopped before its first checkpoint is simply rerun, an earlier run with checkpoints or an export is
+    refused unless resumed (`ckpt_path=`); the marker says the folder is md3d's."""
+    from md3d.models.checkpointing import TRAIN_KIND, resumable_checkpoint
+    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+
+    prepare_out_dir(run_dir, TRAIN_KIND, resume=True, what="run folder (hydra.run.dir)",
+                    foreign=(".hydra", "train.log"))
+    earlier = resumable_checkpoint(run_dir)
+    if ckpt_path is None and read_marker(run_dir) is not None and (earlier or (run_dir / "export").exists()):
+        advice = f"resume it with ckpt_path={earlier} or" if earlier else "it finished (export/):"
+        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; {advice} "
+                         "choose a new hydra.run.dir")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if read_marker(run_dir) is None:
+        write_marker(run_dir, TRAIN_KIND)
+
+
 def run_training(cfg: Any) -> dict[str, Any]:
     """`fit_and_export` holding the run folder's lock (md3d.utils.lock), taken by the launching process
     only (its DDP workers run inside it): a second train.py into the same run folder is refused."""
     import contextlib
 
-    from md3d.models.checkpointing import launching_process
+    from md3d.utils.launch import is_launching_process
     from md3d.utils.lock import output_lock
 
-    lock = output_lock(cfg.run_dir, "run folder (hydra.run.dir)") if launching_process() else contextlib.nullcontext()
+    lock = (output_lock(cfg.run_dir, "run folder (hydra.run.dir)") if is_launching_process()
+            else contextlib.nullcontext())
     with lock:
         return fit_and_export(cfg)
 
@@ -84,31 +135,18 @@ def fit_and_export(cfg: Any) -> dict[str, Any]:
     from hydra.utils import instantiate
 
     from md3d.models import load_backbone
-    from md3d.models.checkpointing import (
-        TRAIN_KIND,
-        check_checkpoint,
-        checkpoint_plugins,
-        resumable_checkpoint,
-        write_skip_report,
-    )
-    from md3d.utils.atomic import prepare_out_dir, read_marker, write_marker
+    from md3d.models.checkpointing import check_checkpoint, checkpoint_plugins, write_skip_report
     from md3d.utils.cli import instantiate_checked
+    from md3d.utils.launch import is_launching_process
 
     ckpt_path = cfg.get("ckpt_path")
     if ckpt_path and ckpt_path != "last":
         if not Path(ckpt_path).is_dir():  # DeepSpeed's checkpoint is a folder, which it checks itself
             check_checkpoint(ckpt_path)
     run_dir = Path(cfg.run_dir)
-    prepare_out_dir(run_dir, TRAIN_KIND, resume=True, what="run folder (hydra.run.dir)",
-                    foreign=(".hydra", "train.log"))
-    earlier = resumable_checkpoint(run_dir)  # a run stopped before its first checkpoint is simply rerun
-    if ckpt_path is None and read_marker(run_dir) is not None and (earlier or (run_dir / "export").exists()):
-        advice = f"resume it with ckpt_path={earlier} or" if earlier else "it finished (export/):"
-        raise InputError(f"run folder (hydra.run.dir): {run_dir} holds an earlier training run; {advice} "
-                         "choose a new hydra.run.dir")
-    run_dir.mkdir(parents=True, exist_ok=True)
-    if read_marker(run_dir) is None:
-        write_marker(run_dir, TRAIN_KIND)
+    if is_launching_process():  # the ranks a launcher starts join the folder the launching process claimed
+        claim_run_dir(run_dir, ckpt_path)
+    quiet_lightning()
     L.seed_everything(int(cfg.seed), workers=True, verbose=False)
     check_data_matches_backbone(cfg)
     check_strategy_installed(cfg)
@@ -117,7 +155,7 @@ def fit_and_export(cfg: Any) -> dict[str, Any]:
     logger = build_logger(cfg, run_dir)
     plugins = checkpoint_plugins(cfg.trainer)
     trainer = instantiate(cfg.trainer, default_root_dir=str(run_dir), logger=logger,
-                          callbacks=build_callbacks(cfg), **({"plugins": plugins} if plugins else {}))
+                          callbacks=build_callbacks(cfg, logger), **({"plugins": plugins} if plugins else {}))
     try:
         try:
             trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
@@ -211,11 +249,25 @@ def block_wrap_policy() -> Any:
     return functools.partial(lambda_auto_wrap_policy, lambda_fn=lambda m: _is_wrap_unit(m, blocks))
 
 
+def fsdp_clip_grad_norm(strategy: Any, max_norm: float | None, algorithm: str | None) -> bool:
+    """Clip the gradients' total norm through the root FSDP module (`clip_grad_norm_` reduces the norm over
+    every rank's shards) when `strategy` is FSDP and clipping by norm is asked; True when it clipped."""
+    from lightning.pytorch.strategies import FSDPStrategy
+
+    if not isinstance(strategy, FSDPStrategy) or not max_norm or (algorithm or "norm") != "norm":
+        return False
+    strategy.model.clip_grad_norm_(float(max_norm))
+    return True
+
+
 def fsdp_strategy(**kwargs: Any) -> Any:
     """Lightning's FSDPStrategy that leaves the frozen components (VAE, text / image encoders) out of
     the sharding (`ignored_states`): they are never trained and may be in another dtype (frozen_dtype)
     than the denoiser, which FSDP's flat parameters do not allow. They are moved to the device as is.
     On CPU (gloo, e.g. the tests) FSDP is given `device_id=cpu`, which Lightning leaves unset."""
+    import contextlib
+    import dataclasses
+
     import torch
     from lightning.pytorch.strategies import FSDPStrategy
 
@@ -237,6 +289,33 @@ def fsdp_strategy(**kwargs: Any) -> Any:
             for m in frozen:
                 m.to(self.root_device)
             return wrapped
+
+        @property
+        def mixed_precision_config(self) -> Any:
+            """Lightning's, except that the batch reaches the module in its own dtypes: FSDP casts the root
+            module's floating inputs to the compute dtype by default, which would round the cameras and the
+            3D tracks of the trajectory condition to bfloat16 (the model casts what the denoiser takes;
+            autocast matches the dtypes inside it)."""
+            config = super().mixed_precision_config
+            if config is not None:
+                config = dataclasses.replace(config, cast_root_forward_inputs=False)
+            return config
+
+        def _autocast(self) -> Any:
+            """Autocast on a CPU as Lightning's FSDP precision does on CUDA (its autocast is CUDA-only), so
+            the layers of the units FSDP holds in the compute dtype take the fp32 inputs the same way."""
+            precision = str(getattr(self.precision_plugin, "precision", ""))
+            if self.root_device.type != "cpu" or "mixed" not in precision:
+                return contextlib.nullcontext()
+            return torch.autocast("cpu", dtype=torch.bfloat16 if precision.startswith("bf16") else torch.float16)
+
+        def training_step(self, *args: Any, **kwargs: Any) -> Any:
+            with self._autocast():
+                return super().training_step(*args, **kwargs)
+
+        def validation_step(self, *args: Any, **kwargs: Any) -> Any:
+            with self._autocast():
+                return super().validation_step(*args, **kwargs)
 
         def lightning_module_state_dict(self) -> dict[str, Any]:
             """The full state dict on rank 0; offloading to the CPU only from an accelerator (FSDP's

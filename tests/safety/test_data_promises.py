@@ -116,7 +116,7 @@ def test_a_second_process_is_refused_and_a_dead_ones_lock_is_cleared(tmp_path):
 
 
 def test_training_takes_the_lock_only_in_the_launching_process(monkeypatch):
-    from md3d.models.checkpointing import launching_process
+    from md3d.utils.launch import is_launching_process as launching_process
 
     for var in ("LOCAL_RANK", "RANK", "SLURM_PROCID"):
         monkeypatch.delenv(var, raising=False)

@@ -17,6 +17,7 @@ import torch
 pytestmark = pytest.mark.multiprocess
 
 ROOT = Path(__file__).resolve().parents[2]
+pytestmark = pytest.mark.multiprocess
 WORKER = ROOT / "tests" / "train" / "dist_worker.py"
 
 
