@@ -706,6 +706,21 @@ def _wait_for(ready: Callable[[], bool], proc: subprocess.Popen, timeout: float 
     return False
 
 
+def _signal_when(proc: subprocess.Popen, ready: Callable[[], bool], sig: int,
+                 timeout: float = 300) -> tuple[bool, str]:
+    """Send `sig` once `ready()` holds (or the wait ran out), then wait for the process: (was it ready, its
+    stderr); a process that outlives the signal is killed with its group."""
+    try:
+        was_ready = _wait_for(ready, proc, timeout)
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+    return was_ready, err
+
+
 def _second_is_refused(args: list[str], lock: Path, env: dict, first_env: dict | None = None) -> tuple[str, bool]:
     """Start `args` (with `first_env`), and once it holds `lock` run the same command again: refused; the
     first finishes."""
@@ -777,14 +792,7 @@ def _symlink_out(work: Path, env: dict) -> tuple[str, bool]:
 @case("sample SIGTERM mid-run", "one line, exit 143, temp removed")
 def _sigterm(work: Path, env: dict) -> tuple[str, bool]:
     proc = _start(["sample.py", *FAST, f"out_dir={work / 'out'}"], env)
-    try:
-        started = _wait_for(lambda: bool(list(work.glob(".out.*.partial"))), proc)
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    started, err = _signal_when(proc, lambda: bool(list(work.glob(".out.*.partial"))), signal.SIGTERM)
     line = last_line(err)
     left = [p.name for p in work.iterdir() if p.name.startswith(".out.")]
     ok = started and proc.returncode == 143 and line.startswith("error: terminated") and "Traceback" not in err \
@@ -799,15 +807,8 @@ def _train_ctrl_c(work: Path, env: dict) -> tuple[str, bool]:
     run = work / "run"
     args = ["train.py", *TRAIN, f"hydra.run.dir={run}"]
     proc = _start(args, dict(env, **{"MD3D_TEST_SLOW_CHECKPOINT_S": "30"}))
-    try:
-        saving = _wait_for(lambda: (run / "checkpoints").is_dir() and any(
-            p.name.startswith(".") for p in (run / "checkpoints").iterdir()), proc, timeout=400)
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=120)
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
+    saving, err = _signal_when(proc, lambda: (run / "checkpoints").is_dir() and any(
+        p.name.startswith(".") for p in (run / "checkpoints").iterdir()), signal.SIGINT, timeout=400)
     line = last_line(err)
     finals = [p.name for p in (run / "checkpoints").glob("*.ckpt") if not p.name.startswith(".")]
     again = cli(args, env)

@@ -486,7 +486,7 @@ class VideoBackboneModule(L.LightningModule):
                                     gradient_clip_algorithm: str | None = None) -> None:
         """Clip as the trainer is configured; under FSDP the norm is the whole model's, over every rank's
         shards (the root FSDP module's `clip_grad_norm_`, which Lightning's FSDP precision refuses to do)."""
-        from md3d.models.training import fsdp_clip_grad_norm
+        from md3d.models.clipping import fsdp_clip_grad_norm
 
         if not fsdp_clip_grad_norm(self._strategy, gradient_clip_val, gradient_clip_algorithm):
             super().configure_gradient_clipping(optimizer, gradient_clip_val, gradient_clip_algorithm)

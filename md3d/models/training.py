@@ -249,17 +249,6 @@ def block_wrap_policy() -> Any:
     return functools.partial(lambda_auto_wrap_policy, lambda_fn=lambda m: _is_wrap_unit(m, blocks))
 
 
-def fsdp_clip_grad_norm(strategy: Any, max_norm: float | None, algorithm: str | None) -> bool:
-    """Clip the gradients' total norm through the root FSDP module (`clip_grad_norm_` reduces the norm over
-    every rank's shards) when `strategy` is FSDP and clipping by norm is asked; True when it clipped."""
-    from lightning.pytorch.strategies import FSDPStrategy
-
-    if not isinstance(strategy, FSDPStrategy) or not max_norm or (algorithm or "norm") != "norm":
-        return False
-    strategy.model.clip_grad_norm_(float(max_norm))
-    return True
-
-
 def fsdp_strategy(**kwargs: Any) -> Any:
     """Lightning's FSDPStrategy that leaves the frozen components (VAE, text / image encoders) out of
     the sharding (`ignored_states`): they are never trained and may be in another dtype (frozen_dtype)
