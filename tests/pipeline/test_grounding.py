@@ -53,37 +53,32 @@ def test_sample_config_with_a_prompt_alone_runs_the_demo_scene_grounded(capsys):
         inputs_from_config(compose_cfg('prompt="put the red cube in the blue bowl"', "grounding=none"))
 
 
-def test_a_real_frame_is_grounded_from_colour_words():
-    from md3d.io import read_image
-
-    if not (CLUTTER / "depth.npy").is_file():
-        pytest.skip(f"real data not present ({CLUTTER})")
-    from PIL import Image
-
-    labels = np.asarray(Image.open(CLUTTER / "labels.png"))
-    scene = {"_target_": "md3d.perception.sources.DepthSource", "depth": str(CLUTTER / "depth.npy"),
-             "intrinsics": str(CLUTTER / "K.json")}
-    clicks, _ = ground_clicks(read_image(CLUTTER / "color.png"), scene, "put the yellow ball next to the red ball", {},
-                              "words")
-    lab = {part: labels[int(clicks[part][1]), int(clicks[part][0])] for part in ("object", "target")}
-    assert lab == {"object": 8, "target": 1}  # the tennis ball and the red ball of the frame's labels
-
-
-def test_the_banana_and_the_wooden_block_of_a_real_ycb_frame_are_found():
+def _grounded_labels(frame, prompt: str) -> tuple[dict[str, int], np.ndarray]:
+    """Ground `prompt` on a real_clutter frame by words: the label under the object and target clicks, and
+    the frame's label map (skips when the real data is absent)."""
     from PIL import Image
 
     from md3d.io import read_image
 
-    frame = CLUTTER.parent / "ycbv0002_000001"  # labels: 5 mustard bottle, 10 banana, 16 wood block, ...
     if not (frame / "depth.npy").is_file():
         pytest.skip(f"real data not present ({frame})")
     labels = np.asarray(Image.open(frame / "labels.png"))
     scene = {"_target_": "md3d.perception.sources.DepthSource", "depth": str(frame / "depth.npy"),
              "intrinsics": str(frame / "K.json")}
-    clicks, _ = ground_clicks(read_image(frame / "color.png"), scene, "put the banana on the wooden block", {},
-                              "words")
+    clicks, _ = ground_clicks(read_image(frame / "color.png"), scene, prompt, {}, "words")
+    return {p: int(labels[int(clicks[p][1]), int(clicks[p][0])]) for p in ("object", "target")}, labels
+
+
+def test_a_real_frame_is_grounded_from_colour_words():
+    found, _ = _grounded_labels(CLUTTER, "put the yellow ball next to the red ball")
+    assert found == {"object": 8, "target": 1}  # the tennis ball and the red ball of the frame's labels
+
+
+def test_the_banana_and_the_wooden_block_of_a_real_ycb_frame_are_found():
+    frame = CLUTTER.parent / "ycbv0002_000001"  # labels: 5 mustard bottle, 10 banana, 16 wood block, ...
+    found, labels = _grounded_labels(frame, "put the banana on the wooden block")
     # the banana, not the as yellow mustard bottle beside it (its footprint is long); the block by its colour
-    assert {p: labels[int(clicks[p][1]), int(clicks[p][0])] for p in ("object", "target")} == {"object": 10, "target": 16}
+    assert found == {"object": 10, "target": 16}
     from md3d.pipeline.inputs import inputs_from_config  # sample.py image=IMG prompt=... with no click at all
 
     cfg = compose_cfg(f"image={frame / 'color.png'}", 'prompt="put the banana on the wooden block"', "scene=depth",
