@@ -24,7 +24,7 @@ def _median_seconds(fn, repeats: int = REPEATS) -> float:
 
 def read_md3d() -> int:
     """All episodes with frames decoded, through md3d's reader."""
-    from md3d.data.bridge import read_rlds
+    from md3d.data.curation.bridge import read_rlds
 
     return sum(len(ep.frames) for ep in read_rlds(RLDS))
 
@@ -33,7 +33,7 @@ def read_baseline() -> int:
     """The same with tfrecord's example loader (no feature spec) and PIL decoding of image_0."""
     from tfrecord.reader import tfrecord_loader
 
-    from md3d.data.bridge import decode_image
+    from md3d.data.curation.bridge import decode_image
 
     n = 0
     for ex in tfrecord_loader(str(next(RLDS.glob("*.tfrecord-*"))), None):
@@ -46,12 +46,12 @@ def read_baseline() -> int:
 def label_synthetic(num: int = 12) -> tuple[dict[str, float], dict[str, np.ndarray], int]:
     """Weight-free labeller on 96x96 synthetic episodes: median seconds per stage per episode, label errors
     against the exact labels (gripper/object metres over all frames, mask IoU), and the number kept."""
-    from md3d.data.labelling.gripper import ColorFingerDetector
-    from md3d.data.labelling.grounding import HintBoxGrounder
-    from md3d.data.labelling.labeller import BridgeLabeller
-    from md3d.data.labelling.pointmaps import DepthPointMaps
-    from md3d.data.labelling.synthetic import synthetic_bridge_episode
-    from md3d.data.synthetic import episode_seed
+    from md3d.data.curation.labelling.gripper import ColorFingerDetector
+    from md3d.data.curation.labelling.grounding import HintBoxGrounder
+    from md3d.data.curation.labelling.labeller import BridgeLabeller
+    from md3d.data.curation.labelling.pointmaps import DepthPointMaps
+    from md3d.data.curation.labelling.synthetic import synthetic_bridge_episode
+    from md3d.data.synthetic.world import episode_seed
     from md3d.perception.segmenters import GeometricSegmenter
 
     lab = BridgeLabeller(DepthPointMaps(intrinsics=None), ColorFingerDetector(), HintBoxGrounder(0.3),

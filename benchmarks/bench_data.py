@@ -37,8 +37,8 @@ def _median_time(fn, repeats: int, clock=time.perf_counter) -> float:  # noqa: A
 
 def bench_generation(args: argparse.Namespace):  # noqa: ANN201
     """Per-episode generation time and the render stage against the rebuild-every-frame baseline."""
-    from md3d.data.render import SceneRenderer
-    from md3d.data.synthetic import generate
+    from md3d.data.synthetic.render import SceneRenderer
+    from md3d.data.synthetic.world import generate
 
     cfg = {"image_size": args.resolution, "num_frames": args.frames, "nthreads": 1}
     generate(10_000, cfg)  # warm numba's planner caches and imports
@@ -64,7 +64,7 @@ def bench_generation(args: argparse.Namespace):  # noqa: ANN201
 
 
 def _loader_rate(shard_dir: Path, args: argparse.Namespace, workers: int, n: int) -> float:
-    from md3d.data.datamodule import EpisodeDataModule
+    from md3d.data.loading.datamodule import EpisodeDataModule
 
     dm = EpisodeDataModule(shard_dir, image_size=args.resolution, num_frames=args.frames, batch_size=2,
                            num_workers=workers, persistent_workers=False, resampled=True, epoch_size=n)
@@ -148,7 +148,7 @@ def main() -> None:
     from rich.console import Console
     from rich.table import Table
 
-    from md3d.data.shards import write_shards
+    from md3d.data.episodes.shards import write_shards
 
     # One torch thread per process (as in the loader workers): on a small shared machine torch's default
     # thread count oversubscribes the cores and slows the training step several-fold.
@@ -170,7 +170,7 @@ def main() -> None:
         write_shards(eps, shard_dir, max_count=2)
         rates = {w: statistics.median(_loader_rate(shard_dir, args, w, args.loader_samples)
                                       for _ in range(args.repeats)) for w in (0, 2)}
-        from md3d.data.datamodule import EpisodeDataModule
+        from md3d.data.loading.datamodule import EpisodeDataModule
 
         dm = EpisodeDataModule(shard_dir, image_size=args.step_resolution, num_frames=args.frames, batch_size=2,
                                num_workers=0)

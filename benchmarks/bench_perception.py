@@ -72,7 +72,7 @@ def main() -> None:
     if pm is not None:
         scenes.append(("TUM desk (real Kinect)", pm, GridConfig(fit="scene"), None))
     try:
-        from md3d.data.synthetic import demo_scene
+        from md3d.data.synthetic.world import demo_scene
 
         demo = demo_scene(image_size=(H, W))
         lo, hi = demo.occupancy.bounds
@@ -81,7 +81,7 @@ def main() -> None:
     except ImportError:
         pass
     if not scenes:
-        raise SystemExit("no input: neither the TUM RGB-D desk frame nor md3d.data.synthetic is available")
+        raise SystemExit("no input: neither the TUM RGB-D desk frame nor md3d.data.synthetic.world is available")
 
     print(f"Point map {W}x{H} -> 64^3 occupancy, median of {args.repeats} runs "
           f"({args.poisson_repeats} for Poisson)\n")

@@ -1,5 +1,5 @@
 # sample.py: image + instruction + clicks -> 3D occupancy -> 3-stage plan -> edited latent -> video.
-# No arguments: the built-in demo scene (md3d.data.synthetic.demo_scene, exact depth) end to end.
+# No arguments: the built-in demo scene (md3d.data.synthetic.world.demo_scene, exact depth) end to end.
 #   python sample.py image=IMG prompt="put the carrot on the plate" object=[u,v] target=[u,v] gripper=[u,v] \
 #     scene=depth scene.depth=D scene.intrinsics=[fx,fy,cx,cy] [grasp=[u,v]] [backbone=svd backbone.pretrained=DIR]
 #   python sample.py batch=jobs.jsonl out_dir=DIR

@@ -6,7 +6,7 @@
 #   python train.py -m hydra/launcher=slurm experiment=bridge_svd            # on SLURM (submitit)
 defaults:
   - backbone: svd_tiny       # svd | cogvideox (pretrained dirs) | svd_tiny | cogvideox_tiny
-  - data: synthetic          # synthetic | bridge (the DataModule, md3d.data.datamodule)
+  - data: synthetic          # synthetic | bridge (the DataModule, md3d.data.loading.datamodule)
   - optional planner: astar_chomp   # the planner group (synthetic episodes are planned with it)
   - trainer: cpu             # cpu | gpu | ddp | fsdp | deepspeed
   - logger: wandb            # wandb (offline) | csv | none

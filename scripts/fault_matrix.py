@@ -116,7 +116,7 @@ def smoke_shards(work: Path) -> Path:
     """The smoke experiment's synthetic shard set, made once under work/cache (what train.py would make)."""
     out = work / "cache" / "synthetic_smoke_32x9"
     if not (out / "manifest.json").is_file():
-        code = ("import sys; from md3d.data.synthetic import ensure_synthetic_shards as e; "
+        code = ("import sys; from md3d.data.synthetic.world import ensure_synthetic_shards as e; "
                 f"e(sys.argv[1], **{SMOKE!r})")
         res = subprocess.run([PY, "-c", code, str(out)], cwd=REPO, env=environment(work), capture_output=True,
                              text=True, timeout=600)
@@ -138,7 +138,7 @@ def tree_state(folder: Path) -> dict[str, int]:
 
 def count_episodes(folder: Path, env: dict, allow_partial: bool = False) -> tuple[int | None, str]:
     """Episodes md3d's reader returns from a shard folder (None and the error line if it refuses)."""
-    code = ("import sys; from md3d.data.shards import read_episodes; "
+    code = ("import sys; from md3d.data.episodes.shards import read_episodes; "
             "print(sum(1 for _ in read_episodes(sys.argv[1], decode_frames=False, allow_partial=sys.argv[2]=='1')))")
     res = subprocess.run([PY, "-c", code, str(folder), "1" if allow_partial else "0"], cwd=REPO, env=env,
                          capture_output=True, text=True, timeout=300)
@@ -505,7 +505,7 @@ def _image_huge(work: Path, env: dict) -> tuple[str, bool]:
 # ------------------------------------------------------------------------------------------ evaluate, batch
 @case("evaluate a 1-frame generated video", "not scored: marked incomplete (exit 2 when nothing else)")
 def _one_frame(work: Path, env: dict) -> tuple[str, bool]:
-    code = ("import sys, numpy as np; from md3d.data.shards import read_episodes; from md3d.io.video import "
+    code = ("import sys, numpy as np; from md3d.data.episodes.shards import read_episodes; from md3d.io.video import "
             "write_video\nfor i, ep in enumerate(read_episodes(sys.argv[1])):\n"
             "    write_video(f'{sys.argv[2]}/{ep.key}.mp4', ep.frames[:1] if i == 0 else ep.frames, fps=5)")
     gen = work / "gen"
@@ -523,7 +523,7 @@ def _one_frame(work: Path, env: dict) -> tuple[str, bool]:
 
 
 USER_SCENE = """import json, sys, numpy as np
-from md3d.data.synthetic import demo_scene
+from md3d.data.synthetic.world import demo_scene
 from md3d.io import write_image
 d, out = demo_scene(), sys.argv[1]
 write_image(out + "/image.png", d.rgb)
@@ -555,7 +555,7 @@ def _batch_edit(work: Path, env: dict) -> tuple[str, bool]:
         if res.returncode:
             return f"exit {res.returncode}: {last_line(res.stderr)}", False
     summary = json.loads((out / "batch.json").read_text())
-    code = ("import sys; from md3d.data.shards import read_episodes; "
+    code = ("import sys; from md3d.data.episodes.shards import read_episodes; "
             "print([e.instruction for e in read_episodes(sys.argv[1], decode_frames=False)])")
     got = subprocess.run([PY, "-c", code, str(out / "shards")], cwd=REPO, env=env, capture_output=True,
                          text=True, timeout=300).stdout.strip()
@@ -653,7 +653,7 @@ def _export_frames(work: Path, env: dict) -> tuple[str, bool]:
 
 
 SHARD_META = """import sys
-from md3d.data.shards import SkipCounter, read_episodes, write_shards
+from md3d.data.episodes.shards import SkipCounter, read_episodes, write_shards
 eps = list(read_episodes(sys.argv[1]))[:2]
 eps[0].meta["estimators"] = {"scene": {"_target_": "os.system", "command": "touch " + sys.argv[3]}}
 write_shards(eps, sys.argv[2])

@@ -1,5 +1,5 @@
 # Curated Bridge shards (python curate.py source=bridge_rlds ...) as training batches.
-_target_: md3d.data.datamodule.EpisodeDataModule
+_target_: md3d.data.loading.datamodule.EpisodeDataModule
 train_shards: ${oc.env:MD3D_DATA,data}/bridge   # folder (split below), glob, brace pattern or list
 val_shards: ${.train_shards}
 train_split: train

@@ -1,6 +1,6 @@
-# Synthetic shards as training batches (md3d.data.datamodule.EpisodeDataModule).
+# Synthetic shards as training batches (md3d.data.loading.datamodule.EpisodeDataModule).
 # The folder is generated on first use (prepare_data) when missing, from `generate`.
-_target_: md3d.data.datamodule.EpisodeDataModule
+_target_: md3d.data.loading.datamodule.EpisodeDataModule
 train_shards: ${oc.env:MD3D_DATA,data}/synthetic_small   # folder (split below), glob, brace pattern or list
 val_shards: ${.train_shards}
 train_split: train
@@ -20,7 +20,7 @@ resampled: auto            # auto = resampled shards under DDP (every rank gets 
 epoch_size: null           # samples per epoch when resampled; null = the manifest's train count
 seed: ${oc.select:seed,0}
 latents_backbone: null     # e.g. svd_tiny: also load latents.<name>.npy into batch["latents"]
-generate:                  # md3d.data.synthetic.ensure_synthetic_shards arguments (null: never generate)
+generate:                  # md3d.data.synthetic.world.ensure_synthetic_shards arguments (null: never generate)
   num_episodes: 64
   seed: 0
   resolution: 64

@@ -3,7 +3,7 @@
 defaults:
   - /curate/labeller@labeller: bridge
   - _self_
-_target_: md3d.data.labelling.source.BridgeSource
+_target_: md3d.data.curation.labelling.source.BridgeSource
 _recursive_: false   # the labeller is built on first use, so dry runs load no model
 reader: raw
 path: ???

@@ -7,7 +7,7 @@ defaults:
   - /curate/grounding@labeller.grounding: hint
   - /curate/segmenter@labeller.segmenter: geometric
   - _self_
-_target_: md3d.data.labelling.source.BridgeSource
+_target_: md3d.data.curation.labelling.source.BridgeSource
 _recursive_: false   # the labeller is built on first use, so dry runs load no model
 reader: synthetic
 num_episodes: ${num_episodes}

@@ -1,5 +1,5 @@
-# The procedural tabletop world (md3d.data.synthetic): exact labels, Open3D ray-cast frames.
-_target_: md3d.data.synthetic.SyntheticSource
+# The procedural tabletop world (md3d.data.synthetic.world): exact labels, Open3D ray-cast frames.
+_target_: md3d.data.synthetic.world.SyntheticSource
 num_episodes: ${num_episodes}
 seed: ${seed}
 world:
@@ -12,5 +12,5 @@ world:
   nthreads: 0              # Open3D ray-casting threads (0 = all)
   planner: ${planner}
   velocity: ${velocity}
-  scene: {}                # md3d.data.scene_gen.SceneConfig overrides (object counts, camera ranges, ...)
+  scene: {}                # md3d.data.synthetic.scene_gen.SceneConfig overrides (object counts, camera ranges, ...)
   counterfactual: none     # other_object: a distractor is the object picked (the first frame does not say which)

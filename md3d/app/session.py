@@ -205,7 +205,7 @@ class AppSession:
         if self._preview is None or self._preview[0] != key:
             cfg, _ = self.config(Choices(**{**choices.__dict__, "clicks": {}}), Path("DIR"))
             if choices.source == "demo":
-                from md3d.data.synthetic import demo_scene
+                from md3d.data.synthetic.world import demo_scene
 
                 demo = demo_scene()
                 image, scene = demo.rgb, {"_target_": "md3d.perception.sources.SyntheticSource",
@@ -240,7 +240,7 @@ def zip_run(folder: Path) -> Path:
 
 def demo_choices() -> tuple[np.ndarray, Choices]:
     """The built-in demo scene's image and its own clicks and instruction."""
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
 
     demo = demo_scene()
     clicks = {k: [float(x) for x in v] for k, v in demo.clicks.items() if k in CLICK_ORDER}

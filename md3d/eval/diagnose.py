@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 from md3d.errors import InputError
 from md3d.eval.generate import Tracks, episode_tracks, vae_roundtrip
 from md3d.eval.pipeline import Generated, evaluate_episode, load_generated, match_key

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 from md3d.errors import DataError, InputError
 
 log = logging.getLogger(__name__)
@@ -73,7 +73,7 @@ def replanned_tracks(ep: Episode, planner_cfg: Any = None, velocity_cfg: Any = N
                      counterfactual: str = "none") -> Tracks:
     """Tracks of the episode's synthetic scene planned again with `planner_cfg` / `velocity_cfg`;
     `counterfactual="other_object"` plans picking a distractor instead (same scene, same first frame)."""
-    from md3d.data.synthetic import generate
+    from md3d.data.synthetic.world import generate
 
     seed = ep.meta.get("scene_seed")
     if seed is None:

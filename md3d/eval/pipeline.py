@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 from md3d.errors import DataError, InputError
 from md3d.eval import metrics
 from md3d.eval.trackers import Tracker, TrackQuery
@@ -82,7 +82,7 @@ def load_references(path: str | os.PathLike, max_episodes: int | None = None,
     """Reference episodes from shards (a folder, which must be a complete shard set unless `allow_partial`,
     or a pattern), keyed by episode key. `split`: None for every episode, a split name (`val`: the
     manifest's split of a folder, the `val-*.tar` shards of a pattern) or a list of episode keys."""
-    from md3d.data.shards import read_episodes, resolve_shards
+    from md3d.data.episodes.shards import read_episodes, resolve_shards
 
     keys = None
     if split is not None and not isinstance(split, str):
@@ -174,7 +174,7 @@ def load_generated(path: str | os.PathLike, fmt: str = "auto") -> dict[str, Gene
         tars = [str(p) for p in _visible(root.rglob("*.tar"), root)]
         if not tars:
             raise InputError(f"generated: {root} holds no <key>.mp4, <key>/video.mp4 or *.tar shards")
-        from md3d.data.shards import read_episodes
+        from md3d.data.episodes.shards import read_episodes
 
         for ep in read_episodes(tars):
             key = str(ep.meta.get("reference_key") or ep.key)

@@ -23,7 +23,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from md3d.data.episode import key_source
+from md3d.data.episodes.schema import key_source
 from md3d.errors import CheckpointError, DataError, InputError
 from md3d.latent_edit import (
     LatentVectors,

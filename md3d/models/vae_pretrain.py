@@ -61,7 +61,7 @@ def load_frames(shards: str | Path, height: int, width: int, max_episodes: int |
                 with_masks: bool = False) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Every episode's frames from shards, resized to (height, width): uint8 (E, T, H, W, 3); with
     `with_masks` also each frame's object + gripper pixels (E, T, H, W) bool (`part_masks`)."""
-    from md3d.data.shards import read_episodes
+    from md3d.data.episodes.shards import read_episodes
     from md3d.io.video import resize_video
 
     clips, masks = [], []

@@ -5,7 +5,7 @@ contact), a long object lies flat, a bowl stands open, and a robot arm reaches i
 the camera looks down from any elevation (30 to 85 deg). The depth can be degraded like a real RGB-D
 sensor: blurred across edges (so the gap between touching objects becomes a ramp, as the issue measured),
 noise growing with depth squared, and millimetre quantisation. This module only builds scenes; the
-training-data world (md3d.data.scene_gen / synthetic) is untouched.
+training-data world (md3d.data.synthetic.scene_gen / synthetic) is untouched.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from md3d.data.scene_gen import (
+from md3d.data.synthetic.scene_gen import (
     OBJECT_COLOURS,
     TABLE_COLOURS,
     Box,
@@ -192,7 +192,7 @@ def cluttered_scene(
     Objects with fewer visible pixels than `min_pixels` x image area are left out of `objects`. With
     `holes`, the depth also has a structured-light sensor's missing pixels (drop_depth).
     """
-    from md3d.data.render import SceneRenderer, part_instance_id
+    from md3d.data.synthetic.render import SceneRenderer, part_instance_id
 
     rng = np.random.default_rng([seed, int(round(elevation_deg * 10))])
     h, w = image_size

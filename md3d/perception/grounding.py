@@ -3,7 +3,7 @@
     grounding=words   weight-free: the instruction's colour and shape words ("the red cube", "the blue bowl",
                       "the banana") matched to the objects of the segmenter's label map (md3d.perception)
     grounding=qwen    boxes from a vision-language model passed in as `box_finder` (the pipeline passes the
-                      curation's Qwen-VL stage, md3d.data.labelling.grounding, from grounding_model=DIR)
+                      curation's Qwen-VL stage, md3d.data.curation.labelling.grounding, from grounding_model=DIR)
     grounding=none    clicks only
 
 The instruction is split at its placing preposition ("put the red cube | in | the blue bowl"): the words

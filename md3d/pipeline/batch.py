@@ -13,7 +13,7 @@ failing job is written to failures.jsonl with its reason and the rest go on.
 At scale, as curate.py: `slice=i num_slices=n` runs jobs i, i+n, i+2n, ... (one SLURM job per slice with
 `-m hydra/launcher=slurm_sample 'slice=range(0,n)' num_slices=n`) and writes that slice's shards to
 `out_dir/slices/<i>-of-<n>/`; `merge=true` then writes `out_dir/manifest.json` over all slices
-(md3d.data.curation.merge_slices, the curation's own merge).
+(md3d.data.curation.runner.merge_slices, the curation's own merge).
 """
 
 from __future__ import annotations
@@ -185,7 +185,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
     from omegaconf import OmegaConf
     from tqdm import tqdm
 
-    from md3d.data.curation import slice_dir
+    from md3d.data.curation.runner import slice_dir
     from md3d.pipeline.timing import StageTimer
 
     jobs_file = Path(str(cfg.batch))
@@ -259,7 +259,7 @@ def write_batch_shards(out: Path, names: list[str], digests: dict[str, str] | No
     """Write every finished job of `names` (in jobs-file order) as episodes into `dest` (default
     `out/shards`; replaced as a whole); with `digests` (id -> job hash) only jobs finished with their
     current job line."""
-    from md3d.data.shards import write_shards
+    from md3d.data.episodes.shards import write_shards
     from md3d.pipeline.episode_io import episode_from_folder
 
     def current(n: str) -> bool:
@@ -269,7 +269,7 @@ def write_batch_shards(out: Path, names: list[str], digests: dict[str, str] | No
     done = [out / "jobs" / n for n in names if current(n)]
     if not done:
         return 0
-    from md3d.data.curation import SHARDS_KIND
+    from md3d.data.curation.runner import SHARDS_KIND
 
     with atomic_dir(dest or out / "shards", kind=SHARDS_KIND) as tmp:
         write_shards((episode_from_folder(f) for f in done), tmp, split="train",

@@ -20,7 +20,7 @@ def check_trajectory_file(cfg: Any) -> None:
 
 def merge_batch(cfg: Any) -> Path:
     """`merge=true`: out_dir/manifest.json over the shards of every finished slice (curate.py's merge)."""
-    from md3d.data.curation import merge_slices
+    from md3d.data.curation.runner import merge_slices
     from md3d.errors import DataError
 
     try:

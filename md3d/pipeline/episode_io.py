@@ -28,7 +28,7 @@ def object_name(prompt: str) -> str:
 def episode_meta(prompt: str, fps: float, grasp_frame: int, release_frame: int, object_radius: float,
                  gripper_radius: float, image_size: tuple[int, int], estimators: dict[str, str],
                  **extra: Any) -> dict[str, Any]:
-    """meta.json of a generated episode (md3d.data.episode.REQUIRED_META plus extras)."""
+    """meta.json of a generated episode (md3d.data.episodes.schema.REQUIRED_META plus extras)."""
     return {
         "instruction": prompt,
         "object_name": object_name(prompt),
@@ -46,7 +46,7 @@ def episode_meta(prompt: str, fps: float, grasp_frame: int, release_frame: int, 
 
 def episode_from_folder(folder: str | Path, key: str | None = None) -> Any:
     """Read a finished job folder (video.mp4, plan.npz, mask.png, meta.json) into an md3d Episode."""
-    from md3d.data.episode import Episode, make_key
+    from md3d.data.episodes.schema import Episode, make_key
     from md3d.io import read_image, read_video
     from md3d.pipeline.folders import first_frame_mask
 

@@ -124,7 +124,7 @@ def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None
     prompt or click replaces the scene's own (the demo's clicks are used only when none and no prompt is
     given; missing ones are then found from the instruction, md3d.perception.grounding). Its exact depth and
     K go to scene=synthetic."""
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
 
     demo = demo_scene()
     given = {k: v for k, v in (clicks or {}).items() if v is not None}
@@ -137,7 +137,7 @@ def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None
 def demo_arrays(demo: Any = None) -> dict[str, np.ndarray]:
     """The demo scene's exact depth and K (scene=synthetic's arrays)."""
     if demo is None:
-        from md3d.data.synthetic import demo_scene
+        from md3d.data.synthetic.world import demo_scene
 
         demo = demo_scene()
     return {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
@@ -165,7 +165,7 @@ def qwen_box_finder(model_dir: Any) -> Any:
     a folder: perception then names `grounding_model=DIR`)."""
     if not model_dir:
         return None
-    from md3d.data.labelling.grounding import QwenGrounder
+    from md3d.data.curation.labelling.grounding import QwenGrounder
 
     return QwenGrounder(model_dir, device="cpu", max_distance=2.0)
 
@@ -206,7 +206,7 @@ def inputs_from_config(cfg: Any) -> SampleInputs:
     if cfg.get("image") is None:
         if not given and prompt is None:
             return demo_inputs(None, seed, None)  # the built-in demo, its own clicks and instruction
-        from md3d.data.synthetic import demo_scene
+        from md3d.data.synthetic.world import demo_scene
 
         demo = demo_scene()
         scene = {"_target_": "md3d.perception.sources.SyntheticSource", **demo_arrays(demo)}

@@ -138,7 +138,7 @@ def untrained_warning(cfg: Any, image_path: str | None) -> str | None:
             "backbone=svd backbone.pretrained=DIR. The plan, overlay and condition show what it was asked to follow")
 
 
-SYNTHETIC_SOURCES = ("synthetic",)  # md3d.data.synthetic's world (md3d.data.episode key sources)
+SYNTHETIC_SOURCES = ("synthetic",)  # md3d.data.synthetic.world's world (md3d.data.episodes.schema key sources)
 
 
 def domain_warning(cfg: Any, image_path: str | None) -> str | None:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 
 GRIPPER_COLOR = (60, 220, 60)
 OBJECT_COLOR = (255, 140, 0)
@@ -45,7 +45,7 @@ def label_sheet(ep: Episode, panels: int = 6, scale: int = 3) -> np.ndarray:
 
 def write_label_sheets(shards: str | os.PathLike, out_dir: str | os.PathLike, count: int = 8) -> list[Path]:
     """Write label sheets of the first `count` episodes of a shard folder; return the PNG paths."""
-    from md3d.data.shards import read_episodes
+    from md3d.data.episodes.shards import read_episodes
     from md3d.io import write_image
 
     out, paths = Path(out_dir), []

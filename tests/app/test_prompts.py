@@ -21,7 +21,7 @@ def test_add_and_remove_modes_append_object_points():
 
 def test_session_passes_prompts_to_the_run_and_redraws_the_mask(tmp_path):
     from md3d.app.session import AppSession, demo_choices, overrides
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
 
     rgb, choices = demo_choices()
     demo = demo_scene()

@@ -11,15 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from md3d.data.curation import curate, curate_slice, dry_run, merge_slices
-from md3d.data.labelling import filters
-from md3d.data.labelling.gripper import ColorFingerDetector
-from md3d.data.labelling.grounding import HintBoxGrounder
-from md3d.data.labelling.labeller import BridgeLabeller
-from md3d.data.labelling.pointmaps import DepthPointMaps
-from md3d.data.labelling.source import BridgeSource
-from md3d.data.labelling.synthetic import synthetic_bridge_episode
-from md3d.data.shards import read_episodes, read_manifest, write_shards
+from md3d.data.curation import filters
+from md3d.data.curation.labelling.gripper import ColorFingerDetector
+from md3d.data.curation.labelling.grounding import HintBoxGrounder
+from md3d.data.curation.labelling.labeller import BridgeLabeller
+from md3d.data.curation.labelling.pointmaps import DepthPointMaps
+from md3d.data.curation.labelling.source import BridgeSource
+from md3d.data.curation.labelling.synthetic import synthetic_bridge_episode
+from md3d.data.curation.runner import curate, curate_slice, dry_run, merge_slices
+from md3d.data.episodes.shards import read_episodes, read_manifest, write_shards
 
 REPO = Path(__file__).resolve().parents[2]
 WORLD = {"image_size": 96, "num_frames": 14}
@@ -45,7 +45,7 @@ def weight_free_labeller() -> BridgeLabeller:
 @pytest.fixture(scope="module")
 def labelled():
     """Six synthetic scenes as Bridge episodes, their ground truth, and the curated labels."""
-    from md3d.data.synthetic import episode_seed
+    from md3d.data.synthetic.world import episode_seed
 
     lab = weight_free_labeller()
     out = []
@@ -90,7 +90,7 @@ def test_object_moves_only_while_grasped(labelled):
 
 
 def test_curated_shards_load_in_the_datamodule(labelled, tmp_path):
-    from md3d.data.datamodule import EpisodeDataModule
+    from md3d.data.loading.datamodule import EpisodeDataModule
 
     eps = [ep for _, _, ep in labelled]
     write_shards(eps[:4], tmp_path)

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from md3d.data.labelling.grounding import QwenGrounder, parse_boxes
+from md3d.data.curation.labelling.grounding import QwenGrounder, parse_boxes
 
 TEMPLATE = (
     "{% for message in messages %}<|im_start|>{{ message['role'] }}\n"

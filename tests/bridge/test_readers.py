@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from md3d.data.bridge import collection_date, load_feature_spec, read_numpy, read_raw, read_rlds
-from md3d.data.labelling.events import grasp_release
+from md3d.data.curation.bridge import collection_date, load_feature_spec, read_numpy, read_raw, read_rlds
+from md3d.data.curation.labelling.events import grasp_release
 from md3d.errors import DataError
 
 from .conftest import GRASP, N_FRAMES, RELEASE

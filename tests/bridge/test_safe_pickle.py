@@ -8,7 +8,7 @@ import pickle
 import numpy as np
 import pytest
 
-from md3d.data import safe_pickle
+from md3d.data.curation import safe_pickle
 from md3d.errors import DataError
 
 

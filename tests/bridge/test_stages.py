@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from md3d.data.labelling import filters
-from md3d.data.labelling.events import closed_flags, find_events, grasp_release, state_confirms_grasp
-from md3d.data.labelling.filters import Rejected
-from md3d.data.labelling.gripper import (
+from md3d.data.curation import filters
+from md3d.data.curation.filters import Rejected
+from md3d.data.curation.labelling.events import closed_flags, find_events, grasp_release, state_confirms_grasp
+from md3d.data.curation.labelling.gripper import (
     ColorFingerDetector,
     Detection,
     YoloFingerDetector,
@@ -17,17 +17,17 @@ from md3d.data.labelling.gripper import (
     lift,
     track_gripper,
 )
-from md3d.data.labelling.grounding import (
+from md3d.data.curation.labelling.grounding import (
     HintBoxGrounder,
     QwenGrounder,
     choose_box,
     grounding_prompt,
     parse_boxes,
 )
-from md3d.data.labelling.instruction import parse_object_name
-from md3d.data.labelling.objects import object_from_mask
-from md3d.data.labelling.pointmaps import ClipGeometry
-from md3d.data.labelling.validation import umeyama
+from md3d.data.curation.labelling.instruction import parse_object_name
+from md3d.data.curation.labelling.objects import object_from_mask
+from md3d.data.curation.labelling.pointmaps import ClipGeometry
+from md3d.data.curation.labelling.validation import umeyama
 from md3d.errors import CheckpointError
 from md3d.tracks import relatively_static_track
 
@@ -192,7 +192,7 @@ def test_hint_box_and_qwen_prompt_parse_logic():
 
 
 def test_model_components_fail_clearly_without_weights(tmp_path):
-    from md3d.data.labelling.pointmaps import DepthPointMaps
+    from md3d.data.curation.labelling.pointmaps import DepthPointMaps
 
     with pytest.raises(CheckpointError, match="no weights file"):
         YoloFingerDetector(tmp_path / "fingers.pt").load()

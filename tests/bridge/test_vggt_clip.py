@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from md3d.data.bridge import BridgeEpisode
-from md3d.data.labelling.pointmaps import DepthPointMaps, VGGTPointMaps, vggt_outputs_to_clip
+from md3d.data.curation.bridge import BridgeEpisode
+from md3d.data.curation.labelling.pointmaps import DepthPointMaps, VGGTPointMaps, vggt_outputs_to_clip
 
 
 class FakeVGGT(torch.nn.Module):

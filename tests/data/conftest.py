@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from md3d.data.episode import Episode, make_key
-from md3d.data.render import SceneRenderer, part_instance_id
-from md3d.data.scene_gen import SceneConfig, sample_scene
-from md3d.data.synthetic import carried_track
+from md3d.data.episodes.schema import Episode, make_key
+from md3d.data.synthetic.render import SceneRenderer, part_instance_id
+from md3d.data.synthetic.scene_gen import SceneConfig, sample_scene
+from md3d.data.synthetic.world import carried_track
 
 
 def rendered_episode(seed: int, size: int = 64, num_frames: int = 6, latents: bool = False) -> Episode:

@@ -9,9 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from md3d.data.curation import curate, split_of
-from md3d.data.shards import read_episodes, read_manifest
-from md3d.data.synthetic import SyntheticSource, ensure_synthetic_shards
+from md3d.data.curation.runner import curate, split_of
+from md3d.data.episodes.shards import read_episodes, read_manifest
+from md3d.data.synthetic.world import SyntheticSource, ensure_synthetic_shards
 
 ROOT = Path(__file__).resolve().parents[2]
 WORLD = {"image_size": 64, "num_frames": 8, "nthreads": 1}

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 import torch
 
-from md3d.data.clips import ClipTransform, frame_indices
-from md3d.data.datamodule import EpisodeDataModule
-from md3d.data.shards import ShardWriter, episode_to_sample, write_manifest, write_shards
+from md3d.data.episodes.shards import ShardWriter, episode_to_sample, write_manifest, write_shards
+from md3d.data.loading.clips import ClipTransform, frame_indices
+from md3d.data.loading.datamodule import EpisodeDataModule
 from md3d.geometry import project
 
 
@@ -111,7 +111,7 @@ def test_missing_val_split_gives_no_val_loader(tmp_path, small_episodes):
     write_shards(small_episodes[:1], tmp_path)
     dm = EpisodeDataModule(tmp_path, tmp_path, image_size=32, num_frames=2, num_workers=0)
     assert dm.val_dataloader() == []
-    from md3d.data.shards import episode_pipeline
+    from md3d.data.episodes.shards import episode_pipeline
     from md3d.errors import DataError
 
     with pytest.raises(DataError, match="no val shards"):

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from md3d.data.render import GRIPPER_ID, SceneRenderer, part_instance_id
-from md3d.data.scene_gen import SceneConfig, bowl, sample_scene
-from md3d.data.synthetic import exact_occupancy
+from md3d.data.synthetic.render import GRIPPER_ID, SceneRenderer, part_instance_id
+from md3d.data.synthetic.scene_gen import SceneConfig, bowl, sample_scene
+from md3d.data.synthetic.world import exact_occupancy
 from md3d.geometry import unproject
 
 

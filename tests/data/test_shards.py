@@ -9,7 +9,7 @@ import tarfile
 import numpy as np
 import pytest
 
-from md3d.data.shards import (
+from md3d.data.episodes.shards import (
     ShardWriter,
     SkipCounter,
     episode_pipeline,
@@ -150,7 +150,7 @@ def test_two_ranks_read_disjoint_shards(tmp_path, small_episodes, monkeypatch):
 def test_more_workers_than_shards(tmp_path, small_episodes):
     import torch
 
-    from md3d.data.clips import EpisodeStream
+    from md3d.data.loading.clips import EpisodeStream
 
     write_shards(small_episodes, tmp_path)  # 1 shard, 2 workers
     ds = EpisodeStream(shards=tmp_path, decode_frames=False)

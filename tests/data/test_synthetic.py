@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from md3d.data.episode import REQUIRED_META
-from md3d.data.render import GRIPPER_ID, part_instance_id
-from md3d.data.synthetic import SyntheticSource, demo_scene, episode_seed, generate, make_episode
+from md3d.data.episodes.schema import REQUIRED_META
+from md3d.data.synthetic.render import GRIPPER_ID, part_instance_id
+from md3d.data.synthetic.world import SyntheticSource, demo_scene, episode_seed, generate, make_episode
 from md3d.geometry import project
 
 CFG = {"image_size": 64, "num_frames": 10, "nthreads": 1}

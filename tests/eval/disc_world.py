@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 from md3d.geometry import project
 
 SIZE = 48

@@ -23,7 +23,7 @@ def _evaluate(*args: str) -> subprocess.CompletedProcess:
 
 @pytest.mark.slow
 def test_evaluate_end_to_end_on_shifted_videos(tmp_path):
-    from md3d.data import shards
+    from md3d.data.episodes import shards
 
     num_frames, k = 8, 3
     eps = [make_episode(f"disc-{i}", num_frames=num_frames, seed=i) for i in range(3)]

@@ -42,7 +42,7 @@ def test_decoded_condition_is_written_in_the_same_layout(tiny_svd, tmp_path):
 
 
 def test_replan_rebuilds_the_synthetic_scene_with_another_planner():
-    from md3d.data.synthetic import make_episode as synthetic_episode
+    from md3d.data.synthetic.world import make_episode as synthetic_episode
 
     ep = synthetic_episode(3, {"image_size": [48, 48], "num_frames": 8})
     tracks = generate.episode_tracks(ep, "replan", {"name": "linear"})
@@ -56,7 +56,7 @@ def test_replan_rebuilds_the_synthetic_scene_with_another_planner():
 
 
 def test_other_object_tracks_carry_the_other_objects_mask_and_instruction():
-    from md3d.data.synthetic import make_episode as synthetic_episode
+    from md3d.data.synthetic.world import make_episode as synthetic_episode
 
     for seed in range(6):
         ep = synthetic_episode(seed, {"image_size": [48, 48], "num_frames": 8})
@@ -88,7 +88,7 @@ def test_no_motion_and_vae_round_trip_videos_are_written_in_the_same_layout(tiny
 
 
 def test_references_can_be_restricted_to_a_split_or_a_list_of_keys(tmp_path):
-    from md3d.data.shards import ShardWriter, write_manifest
+    from md3d.data.episodes.shards import ShardWriter, write_manifest
     from md3d.errors import DataError
 
     splits = {}

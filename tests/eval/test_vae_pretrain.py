@@ -36,7 +36,7 @@ def test_pretraining_improves_heldout_reconstruction_and_sets_scaling():
 
 
 def test_run_writes_a_loadable_components_folder(tmp_path):
-    from md3d.data import shards
+    from md3d.data.episodes import shards
     from md3d.models.components import SVD_COMPONENTS, load_components
 
     shards.write_shards([make_episode(f"d-{i}", num_frames=6, seed=i) for i in range(3)], tmp_path / "ref")

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from md3d.data.episode import REQUIRED_META, Episode, make_key
+from md3d.data.episodes.schema import REQUIRED_META, Episode, make_key
 from md3d.errors import DataError, InputError
 from md3d.geometry import (
     as_intrinsics,

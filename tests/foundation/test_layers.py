@@ -19,11 +19,13 @@ LAYERS: list[tuple[str, tuple[str, ...]]] = [
     ("drawing", ("md3d.viz",)),
     ("metrics", ("md3d.eval.metrics",)),  # pure functions of arrays: training's validation and evaluation
     ("planning and latent editing", ("md3d.planning", "md3d.latent_edit")),
-    # The episode schema, shards, the synthetic world, the DataModule and the curation runner. The labelling
-    # stages' filter vocabulary is shared with the runner; the stages themselves are curation.
-    ("episodes and the synthetic world", ("md3d.data", "md3d.data.labelling.filters")),
+    ("episodes", ("md3d.data", "md3d.data.episodes")),  # the episode schema and shards
+    # The curation runner, its source protocol and filter vocabulary, the Bridge readers (no perception).
+    ("curation runner and Bridge readers", ("md3d.data.curation",)),
+    ("the synthetic world", ("md3d.data.synthetic",)),  # planned with md3d.planning, curated by the runner
+    ("the DataModule", ("md3d.data.loading",)),
     ("perception", ("md3d.perception",)),
-    ("curation", ("md3d.data.labelling", "md3d.viz.curation")),
+    ("curation", ("md3d.data.curation.labelling", "md3d.viz.curation")),
     ("models", ("md3d.models",)),
     ("evaluation", ("md3d.eval",)),
     ("pipeline", ("md3d.pipeline",)),

@@ -233,7 +233,7 @@ def test_sampling_from_an_export_keeps_how_its_condition_was_built(tmp_path):
 
 
 def test_an_export_records_what_it_was_trained_on(tmp_path):
-    from md3d.data.episode import make_key
+    from md3d.data.episodes.schema import make_key
 
     m = load_backbone(compose_backbone("svd_tiny"))
     batch_keys = [make_key("synthetic", "ep-000001"), make_key("synthetic", 7)]

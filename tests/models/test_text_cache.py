@@ -8,8 +8,8 @@ from tests.models.conftest import compose_backbone, make_batch
 
 
 def test_cached_instructions_skip_t5_and_equal_its_embeddings(tmp_path):
-    from md3d.data.datamodule import EpisodeDataModule
-    from md3d.data.synthetic import ensure_synthetic_shards
+    from md3d.data.loading.datamodule import EpisodeDataModule
+    from md3d.data.synthetic.world import ensure_synthetic_shards
     from md3d.models import load_backbone
 
     shards = tmp_path / "shards"

@@ -166,9 +166,9 @@ def test_image_depth_size_mismatch_and_empty_depth(box_scene):
 
 
 def test_synthetic_demo_scene_matches_its_ground_truth():
-    from md3d.data import synthetic
+    from md3d.data.synthetic.world import demo_scene
 
-    demo = synthetic.demo_scene()
+    demo = demo_scene()
     cfg = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": demo.depth, "K": demo.K}
     s = perceive(demo.rgb, cfg, dict(demo.clicks))
     vs = s.grid.voxel_size
@@ -198,9 +198,9 @@ def test_synthetic_source_defaults_to_the_demo_scene_and_needs_both_arrays(box_s
 
     with pytest.raises(InputError, match="both depth"):
         SyntheticSource(depth=box_scene.depth)(box_scene.image)
-    from md3d.data import synthetic
+    from md3d.data.synthetic.world import demo_scene
 
-    demo = synthetic.demo_scene()
+    demo = demo_scene()
     pm = SyntheticSource()(demo.rgb)
     np.testing.assert_allclose(pm.points, PointMap.from_depth(demo.depth, demo.K).points)
 
@@ -222,9 +222,9 @@ def test_choose_support_plane_for_a_click_on_the_table_is_the_table():
 
 
 def test_click_on_the_demo_table_segments_nothing():
-    from md3d.data import synthetic
+    from md3d.data.synthetic.world import demo_scene
 
-    demo = synthetic.demo_scene()
+    demo = demo_scene()
     cfg = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": demo.depth, "K": demo.K}
     with pytest.raises(PerceptionError, match="nothing above the support plane"):
         perceive(demo.rgb, cfg, {**demo.clicks, "object": (30, 220)})

@@ -45,7 +45,7 @@ def demo_run(tmp_path_factory) -> Path:
 @pytest.fixture(scope="session")
 def user_scene(tmp_path_factory) -> dict:
     """The synthetic demo scene saved as a user would have it: image.png, depth.npy, intrinsics, clicks."""
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
     from md3d.io import write_image
 
     demo = demo_scene()

@@ -22,7 +22,7 @@ def _job(scene, **extra):
 
 @pytest.mark.slow
 def test_batch_resumes_and_isolates_a_bad_job(user_scene, generators, tmp_path):
-    from md3d.data.shards import read_episodes
+    from md3d.data.episodes.shards import read_episodes
 
     jobs = user_scene["dir"] / "jobs.jsonl"
     lines = [_job(user_scene, id="a", seed=1), _job(user_scene, id="bad", image="missing.png"),
@@ -93,7 +93,7 @@ def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
 @pytest.mark.slow
 def test_batch_slices_then_merge_into_one_shard_set(user_scene, generators, tmp_path):
     """slice=i num_slices=n runs jobs i, i+n, ... (each slice resumable), merge=true joins their shards."""
-    from md3d.data.shards import read_episodes
+    from md3d.data.episodes.shards import read_episodes
     from md3d.pipeline.cli import sample_main
 
     jobs = tmp_path / "jobs.jsonl"

@@ -1,6 +1,6 @@
 """Generated episodes in the curated-data schema: object names from instructions, meta keys."""
 
-from md3d.data.episode import REQUIRED_META
+from md3d.data.episodes.schema import REQUIRED_META
 from md3d.pipeline.episode_io import episode_meta, object_name
 
 

@@ -15,7 +15,7 @@ CLUTTER = REPO.parent / "shared" / "data" / "real_clutter" / "ocid_20180824-1316
 
 
 def _demo():
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
 
     demo = demo_scene()
     return demo, {"_target_": "md3d.perception.sources.SyntheticSource", "depth": demo.depth, "K": demo.K}

@@ -6,7 +6,7 @@ import shutil
 
 import pytest
 
-from md3d.data.shards import SkipCounter, read_episodes, resolve_shards, write_shards
+from md3d.data.episodes.shards import SkipCounter, read_episodes, resolve_shards, write_shards
 from md3d.errors import DataError, InputError
 
 
@@ -19,7 +19,7 @@ def shard_set(tmp_path_factory, small_episodes_module):
 
 @pytest.fixture(scope="module")
 def small_episodes_module():
-    from md3d.data.synthetic import SyntheticSource
+    from md3d.data.synthetic.world import SyntheticSource
 
     return list(SyntheticSource(4, 0, {"image_size": 32, "num_frames": 9}).iter_episodes(0, 1))
 
@@ -69,7 +69,7 @@ def test_skips_are_bounded_and_warnings_capped(caplog):
 
 
 def test_generate_never_touches_a_folder_with_files(shard_set, tmp_path):
-    from md3d.data.synthetic import ensure_synthetic_shards
+    from md3d.data.synthetic.world import ensure_synthetic_shards
 
     killed = shutil.copytree(shard_set, tmp_path / "killed")
     (killed / "manifest.json").unlink()
@@ -80,7 +80,7 @@ def test_generate_never_touches_a_folder_with_files(shard_set, tmp_path):
 
 
 def test_datamodule_rejects_bad_sizes(shard_set):
-    from md3d.data.datamodule import EpisodeDataModule
+    from md3d.data.loading.datamodule import EpisodeDataModule
 
     for bad in ({"batch_size": 0}, {"num_workers": -1}, {"max_skips": 0}):
         with pytest.raises(InputError, match=next(iter(bad))):
@@ -90,7 +90,7 @@ def test_datamodule_rejects_bad_sizes(shard_set):
 def test_resumable_loader_continues_the_same_pass():
     import torch
 
-    from md3d.data.clips import ResumableLoader
+    from md3d.data.loading.clips import ResumableLoader
 
     class Stream(torch.utils.data.IterableDataset):
         def __init__(self) -> None:
@@ -123,7 +123,7 @@ def test_resumable_loader_continues_the_same_pass():
 def test_a_pass_with_no_batch_is_one_data_error():
     import torch
 
-    from md3d.data.clips import ResumableLoader
+    from md3d.data.loading.clips import ResumableLoader
 
     class Empty(torch.utils.data.IterableDataset):
         def __iter__(self):

@@ -231,7 +231,7 @@ def test_shard_meta_json_target_is_refused(tmp_path):
 
     import numpy as np
 
-    from md3d.data.shards import sample_to_episode
+    from md3d.data.episodes.shards import sample_to_episode
 
     marker = tmp_path / "PWNED"
 

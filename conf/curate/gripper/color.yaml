@@ -1,5 +1,5 @@
 # Weight-free finger detector for a gripper of known colour (synthetic episodes carry meta.gripper_rgb).
-_target_: md3d.data.labelling.gripper.ColorFingerDetector
+_target_: md3d.data.curation.labelling.gripper.ColorFingerDetector
 rgb: null
 min_cos: 0.995
 min_brightness: 0.25

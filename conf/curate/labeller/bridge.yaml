@@ -1,5 +1,5 @@
 # The Bridge labeller: the component groups curate/{pointmap,gripper,grounding,segmenter} plus filters.
-_target_: md3d.data.labelling.labeller.BridgeLabeller
+_target_: md3d.data.curation.labelling.labeller.BridgeLabeller
 pointmap: ${curate.pointmap}
 gripper: ${curate.gripper}
 grounding: ${curate.grounding}

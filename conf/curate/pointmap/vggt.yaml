@@ -1,5 +1,5 @@
 # The paper's choice: VGGT over the whole clip (needs the `vggt` package and a local checkpoint; up to scale).
-_target_: md3d.data.labelling.pointmaps.VGGTPointMaps
+_target_: md3d.data.curation.labelling.pointmaps.VGGTPointMaps
 checkpoint_dir: ???     # VGGT-1B weights (config.json + model.safetensors, or model.pt)
 device: cpu
 min_confidence: 1.0

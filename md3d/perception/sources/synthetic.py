@@ -35,8 +35,8 @@ class SyntheticSource:
 
 def _demo_depth_and_K() -> tuple[np.ndarray, np.ndarray]:
     try:
-        from md3d.data.synthetic import demo_scene
+        from md3d.data.synthetic.world import demo_scene
     except ImportError as exc:
-        raise InputError("scene=synthetic: no depth/K given and md3d.data.synthetic is unavailable") from exc
+        raise InputError("scene=synthetic: no depth/K given and md3d.data.synthetic.world is unavailable") from exc
     demo = demo_scene()
     return np.asarray(demo.depth, dtype=np.float32), np.asarray(demo.K, dtype=np.float64)

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 from md3d.errors import DataError, InputError, Md3dError
 
 # Batches Lightning's training fetcher holds ahead of the one being trained on (its prefetch_batches=1).
@@ -17,7 +17,7 @@ LIGHTNING_PREFETCH = 1
 
 
 class EpisodeStream(torch.utils.data.IterableDataset):
-    """A picklable IterableDataset that builds `md3d.data.shards.episode_pipeline(**kwargs)` in each worker.
+    """A picklable IterableDataset that builds `md3d.data.episodes.shards.episode_pipeline(**kwargs)` in each worker.
 
     Loader workers must not be forked from a process that has used FFmpeg (a forked worker can hang in it
     once the parent has encoded videos, e.g. after generating synthetic shards): use the "forkserver" or
@@ -25,7 +25,7 @@ class EpisodeStream(torch.utils.data.IterableDataset):
     """
 
     def __init__(self, **kwargs: Any) -> None:
-        from md3d.data.shards import current_rank
+        from md3d.data.episodes.shards import current_rank
 
         super().__init__()
         kwargs.setdefault("rank", current_rank())  # read here: workers may not see the launcher's rank
@@ -34,7 +34,7 @@ class EpisodeStream(torch.utils.data.IterableDataset):
 
     def __iter__(self) -> Any:
         """A fresh pipeline per pass; each pass (epoch, with persistent workers) reshuffles with a new seed."""
-        from md3d.data.shards import episode_pipeline
+        from md3d.data.episodes.shards import episode_pipeline
 
         kwargs = dict(self.kwargs, seed=int(self.kwargs.get("seed", 0)) + 1_000_003 * self.epoch)
         transform = kwargs.get("transform")
@@ -122,7 +122,7 @@ class ClipTransform:
 
     def __init__(self, image_size: int | Sequence[int], num_frames: int = 14, stride: int = 1,
                  start_jitter: int = 0, seed: int = 0, latents_backbone: str | None = None) -> None:
-        from md3d.data.scene_gen import image_size_pair
+        from md3d.data.synthetic.scene_gen import image_size_pair
 
         self.size = image_size_pair(image_size)
         if num_frames < 1 or stride < 1 or start_jitter < 0:

@@ -5,12 +5,12 @@ from __future__ import annotations
 from collections.abc import Iterator
 from typing import Any, Protocol, runtime_checkable
 
-from md3d.data.episode import Episode
+from md3d.data.episodes.schema import Episode
 
 
 @runtime_checkable
 class EpisodeSource(Protocol):
-    """A source of episodes for `md3d.data.curation` (synthetic world, Bridge RLDS/raw/numpy readers, ...).
+    """A source of episodes for `md3d.data.curation.runner` (synthetic world, Bridge RLDS/raw/numpy readers, ...).
 
     `iter_episodes(slice_index, num_slices)` yields, in a deterministic order, the episodes of one of
     `num_slices` disjoint slices (slice k holds episodes k, k + num_slices, ... of the full order), so

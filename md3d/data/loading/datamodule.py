@@ -10,8 +10,8 @@ from typing import Any
 
 from lightning.pytorch import LightningDataModule
 
-from md3d.data.clips import ClipTransform, EpisodeStream, ResumableLoader, collate, worker_init
-from md3d.data.shards import DEFAULT_MAX_SKIPS
+from md3d.data.episodes.shards import DEFAULT_MAX_SKIPS
+from md3d.data.loading.clips import ClipTransform, EpisodeStream, ResumableLoader, collate, worker_init
 from md3d.errors import InputError
 
 __all__ = ["ClipTransform", "EpisodeDataModule", "EpisodeStream", "ResumableLoader", "collate"]
@@ -24,7 +24,7 @@ class EpisodeDataModule(LightningDataModule):
     pattern or a list. Under DDP (or with `resampled=True`) training shards are drawn with replacement and
     every rank yields `epoch_size / world_size` samples per epoch; otherwise ranks and workers split the
     shards. Validation is read whole, in order, by every rank. With `generate` (the arguments of
-    `md3d.data.synthetic.ensure_synthetic_shards` minus out_dir), `prepare_data` creates a missing
+    `md3d.data.synthetic.world.ensure_synthetic_shards` minus out_dir), `prepare_data` creates a missing
     synthetic shard folder at `train_shards` first (only where no folder with files exists).
 
     A shard folder must be a complete set (manifest agreeing with its shards) unless `allow_partial`. The
@@ -63,14 +63,14 @@ class EpisodeDataModule(LightningDataModule):
     def prepare_data(self) -> None:
         """Create the synthetic shard folder when `generate` is set and it has no manifest yet."""
         if self.generate and isinstance(self.train_shards, (str, os.PathLike)):
-            from md3d.data.synthetic import ensure_synthetic_shards
+            from md3d.data.synthetic.world import ensure_synthetic_shards
 
             ensure_synthetic_shards(self.train_shards, **self.generate)
 
     def setup(self, stage: str | None = None) -> None:
         """Check that the shard specs match files (a DataError now, not a wrapped one inside Lightning's
         loader iteration) and create the shared skip counter (corrupt samples skipped in any worker)."""
-        from md3d.data.shards import SkipCounter, resolve_shards
+        from md3d.data.episodes.shards import SkipCounter, resolve_shards
 
         if stage in (None, "fit"):
             resolve_shards(self.train_shards, self.train_split, self.allow_partial)
@@ -82,7 +82,7 @@ class EpisodeDataModule(LightningDataModule):
         read (the reader skips it in training; the list would be incomplete). For text-embedding caches."""
         import tarfile
 
-        from md3d.data.shards import resolve_shards, shard_instructions
+        from md3d.data.episodes.shards import resolve_shards, shard_instructions
 
         texts: set[str] = set()
         for spec, split in ((self.train_shards, self.train_split), (self.val_shards, self.val_split)):
@@ -104,14 +104,14 @@ class EpisodeDataModule(LightningDataModule):
         trainer = getattr(self, "trainer", None)
         if trainer is not None:
             return int(trainer.global_rank), int(trainer.world_size)
-        from md3d.data.shards import current_rank
+        from md3d.data.episodes.shards import current_rank
 
         return current_rank()
 
     def _train_epoch_size(self) -> int:
         if self.epoch_size:
             return int(self.epoch_size)
-        from md3d.data.shards import read_manifest
+        from md3d.data.episodes.shards import read_manifest
 
         spec = self.train_shards
         if isinstance(spec, (str, os.PathLike)) and os.path.isdir(spec):
@@ -125,7 +125,7 @@ class EpisodeDataModule(LightningDataModule):
         ctx = self.multiprocessing_context if workers > 0 else None
         if ctx == "forkserver":
             ctx = multiprocessing.get_context("forkserver")
-            ctx.set_forkserver_preload(["md3d.data.clips"])  # workers fork from a server that has torch loaded
+            ctx.set_forkserver_preload(["md3d.data.loading.clips"])  # workers fork from a server that has torch loaded
         cls = ResumableLoader if resumable else torch.utils.data.DataLoader
         return cls(
             dataset, batch_size=batch_size, num_workers=workers, collate_fn=collate, pin_memory=self.pin_memory,
@@ -151,7 +151,7 @@ class EpisodeDataModule(LightningDataModule):
 
     def val_dataloader(self) -> Any:
         """Validation clips in order, the same on every rank; no loader without val shards."""
-        from md3d.data.shards import resolve_shards
+        from md3d.data.episodes.shards import resolve_shards
 
         if self.val_shards is None or not resolve_shards(self.val_shards, self.val_split, self.allow_partial):
             return []

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from md3d.data.labelling.filters import GRASP_UNCONFIRMED, NO_GRASP, NO_RELEASE, Rejected
+from md3d.data.curation.filters import GRASP_UNCONFIRMED, NO_GRASP, NO_RELEASE, Rejected
 
 
 def grasp_release(command: np.ndarray, threshold: float = 0.5) -> tuple[int | None, int | None]:

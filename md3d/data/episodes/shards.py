@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data.episode import SCHEMA_VERSION, Episode
+from md3d.data.episodes.schema import SCHEMA_VERSION, Episode
 from md3d.errors import DataError, InputError
 from md3d.utils.atomic import atomic_path, write_text_atomic
 

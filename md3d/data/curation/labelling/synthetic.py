@@ -12,8 +12,8 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data.bridge import BridgeEpisode
-from md3d.data.episode import Episode
+from md3d.data.curation.bridge import BridgeEpisode
+from md3d.data.episodes.schema import Episode
 
 SOURCE = "bridge_synthetic"
 
@@ -26,7 +26,7 @@ def _base_from_camera() -> tuple[np.ndarray, np.ndarray]:
 
 
 def bridge_episode_from_sample(sample: Any, episode_id: str) -> BridgeEpisode:
-    """A BridgeEpisode (frames, depth, K, state, actions, instruction) from a `md3d.data.synthetic` sample."""
+    """A BridgeEpisode (frames, depth, K, state, actions, instruction) from a `md3d.data.synthetic.world` sample."""
     ep: Episode = sample.episode
     R, t = _base_from_camera()
     xyz = ep.gripper.astype(np.float64) @ R.T + t
@@ -46,7 +46,7 @@ def bridge_episode_from_sample(sample: Any, episode_id: str) -> BridgeEpisode:
 
 def synthetic_bridge_episode(seed: int, world: Any = None, episode_id: str | None = None) -> tuple[BridgeEpisode, Episode]:
     """The Bridge-style episode of synthetic scene `seed` and its exactly labelled ground truth."""
-    from md3d.data.synthetic import generate
+    from md3d.data.synthetic.world import generate
 
     sample = generate(seed, world)
     return bridge_episode_from_sample(sample, episode_id or str(seed)), sample.episode
@@ -54,8 +54,8 @@ def synthetic_bridge_episode(seed: int, world: Any = None, episode_id: str | Non
 
 def iter_synthetic_bridge(num_episodes: int, seed: int = 0, world: Any = None,
                           indices: range | None = None) -> Iterator[BridgeEpisode]:
-    """Bridge-style synthetic episodes i in `indices` (default all), seeded like md3d.data.synthetic's source."""
-    from md3d.data.synthetic import episode_seed
+    """Bridge-style synthetic episodes i in `indices` (default all), seeded like md3d.data.synthetic.world's source."""
+    from md3d.data.synthetic.world import episode_seed
 
     for i in indices if indices is not None else range(num_episodes):
         yield synthetic_bridge_episode(episode_seed(seed, i), world, f"{seed}_{i:06d}")[0]

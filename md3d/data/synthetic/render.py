@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from md3d.data.scene_gen import Primitive, Scene
+from md3d.data.synthetic.scene_gen import Primitive, Scene
 
 NO_HIT_ID = 0
 GRIPPER_ID = 255

@@ -11,20 +11,21 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from md3d.data.episode import Episode, make_key
-from md3d.data.labelling import events, filters
-from md3d.data.labelling.filters import QualityConfig, Rejected
-from md3d.data.labelling.gripper import track_gripper
-from md3d.data.labelling.instruction import parse_object_name
-from md3d.data.labelling.objects import object_from_mask
-from md3d.data.labelling.validation import umeyama
+from md3d.data.curation import filters
+from md3d.data.curation.filters import QualityConfig, Rejected
+from md3d.data.curation.labelling import events
+from md3d.data.curation.labelling.gripper import track_gripper
+from md3d.data.curation.labelling.instruction import parse_object_name
+from md3d.data.curation.labelling.objects import object_from_mask
+from md3d.data.curation.labelling.validation import umeyama
+from md3d.data.episodes.schema import Episode, make_key
 from md3d.errors import PerceptionError
 from md3d.geometry import project
 from md3d.tracks import relatively_static_track
 
 if TYPE_CHECKING:
-    from md3d.data.bridge import BridgeEpisode
-    from md3d.data.labelling.pointmaps import ClipGeometry
+    from md3d.data.curation.bridge import BridgeEpisode
+    from md3d.data.curation.labelling.pointmaps import ClipGeometry
 
 
 

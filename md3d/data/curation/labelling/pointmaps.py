@@ -8,12 +8,12 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
-from md3d.data.labelling.filters import NO_GEOMETRY, Rejected
+from md3d.data.curation.filters import NO_GEOMETRY, Rejected
 from md3d.errors import DataError
 from md3d.geometry import as_intrinsics, scale_intrinsics, unproject
 
 if TYPE_CHECKING:
-    from md3d.data.bridge import BridgeEpisode
+    from md3d.data.curation.bridge import BridgeEpisode
 
 # Bridge's main camera (Logitech C920 at 640x480, SimplerEnv's calibration).
 BRIDGE_C920 = (623.588, 623.588, 319.501, 239.545)

@@ -1,11 +1,11 @@
 """Curation runner: source -> (labelling stages) -> train/val WebDataset shards + manifest + summary table.
 
-Extending (the Bridge curation issue): a new source is a class implementing `md3d.data.sources.EpisodeSource`
+Extending (the Bridge curation issue): a new source is a class implementing `md3d.data.curation.sources.EpisodeSource`
 plus `conf/source/<name>.yaml` with its `_target_`. Labelling (perception, trackers) plugs in as `stages`:
 callables `Episode -> Episode | None` applied in order in whichever process produces the episode (None
 drops it, counted as `dropped`); `run_curation` builds them from `cfg.stages` (a list of `_target_`
 configs) when present. A source may also bring its own first stages (`source.stages()`, e.g. the Bridge
-labeller turning a BridgeEpisode into an Episode); a stage may raise `md3d.data.labelling.filters.Rejected`
+labeller turning a BridgeEpisode into an Episode); a stage may raise `md3d.data.curation.filters.Rejected`
 to drop an episode with a named reason, counted per reason in the manifest and the summary table.
 
 Bridge-scale runs (added by the Bridge curation issue): `dry_run` lists a source's episodes without
@@ -27,9 +27,9 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from md3d.data.episode import Episode
-from md3d.data.labelling.filters import STAGES, Rejected
-from md3d.data.shards import (
+from md3d.data.curation.filters import STAGES, Rejected
+from md3d.data.episodes.schema import Episode
+from md3d.data.episodes.shards import (
     DEFAULT_MAX_BYTES,
     DEFAULT_MAX_COUNT,
     ShardWriter,
@@ -213,7 +213,7 @@ def curate_slice(source: Any, out_dir: str | os.PathLike, slice_index: int, num_
 def _json_roundtrip(obj: Any) -> Any:
     import json
 
-    from md3d.data.shards import _json_default
+    from md3d.data.episodes.shards import _json_default
 
     return json.loads(json.dumps(obj, default=_json_default))
 

@@ -12,9 +12,9 @@ from typing import Any
 import numpy as np
 
 import md3d
-from md3d.data.episode import Episode, make_key
-from md3d.data.render import GRIPPER_ID, Frame, SceneRenderer, part_instance_id
-from md3d.data.scene_gen import (
+from md3d.data.episodes.schema import Episode, make_key
+from md3d.data.synthetic.render import GRIPPER_ID, Frame, SceneRenderer, part_instance_id
+from md3d.data.synthetic.scene_gen import (
     GRIPPER_COLOURS,
     OBJECT_COLOURS,
     Box,
@@ -411,8 +411,8 @@ def ensure_synthetic_shards(out_dir: str | os.PathLike, num_episodes: int = 32, 
     interrupted runs never leave a half-written dataset. An existing manifest with other settings is kept
     (with a warning): delete the folder to regenerate.
     """
-    from md3d.data.curation import SHARDS_KIND, curate
-    from md3d.data.shards import read_manifest
+    from md3d.data.curation.runner import SHARDS_KIND, curate
+    from md3d.data.episodes.shards import read_manifest
     from md3d.errors import DataError
     from md3d.utils.atomic import MARKER, atomic_dir
 

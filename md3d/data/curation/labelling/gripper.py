@@ -14,12 +14,12 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from md3d.data.labelling.filters import GRIPPER_JUMP, LOST_GRIPPER, Rejected
+from md3d.data.curation.filters import GRIPPER_JUMP, LOST_GRIPPER, Rejected
 from md3d.errors import CheckpointError, DataError
 
 if TYPE_CHECKING:
-    from md3d.data.bridge import BridgeEpisode
-    from md3d.data.labelling.pointmaps import ClipGeometry
+    from md3d.data.curation.bridge import BridgeEpisode
+    from md3d.data.curation.labelling.pointmaps import ClipGeometry
 
 
 @dataclass

@@ -2,7 +2,7 @@
 
 All three yield `BridgeEpisode`s (frames of one camera, proprioceptive state, commanded actions, the
 instruction). Pickled inputs (obs_dict.pkl, policy_out.pkl, out.npy) are read with md3d's restricted
-unpickler (`md3d.data.safe_pickle`), which admits only numpy arrays and plain containers, never code.
+unpickler (`md3d.data.curation.safe_pickle`), which admits only numpy arrays and plain containers, never code.
 
 Conventions shared by the readers: `state` is (T, 7) ``[x, y, z, roll, pitch, yaw, gripper]`` with one row
 per frame; `action` is (A, 7) with ``action[t]`` commanded at frame t and ``action[:, 6]`` the gripper
@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from md3d.data import safe_pickle
+from md3d.data.curation import safe_pickle
 from md3d.errors import DataError
 
 BRIDGE_FPS = 5.0

@@ -1,6 +1,6 @@
 """Bridge as a curation source (`conf/source/bridge_{rlds,raw,numpy}.yaml`): readers + the labeller stage.
 
-Implements md3d.data.sources.EpisodeSource. Its items are `BridgeEpisode`s; `stages()` hands the runner the
+Implements md3d.data.curation.sources.EpisodeSource. Its items are `BridgeEpisode`s; `stages()` hands the runner the
 labeller that turns each into a schema Episode (or rejects it with a counted reason), so labelling runs in
 whichever worker process read the episode. `preview()` lists episodes without running any model (dry runs).
 """
@@ -11,8 +11,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
-from md3d.data import bridge
-from md3d.data.labelling.events import grasp_release
+from md3d.data.curation import bridge
+from md3d.data.curation.labelling.events import grasp_release
 from md3d.errors import InputError
 
 READERS = ("rlds", "raw", "numpy", "synthetic")
@@ -48,7 +48,7 @@ class BridgeSource:
             return bridge.read_raw(self.path, camera=self.camera, depth_scale=self.depth_scale)
         if self.reader == "numpy":
             return bridge.read_numpy(self.path, camera=self.camera)
-        from md3d.data.labelling.synthetic import iter_synthetic_bridge
+        from md3d.data.curation.labelling.synthetic import iter_synthetic_bridge
 
         return iter_synthetic_bridge(self.num_episodes, self.seed, self.world)
 
@@ -61,7 +61,7 @@ class BridgeSource:
             yield from bridge.read_raw(self.path, self.camera, self.depth_scale, trajs[slice_index::num_slices])
             return
         if self.reader == "synthetic":
-            from md3d.data.labelling.synthetic import iter_synthetic_bridge
+            from md3d.data.curation.labelling.synthetic import iter_synthetic_bridge
 
             n = min(self.num_episodes, self.limit or self.num_episodes)
             yield from iter_synthetic_bridge(n, self.seed, self.world, range(slice_index, n, num_slices))

@@ -1,0 +1,1 @@
+"""Training batches: the Lightning DataModule (`datamodule`) over clips cut from shards (`clips`)."""
