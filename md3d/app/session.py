@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.utils.plain import to_plain
 from md3d.utils.trust import integer, number
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -145,7 +146,7 @@ class AppSession:
         """The LazyGenerator for this config's weights, created once and reused by later runs."""
         from md3d.pipeline.generator import LazyGenerator, checkpoint
 
-        key = (json.dumps(_plain(cfg.backbone), sort_keys=True), checkpoint(cfg), str(cfg.get("device")),
+        key = (json.dumps(to_plain(cfg.backbone), sort_keys=True), checkpoint(cfg), str(cfg.get("device")),
                str(cfg.get("dtype")))
         if key not in self.generators:
             handle = LazyGenerator(cfg)
@@ -225,12 +226,6 @@ def _warnings(cfg: Any, image_path: str | None) -> list[str]:
     from md3d.pipeline.settings import run_warnings
 
     return run_warnings(cfg, image_path)
-
-
-def _plain(node: Any) -> Any:
-    from omegaconf import DictConfig, OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
 
 
 def zip_run(folder: Path) -> Path:

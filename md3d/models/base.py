@@ -37,6 +37,7 @@ from md3d.models.components import build_tiny, load_components, save_components
 from md3d.models.config import BackboneConfig, backbone_config
 from md3d.models.ema import EMA
 from md3d.models.latent_cache import LatentDistCache
+from md3d.utils.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -79,18 +80,6 @@ class GenerationResult:
     frames: np.ndarray
     condition_masks: np.ndarray
     timings: dict[str, float] = field(default_factory=dict)
-
-
-def to_plain(cfg: Any) -> dict:
-    """A resolved plain dict from a DictConfig / dict."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-    except ImportError:  # pragma: no cover
-        pass
-    return copy.deepcopy(dict(cfg))
 
 
 def to_uint8(video: torch.Tensor) -> np.ndarray:

@@ -7,8 +7,9 @@ from pathlib import Path
 from typing import Any
 
 from md3d.errors import CheckpointError, InputError
-from md3d.models.base import EXPORT_FORMAT, EXPORT_META, EXPORT_VERSION, VideoBackboneModule, to_plain
+from md3d.models.base import EXPORT_FORMAT, EXPORT_META, EXPORT_VERSION, VideoBackboneModule
 from md3d.models.config import upgrade_export_config
+from md3d.utils.plain import to_plain
 
 
 def backbone_class(name: str) -> type[VideoBackboneModule]:

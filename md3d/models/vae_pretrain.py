@@ -257,11 +257,11 @@ def save_reconstruction_png(vae: Any, frames: np.ndarray, path: str | Path, clip
 def run(backbone_cfg: Any, data_dir: str | Path, out_dir: str | Path, cfg: VaePretrainConfig,
         max_episodes: int | None = None) -> Path:
     """Build the backbone's components, pre-train its VAE, write all components to `out_dir` (diffusers layout)."""
-    from md3d.models.base import to_plain
     from md3d.models.components import build_tiny, load_components, save_components
     from md3d.models.config import backbone_config
     from md3d.models.loading import backbone_class
     from md3d.utils.atomic import atomic_dir, write_text_atomic
+    from md3d.utils.plain import to_plain
 
     bcfg = backbone_config(to_plain(backbone_cfg))
     classes = backbone_class(bcfg.name).component_classes

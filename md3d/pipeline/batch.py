@@ -32,6 +32,7 @@ from md3d.pipeline.jobspec import PATH_KEYS, SCENE_KEYS, JobSpec, check_line, jo
 from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
 from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, clean_stale, read_marker, write_marker, write_text_atomic
+from md3d.utils.plain import to_plain
 
 DEPTH_PRESET = "depth"  # the point-map source a job's depth / intrinsics / depth_scale switch to
 
@@ -118,11 +119,6 @@ def record_job_hash(folder: Path, digest: str) -> None:
     write_text_atomic(path, json.dumps(done, indent=1) + "\n")
 
 
-def _plain_value(value: Any) -> Any:
-    """Tuples of a JobSpec as the lists a config holds."""
-    return [_plain_value(v) for v in value] if isinstance(value, tuple) else value
-
-
 def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) -> Any:
     """The run config of one job: `cfg` with the job's typed keys (md3d.pipeline.jobspec; paths resolved
     against `base_dir`); a job without a seed gets `cfg.seed + index`, so the jobs of a batch differ yet
@@ -139,7 +135,7 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
     job_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
     job_cfg.batch = None
     skip = {"line", "id", "scene", *SCENE_KEYS}
-    overrides = {k: _plain_value(resolve(v) if k in PATH_KEYS else v) for k, v in vars(spec).items()
+    overrides = {k: to_plain(resolve(v) if k in PATH_KEYS else v) for k, v in vars(spec).items()
                  if k not in skip and v is not None}
     overrides.setdefault("image", None)
     overrides.setdefault("seed", int(cfg.get("seed") or 0) + index)
@@ -152,7 +148,7 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
     unknown = sorted(set(scene) - {k for k in job_cfg.scene if not str(k).startswith("_")})
     if unknown:
         raise InputError(f"scene: unknown keys {unknown} for the configured point-map source")
-    scene.update({k: _plain_value(getattr(spec, k)) for k in SCENE_KEYS if getattr(spec, k) is not None})
+    scene.update({k: to_plain(getattr(spec, k)) for k in SCENE_KEYS if getattr(spec, k) is not None})
     if "depth" in scene:
         scene["depth"] = resolve(scene["depth"])
         if isinstance(scene.get("intrinsics"), str):

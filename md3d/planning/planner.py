@@ -23,6 +23,7 @@ from md3d.planning.sdf import compute_sdf
 from md3d.planning.velocity import PROFILES, get_profile
 from md3d.tracks import PickPlaceTracks
 from md3d.utils.atomic import write_npz_atomic
+from md3d.utils.plain import config_group
 
 METHODS = ("astar_chomp", "astar", "linear")
 STAGES = ("approach", "manipulate", "return")
@@ -87,19 +88,6 @@ class PlannerConfig:
         get_profile(self.velocity, self.velocity_ramp)  # validates the ramp
 
 
-def _plain(cfg: Any, what: str) -> dict[str, Any]:
-    """A config group as a plain dict without `_`-prefixed keys (e.g. `_target_`)."""
-    from omegaconf import DictConfig, OmegaConf
-
-    if cfg is None:
-        return {}
-    if isinstance(cfg, DictConfig):
-        cfg = OmegaConf.to_container(cfg, resolve=True)
-    if not isinstance(cfg, Mapping):
-        raise InputError(f"{what}: expected a mapping or DictConfig, got {type(cfg).__name__}")
-    return {str(k): v for k, v in cfg.items() if not str(k).startswith("_")}
-
-
 def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerConfig:
     """Build a PlannerConfig from the Hydra groups `planner/` and `velocity/` (dicts, DictConfigs or None).
 
@@ -107,8 +95,8 @@ def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerCon
     minjerk | constant) and optionally `ramp`.
     Keys starting with `_` (e.g. `_target_`) are ignored; unknown keys are an InputError.
     """
-    values = _plain(planner_cfg, "planner config")
-    velocity = _plain(velocity_cfg, "velocity config")
+    values = config_group(planner_cfg, "planner config")
+    velocity = config_group(velocity_cfg, "velocity config")
     if "name" in values:  # the group's name is the method
         name = values.pop("name")
         if values.setdefault("method", name) != name:

@@ -31,6 +31,7 @@ from md3d.data.synthetic.scene_gen import (
     sphere,
 )
 from md3d.errors import DataError, InputError, PlanningError
+from md3d.utils.plain import to_plain
 
 log = logging.getLogger(__name__)
 
@@ -62,7 +63,7 @@ class SyntheticConfig:
         """Accept a config, a plain dict / DictConfig (Hydra), or None for the defaults."""
         if isinstance(cfg, cls):
             return cfg
-        d = _plain(cfg) or {}
+        d = to_plain(cfg) or {}
         unknown = set(d) - set(cls.__dataclass_fields__)
         if unknown:
             raise InputError(f"synthetic config: unknown keys {sorted(unknown)}")
@@ -77,17 +78,6 @@ class SyntheticConfig:
     def scene_config(self) -> SceneConfig:
         """The scene sampler's config at this generator's image size."""
         return SceneConfig.from_dict({**self.scene, "image_size": self.image_size})
-
-
-def _plain(cfg: Any) -> Any:
-    try:
-        from omegaconf import DictConfig, ListConfig, OmegaConf
-
-        if isinstance(cfg, (DictConfig, ListConfig)):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        pass
-    return dict(cfg) if isinstance(cfg, dict) else cfg
 
 
 # ----------------------------------------------------------------------------------------- occupancy
@@ -420,7 +410,7 @@ def ensure_synthetic_shards(out_dir: str | os.PathLike, num_episodes: int = 32, 
     source = SyntheticSource(num_episodes, seed, {"image_size": resolution, "num_frames": num_frames})
     if (out / "manifest.json").is_file():
         have = read_manifest(out).get("generator", {}).get("source", {})
-        if have != _plain(source.describe()):
+        if have != to_plain(source.describe()):
             log.warning("%s: keeping existing synthetic shards made with other settings", out)
         return out
     if out.is_dir() and any(e.name != MARKER for e in out.iterdir()):

@@ -14,6 +14,7 @@ from typing import Any
 from md3d.data.curation import bridge
 from md3d.data.curation.labelling.events import grasp_release
 from md3d.errors import InputError
+from md3d.utils.plain import to_plain
 
 READERS = ("rlds", "raw", "numpy", "synthetic")
 
@@ -31,14 +32,14 @@ class BridgeSource:
         self.reader = reader
         self.name = f"bridge_{reader}"
         self.path = None if path is None else str(path)
-        self._labeller_cfg = _plain(labeller)
+        self._labeller_cfg = to_plain(labeller)
         self._labeller = None if isinstance(self._labeller_cfg, dict) else labeller
         self.camera = int(camera)
         self.split = split
         self.depth_scale = float(depth_scale)
         self.limit = None if limit is None else int(limit)
         self.num_episodes, self.seed = int(num_episodes), int(seed)
-        self.world = None if world is None else dict(_plain(world))
+        self.world = None if world is None else dict(to_plain(world))
 
     def _all(self) -> Iterator[bridge.BridgeEpisode]:
         """Every episode of the source in its deterministic order (frames still encoded)."""
@@ -122,17 +123,6 @@ class BridgeSource:
             info["labeller"] = {k: v.get("_target_") if isinstance(v, dict) else v
                                 for k, v in self._labeller_cfg.items() if k in ("pointmap", "gripper", "grounding", "segmenter")}
         return info
-
-
-def _plain(cfg: Any) -> Any:
-    """A DictConfig as a plain dict (interpolations resolved, '???' kept), anything else unchanged."""
-    try:
-        from omegaconf import DictConfig, OmegaConf
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        return cfg
-    if isinstance(cfg, DictConfig):
-        return OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
-    return cfg
 
 
 def _check_given(cfg: Any, prefix: str) -> None:
