@@ -32,6 +32,12 @@ merge_partial: false       # merge even if some slices are missing
 overwrite: false           # replace an existing md3d shard set in out_dir (written beside it, swapped at the end)
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python curate.py
+    header: |
+      usage: python curate.py [key=value ...]
+
+      Curate a source's episodes into WebDataset shards (e.g. source=synthetic out_dir=DIR).
   run:
     dir: outputs/curate/${now:%Y-%m-%d_%H-%M-%S}
   job:

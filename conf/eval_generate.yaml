@@ -26,6 +26,12 @@ threads: null              # torch threads (1 is fastest on a busy shared CPU)
 progress: true
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python -m md3d.eval.generate
+    header: |
+      usage: python -m md3d.eval.generate [key=value ...]
+
+      Generate videos of held-out reference episodes for evaluate.py.
   run:
     dir: .
   output_subdir: null

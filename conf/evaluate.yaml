@@ -27,6 +27,12 @@ allow_partial: false        # read a reference shard folder whose manifest is mi
 min_frames: 2               # a generated video with fewer frames is refused (reported as incomplete, not scored)
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python evaluate.py
+    header: |
+      usage: python evaluate.py [key=value ...]
+
+      Evaluate generated videos against reference episodes: PSNR, SSIM, FVD, TrajError.
   run:
     dir: .
   output_subdir: null

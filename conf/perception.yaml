@@ -54,6 +54,12 @@ grid:                   # md3d.perception.GridConfig; lengths in voxels
   seed: 0
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python -m md3d.perception
+    header: |
+      usage: python -m md3d.perception [key=value ...]
+
+      One image + clicks -> occupancy and scene files in out_dir.
   run:
     dir: .
   output_subdir: null

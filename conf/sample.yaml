@@ -52,8 +52,10 @@ overwrite: false         # replace an earlier md3d sample output in out_dir (nev
 
 hydra:
   help:
-    app_name: sample.py
+    app_name: python sample.py
     header: |
+      usage: python sample.py [key=value ...]
+
       sample.py: image + instruction + clicks -> 3D occupancy -> planned 3D trajectory -> generated video.
         python sample.py                                   the built-in demo scene
         python sample.py image=IMG prompt="put the carrot on the plate" object=[u,v] target=[u,v] \

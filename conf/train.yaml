@@ -21,6 +21,12 @@ init_from: null            # an md3d export folder (train.py's export/) to start
 export: true               # write run_dir/export (diffusers save_pretrained layout + md3d.json) at the end
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python train.py
+    header: |
+      usage: python train.py [key=value ...]
+
+      Train a trajectory-conditioned video backbone (e.g. experiment=smoke_svd).
   run:   # a new folder per run; resuming (ckpt_path=R/checkpoints/X.ckpt) continues in R itself
     dir: ${md3d_resume_dir:${ckpt_path},'outputs/train/${now:%Y-%m-%d_%H-%M-%S}'}
   sweep:

@@ -25,6 +25,12 @@ vae:
   region_weight: 1.0    # reconstruction weight of the object's and gripper's pixels (1: all pixels alike)
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python -m md3d.models.vae_pretrain
+    header: |
+      usage: python -m md3d.models.vae_pretrain [key=value ...]
+
+      Pre-train or fine-tune a small backbone's VAE as an autoencoder on frames.
   run:
     dir: .
   output_subdir: null

@@ -1,4 +1,5 @@
-"""One command-line style for every `python -m` tool: key=value settings, `--help`, one `error:` line."""
+"""One command-line style for the four scripts and every `python -m` tool: key=value settings, `--help` opening
+with the same usage line, one `error:` line and exit 2 for a bad argument."""
 
 from __future__ import annotations
 
@@ -14,6 +15,21 @@ from md3d.utils.cli import parse_overrides
 ROOT = Path(__file__).resolve().parents[2]
 ENTRY_POINTS = ("md3d.app", "md3d.perception", "md3d.planning.demo", "md3d.pipeline.jit", "md3d.models.vae_pretrain",
                 "md3d.eval.generate", "md3d.eval.diagnose", "md3d.eval.results_doc", "md3d.viz.curation")
+SCRIPTS = ("train.py", "sample.py", "evaluate.py", "curate.py")
+HEAVY = {"md3d.models.vae_pretrain"}  # its package imports Lightning before the arguments are read
+# Every command as (its name in usage lines, its argv after the interpreter).
+COMMANDS = [pytest.param(f"python -m {m}", ["-m", m], id=m, marks=[pytest.mark.slow] if m in HEAVY else [])
+            for m in ENTRY_POINTS] + [pytest.param(f"python {s}", [s], id=s) for s in SCRIPTS]
+
+
+def run_command(argv: list[str], tmp_path: Path) -> subprocess.CompletedProcess:
+    """The command run in an empty folder `tmp_path/cwd` (a script by its path in the repository)."""
+    (tmp_path / "cwd").mkdir()
+    (tmp_path / "home").mkdir()
+    env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path / "home")}
+    argv = [str(ROOT / a) if a in SCRIPTS else a for a in argv]
+    return subprocess.run([sys.executable, *argv], cwd=tmp_path / "cwd", env=env, capture_output=True, text=True,
+                          timeout=300)
 
 
 @dataclass
@@ -49,12 +65,26 @@ def test_bad_arguments_are_one_line_and_exit_2(argv, message, capsys):
     assert exc.value.code == 2 and capsys.readouterr().err.strip() == message
 
 
+@pytest.mark.parametrize("prog, argv", COMMANDS)
+def test_help_starts_with_the_usage_line(prog, argv, tmp_path):
+    done = run_command([*argv, "--help"], tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith(f"usage: {prog} [key=value ...]\n"), done.stdout[:200]
+
+
+@pytest.mark.parametrize("prog, argv", COMMANDS)
+def test_an_unknown_key_is_one_error_line_and_exit_2(prog, argv, tmp_path):
+    done = run_command([*argv, "no_such_key=3"], tmp_path)
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "'no_such_key'" in lines[0], done.stderr
+    assert list((tmp_path / "cwd").iterdir()) == []  # nothing written
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("module", ENTRY_POINTS)
-def test_every_entry_point_refuses_a_flag_in_one_line(module, tmp_path):
-    env = {"PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin", "HOME": str(tmp_path)}
-    done = subprocess.run([sys.executable, "-m", module, "--frames", "3"], cwd=ROOT, env=env, capture_output=True,
-                          text=True, timeout=300)
+@pytest.mark.parametrize("prog, argv", COMMANDS)
+def test_every_command_refuses_a_flag_in_one_line(prog, argv, tmp_path):
+    done = run_command([*argv, "--frames", "3"], tmp_path)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith("error: ") and "key=value" in lines[0], done.stderr
