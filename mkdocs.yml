@@ -33,6 +33,7 @@ nav:
       - md3d.perception: api/perception.md
       - md3d.latent_edit: api/latent_edit.md
       - md3d.models: api/models.md
+      - md3d.data: api/data.md
 
 not_in_nav: |
   results_notes.md
