@@ -1,18 +1,17 @@
 """Curation runner: source -> (labelling stages) -> train/val WebDataset shards + manifest + summary table.
 
-Extending (the Bridge curation issue): a new source is a class implementing `md3d.data.curation.sources.EpisodeSource`
-plus `conf/source/<name>.yaml` with its `_target_`. Labelling (perception, trackers) plugs in as `stages`:
+Extending: a new source is a class implementing `md3d.data.curation.sources.EpisodeSource` plus
+`conf/source/<name>.yaml` with its `_target_`. Labelling (perception, trackers) plugs in as `stages`:
 callables `Episode -> Episode | None` applied in order in whichever process produces the episode (None
 drops it, counted as `dropped`); `run_curation` builds them from `cfg.stages` (a list of `_target_`
 configs) when present. A source may also bring its own first stages (`source.stages()`, e.g. the Bridge
 labeller turning a BridgeEpisode into an Episode); a stage may raise `md3d.data.curation.filters.Rejected`
 to drop an episode with a named reason, counted per reason in the manifest and the summary table.
 
-Bridge-scale runs (added by the Bridge curation issue): `dry_run` lists a source's episodes without
-running any model (`source.preview()`); `curate_slice` writes slice i of n atomically under
-`out_dir/slices/` and skips a slice already written with the same settings (resumable, idempotent: one
-SLURM array job per slice via Hydra's submitit launcher); `merge_slices` writes the global manifest over
-all slices' shards.
+Bridge-scale runs: `dry_run` lists a source's episodes without running any model (`source.preview()`);
+`curate_slice` writes slice i of n atomically under `out_dir/slices/` and skips a slice already written with
+the same settings (resumable, idempotent: one SLURM array job per slice via Hydra's submitit launcher);
+`merge_slices` writes the global manifest over all slices' shards.
 """
 
 from __future__ import annotations
