@@ -6,7 +6,7 @@
 #   python train.py -m hydra/launcher=slurm experiment=bridge_svd            # on SLURM (submitit)
 defaults:
   - backbone: svd_tiny       # svd | cogvideox (pretrained dirs) | svd_tiny | cogvideox_tiny
-  - data: synthetic          # synthetic | bridge (the DataModule, md3d.data.datamodule)
+  - data: synthetic          # synthetic | bridge (the DataModule, md3d.data.loading.datamodule)
   - optional planner: astar_chomp   # the planner group (synthetic episodes are planned with it)
   - trainer: cpu             # cpu | gpu | ddp | fsdp | deepspeed
   - logger: wandb            # wandb (offline) | csv | none
@@ -21,6 +21,12 @@ init_from: null            # an md3d export folder (train.py's export/) to start
 export: true               # write run_dir/export (diffusers save_pretrained layout + md3d.json) at the end
 
 hydra:
+  help:                    # --help: the usage line of every md3d command, then Hydra's groups and keys
+    app_name: python train.py
+    header: |
+      usage: python train.py [key=value ...]
+
+      Train a trajectory-conditioned video backbone (e.g. experiment=smoke_svd).
   run:   # a new folder per run; resuming (ckpt_path=R/checkpoints/X.ckpt) continues in R itself
     dir: ${md3d_resume_dir:${ckpt_path},'outputs/train/${now:%Y-%m-%d_%H-%M-%S}'}
   sweep:

@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.utils.plain import to_plain
 from md3d.utils.trust import integer, number
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -145,7 +146,7 @@ class AppSession:
         """The LazyGenerator for this config's weights, created once and reused by later runs."""
         from md3d.pipeline.generator import LazyGenerator, checkpoint
 
-        key = (json.dumps(_plain(cfg.backbone), sort_keys=True), checkpoint(cfg), str(cfg.get("device")),
+        key = (json.dumps(to_plain(cfg.backbone), sort_keys=True), checkpoint(cfg), str(cfg.get("device")),
                str(cfg.get("dtype")))
         if key not in self.generators:
             handle = LazyGenerator(cfg)
@@ -205,7 +206,7 @@ class AppSession:
         if self._preview is None or self._preview[0] != key:
             cfg, _ = self.config(Choices(**{**choices.__dict__, "clicks": {}}), Path("DIR"))
             if choices.source == "demo":
-                from md3d.data.synthetic import demo_scene
+                from md3d.data.synthetic.world import demo_scene
 
                 demo = demo_scene()
                 image, scene = demo.rgb, {"_target_": "md3d.perception.sources.SyntheticSource",
@@ -227,12 +228,6 @@ def _warnings(cfg: Any, image_path: str | None) -> list[str]:
     return run_warnings(cfg, image_path)
 
 
-def _plain(node: Any) -> Any:
-    from omegaconf import DictConfig, OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
-
-
 def zip_run(folder: Path) -> Path:
     """The run folder as FOLDER.zip beside it (the page's download)."""
     return Path(shutil.make_archive(str(folder), "zip", root_dir=folder))
@@ -240,7 +235,7 @@ def zip_run(folder: Path) -> Path:
 
 def demo_choices() -> tuple[np.ndarray, Choices]:
     """The built-in demo scene's image and its own clicks and instruction."""
-    from md3d.data.synthetic import demo_scene
+    from md3d.data.synthetic.world import demo_scene
 
     demo = demo_scene()
     clicks = {k: [float(x) for x in v] for k, v in demo.clicks.items() if k in CLICK_ORDER}
