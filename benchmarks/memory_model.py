@@ -243,8 +243,7 @@ def cogvideox(rank: int | None, mode: object, layers: int | None = None) -> Mode
     step_peak = _step_rows(model, peak, bool(cfg["train"]["gradient_checkpointing"]), note)
     with mode:
         first = _no_grad_peak(lambda: m.encode_first_frame(torch.randn(1, 3, cfg["height"], cfg["width"]), None))
-    vae = _module_gib(m.vae)
-    model.add("VAE weights (first frame every step)", vae, "resident")
+    vae = _vae_rows(model, m, cfg, "VAE encoder weights (first frame every step)")
     model.add("VAE first-frame encode (transient)", first)
     t5 = _module_gib(m.text_encoder)
     cached = bool(cfg["train"]["cache_text"])
@@ -281,11 +280,23 @@ def svd(mode: object) -> Model:
         step_peak = _step_rows(model, _step_peak(m, lat, torch.randn_like(lat), ctx),
                                bool(cfg["train"]["gradient_checkpointing"]))
         first = _no_grad_peak(lambda: m.encode_first_frame(torch.randn(1, 3, cfg["height"], cfg["width"]), None))
-    vae, clip = _module_gib(m.vae), _module_gib(m.image_encoder)
-    model.add("VAE weights", vae, "resident")
+    vae, clip = _vae_rows(model, m, cfg, "VAE encoder weights"), _module_gib(m.image_encoder)
     model.add("CLIP ViT-H image encoder weights", clip, "resident (frozen_dtype null: fp32)")
     model.add("VAE first-frame encode (transient)", first)
     return _finish(model, step_peak, vae + clip, first, anchor=False)
+
+
+def _vae_rows(model: Model, module: object, cfg: dict, encoder_row: str) -> float:
+    """The VAE's resident GiB: the whole VAE, or without its decoder under `train.offload_vae_decoder`
+    (the decoder then waits in CPU memory and comes to the GPU only while validation videos decode)."""
+    total = _module_gib(module.vae)
+    if not cfg["train"]["offload_vae_decoder"]:
+        model.add("VAE weights", total, "resident")
+        return total
+    decoder = sum(_module_gib(p) for p in module.vae_decoder_parts())
+    model.add(encoder_row, total - decoder, "resident")
+    model.add("VAE decoder weights", 0.0, f"on the CPU (train.offload_vae_decoder; {decoder:.2f} GiB if resident)")
+    return total - decoder
 
 
 def _finish(model: Model, step_peak: float, resident: float, transient: float, anchor: bool) -> Model:

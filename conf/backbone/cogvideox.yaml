@@ -62,6 +62,8 @@ train:
   cache_text: true          # the T5 embedding of every instruction of the shards, computed once before the
                             #   first step and kept in CPU memory by text: T5-XXL (9.5 GB in bf16) then
                             #   leaves the GPU (about 1.9 MB of CPU memory per distinct instruction)
+  offload_vae_decoder: true  # the VAE decoder waits in CPU memory while training and comes to the GPU
+                            #   only while validation videos decode (the encoder stays: every step uses it)
 val:
   num_videos: 2
   num_inference_steps: 50

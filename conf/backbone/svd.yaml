@@ -62,6 +62,8 @@ train:
                             #   diffusion loss, as the paper; > 1 weights the small moving parts up)
   cache_latents: false      # keep the frozen VAE's latent distribution of every training frame in memory
                             #   (keyed by the frame's content): later epochs skip the VAE, same result
+  offload_vae_decoder: true  # the VAE decoder waits in CPU memory while training and comes to the GPU
+                            #   only while validation videos decode (the encoder stays: every step uses it)
 val:
   num_videos: 2
   num_inference_steps: 25

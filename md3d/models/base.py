@@ -407,9 +407,14 @@ class VideoBackboneModule(L.LightningModule):
         return loss
 
     def on_fit_start(self) -> None:
-        """With `train.cache_text`, embed the data's instructions once (`cache_instructions`) before the
-        first step, so the text encoder can leave the GPU (not when the shards cannot all be listed: then
-        it stays and the cache fills as texts come)."""
+        """With `train.offload_vae_decoder`, move the VAE decoder to the CPU (`vae_decoder_on_device` brings it
+        back while validation videos decode). With `train.cache_text`, embed the data's instructions once
+        (`cache_instructions`) before the first step, so the text encoder can leave the GPU (not when the
+        shards cannot all be listed: then it stays and the cache fills as texts come)."""
+        if self.config.train.offload_vae_decoder and not self.sharded:  # a sharded VAE is in flat parameters
+            for part in self.vae_decoder_parts():
+                part.to("cpu")
+            self._decoder_offloaded = True
         if not self.config.train.cache_text:
             return
         datamodule = getattr(self.trainer, "datamodule", None)
@@ -417,6 +422,31 @@ class VideoBackboneModule(L.LightningModule):
         texts = listing() if listing is not None else None
         if texts is not None:
             self.cache_instructions(list(texts))
+
+    def on_fit_end(self) -> None:
+        """The offloaded VAE decoder returns to the model's device, where sampling after training expects it."""
+        if getattr(self, "_decoder_offloaded", False):
+            for part in self.vae_decoder_parts():
+                part.to(self.device)
+            self._decoder_offloaded = False
+
+    def vae_decoder_parts(self) -> list[torch.nn.Module]:
+        """The VAE modules only decoding uses (its decoder and, where the VAE has one, post_quant_conv)."""
+        vae = getattr(self, "vae", None)
+        parts = (getattr(vae, "decoder", None), getattr(vae, "post_quant_conv", None))
+        return [p for p in parts if isinstance(p, torch.nn.Module)]
+
+    @contextlib.contextmanager
+    def vae_decoder_on_device(self) -> Iterator[None]:
+        """The offloaded VAE decoder on the model's device for the duration, then back on the CPU."""
+        parts = self.vae_decoder_parts() if getattr(self, "_decoder_offloaded", False) else []
+        for part in parts:
+            part.to(self.device)
+        try:
+            yield
+        finally:
+            for part in parts:
+                part.to("cpu")
 
     def cache_instructions(self, prompts: list[str]) -> None:
         """Keep the text embeddings of `prompts` (backbones with a text encoder to cache override this)."""
@@ -456,9 +486,10 @@ class VideoBackboneModule(L.LightningModule):
         paths = []
         for i in range(min(n, batch["frames"].shape[0])):
             image = to_uint8(batch["frames"][i, 0])
-            res = self.generate(image, TrajectoryCondition.from_batch(batch, i), prompt=batch["instruction"][i],
-                                seed=i, num_inference_steps=self.config.val.num_inference_steps,
-                                progress=lambda done, total: None)
+            with self.vae_decoder_on_device():
+                res = self.generate(image, TrajectoryCondition.from_batch(batch, i), prompt=batch["instruction"][i],
+                                    seed=i, num_inference_steps=self.config.val.num_inference_steps,
+                                    progress=lambda done, total: None)
             if not write:
                 continue
             path = root / f"step{self.global_step:07d}_{i}.mp4"

@@ -120,6 +120,8 @@ class TrainConfig:
     cache_latents: bool
     cache_text: bool = False  # instruction embeddings by text; the text encoder leaves the GPU once they cover
     #                           the training and validation instructions (CogVideoX's T5)
+    offload_vae_decoder: bool = False  # the VAE decoder waits on the CPU while training and comes to the GPU only
+    #                                    while validation videos decode (the encoder stays: every step uses it)
 
     def __post_init__(self) -> None:
         if self.mode not in TRAIN_MODES:
@@ -133,6 +135,7 @@ class TrainConfig:
         self.region_weight = _positive("backbone.train.region_weight", self.region_weight)
         self.cache_latents = bool(self.cache_latents)
         self.cache_text = bool(self.cache_text)
+        self.offload_vae_decoder = bool(self.offload_vae_decoder)
         self.betas = [float(b) for b in self.betas]
         self.lora_targets = list(self.lora_targets)
 
