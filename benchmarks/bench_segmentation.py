@@ -26,7 +26,9 @@ one-click IoU, whether the mask takes most of another object (a merge), the cent
 one, and the time per frame, in rows per source and per frame split (`--dev-frames`: the frames changes
 were judged on; the rest are held out); then the interactive protocol of click-based segmentation (next
 click at the most interior pixel of the largest error region, up to 10 clicks): NoC@85 / NoC@90 (clicks
-to reach that IoU, 10 when never) and the share never reached. Goals (issue 22): one-click IoU >= 0.8 for
+to reach that IoU, 10 when never) and the share never reached, strict and, beside it, with a void band of
+`--void-band` px around each true outline ignored (PASCAL VOC's void border: labels projected from
+annotated poses sit a few pixels off the image edges). Goals (issue 22): one-click IoU >= 0.8 for
 >= 80% of objects, <= 1 merge per 20 objects, NoC@85 <= 2.0, median centre error <= 1.5 cm.
 """
 
@@ -326,11 +328,12 @@ def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN0
     return rows
 
 
-def interactive_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
-    """Per object of a real frame: the IoU after each of up to MAX_CLICKS protocol clicks and the seconds of
-    every click after the first (the label map cached)."""
-    from md3d.errors import InputError, PerceptionError
-    from md3d.perception.benchmark_real import iou, next_click
+def interactive_real(frame, method: str, sam_dir: str | None = None, void_px: int = 0):  # noqa: ANN001, ANN201
+    """Per object of a real frame, for the strict protocol and (with `void_px`) its void-band variant: the IoU
+    after each of up to MAX_CLICKS protocol clicks and the seconds of every click after the first (the label
+    map cached)."""
+    from md3d.errors import InputError
+    from md3d.perception.benchmark_real import void_band
     from md3d.perception.pointmap import build
     from md3d.perception.surface import clear_cache
 
@@ -339,32 +342,42 @@ def interactive_real(frame, method: str, sam_dir: str | None = None):  # noqa: A
     out = []
     for obj in frame.objects:
         truth = frame.labels == obj.label
+        voids = {"strict": None} | ({f"void {void_px} px": void_band(truth, void_px)} if void_px else {})
         try:
-            pm, valid, plane, planes = real_inputs(frame, obj.click)
+            inputs = real_inputs(frame, obj.click)
         except InputError:  # no depth under the first click
-            out.append(([0.0] * MAX_CLICKS, []))
+            out.append({k: ([0.0] * MAX_CLICKS, []) for k in voids})
             continue
-        points: list[tuple[int, int, int]] = []
-        mask = np.zeros_like(truth)
-        ious, times = [], []
-        for k in range(MAX_CLICKS):
-            if k:
-                nxt = next_click(mask, truth)
-                if nxt is None:
-                    ious += [ious[-1]] * (MAX_CLICKS - k)
-                    break
-                points.append(nxt)
-            t0 = time.perf_counter()
-            try:
-                mask = np.asarray(seg(frame.rgb, obj.click, pointmap=pm, valid=valid, plane=plane, voxel_size=None,
-                                      planes=planes, points=points or None), dtype=bool)
-            except PerceptionError:
-                mask = np.zeros_like(truth)
-            if k:
-                times.append(time.perf_counter() - t0)
-            ious.append(iou(mask, truth))
-        out.append((ious, times))
+        out.append({k: click_protocol(seg, frame, obj.click, inputs, truth, void) for k, void in voids.items()})
     return out
+
+
+def click_protocol(seg, frame, click, inputs, truth, void):  # noqa: ANN001, ANN201 - (IoUs, seconds)
+    """The protocol for one object: IoU (outside `void`) after each click, seconds of each further click."""
+    from md3d.errors import PerceptionError
+    from md3d.perception.benchmark_real import iou, next_click
+
+    pm, valid, plane, planes = inputs
+    points: list[tuple[int, int, int]] = []
+    mask = np.zeros_like(truth)
+    ious, times = [], []
+    for k in range(MAX_CLICKS):
+        if k:
+            nxt = next_click(mask, truth, void)
+            if nxt is None:
+                ious += [ious[-1]] * (MAX_CLICKS - k)
+                break
+            points.append(nxt)
+        t0 = time.perf_counter()
+        try:
+            mask = np.asarray(seg(frame.rgb, click, pointmap=pm, valid=valid, plane=plane, voxel_size=None,
+                                  planes=planes, points=points or None), dtype=bool)
+        except PerceptionError:
+            mask = np.zeros_like(truth)
+        if k:
+            times.append(time.perf_counter() - t0)
+        ious.append(iou(mask, truth, void))
+    return ious, times
 
 
 def _real_cells(rows) -> str:  # noqa: ANN001
@@ -378,9 +391,9 @@ def _real_cells(rows) -> str:  # noqa: ANN001
 
 
 def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
-                   verbose: bool, only: set[str] | None = None) -> None:
+                   verbose: bool, only: set[str] | None = None, void_px: int = 5) -> None:
     """Print the one-click and interactive tables on the real frames under `root`."""
-    from md3d.perception.benchmark_real import clicks_to_reach, load_frames
+    from md3d.perception.benchmark_real import load_frames
 
     frames = [f for f in load_frames(root) if not only or f.name in only]
     groups = {}
@@ -421,23 +434,33 @@ def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | 
           "mIoU 5 clicks | ms further click |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
     for method in inter:
-        per = {f.name: interactive_real(f, method, sam_dir) for f in frames}
+        per = {f.name: interactive_real(f, method, sam_dir, void_px) for f in frames}
         if verbose:
             for f in frames:
-                for obj, (ious, _) in zip(f.objects, per[f.name], strict=True):
-                    print(f"  {method} {f.name} #{obj.label} " + " ".join(f"{x:.2f}" for x in ious), flush=True)
-        for g, names in groups.items():
-            runs = [r for n in sorted(names) for r in per[n]]
-            curves = np.array([r[0] for r in runs])
-            times = [t for r in runs for t in r[1]]
-            n85 = [clicks_to_reach(list(c), 0.85, MAX_CLICKS) for c in curves]
-            n90 = [clicks_to_reach(list(c), 0.90, MAX_CLICKS) for c in curves]
-            never85 = np.mean([c.max() < 0.85 for c in curves])
-            never90 = np.mean([c.max() < 0.90 for c in curves])
-            print(f"| {method} | {g} | {len(runs)} | {np.mean(n85):.2f} | {np.mean(n90):.2f} | {100 * never85:.0f}% | "
-                  f"{100 * never90:.0f}% | {curves[:, 0].mean():.3f} | {curves[:, 2].mean():.3f} | "
-                  f"{curves[:, 4].mean():.3f} | {1000 * np.median(times) if times else float('nan'):.0f} |",
-                  flush=True)
+                for obj, r in zip(f.objects, per[f.name], strict=True):
+                    for variant, (ious, _) in r.items():
+                        print(f"  {method} {variant} {f.name} #{obj.label} " + " ".join(f"{x:.2f}" for x in ious),
+                              flush=True)
+        for variant in next(iter(per.values()))[0]:
+            name = method if variant == "strict" else f"{method} ({variant})"
+            for g, names in groups.items():
+                runs = [r[variant] for n in sorted(names) for r in per[n]]
+                print(f"| {name} | {g} | {_protocol_cells(runs)} |", flush=True)
+
+
+def _protocol_cells(runs) -> str:  # noqa: ANN001
+    """Table cells of the protocol: objects, NoC@85/90, never reached, mIoU after 1/3/5 clicks, ms per click."""
+    from md3d.perception.benchmark_real import clicks_to_reach
+
+    curves = np.array([r[0] for r in runs])
+    times = [t for r in runs for t in r[1]]
+    n85 = [clicks_to_reach(list(c), 0.85, MAX_CLICKS) for c in curves]
+    n90 = [clicks_to_reach(list(c), 0.90, MAX_CLICKS) for c in curves]
+    never85 = np.mean([c.max() < 0.85 for c in curves])
+    never90 = np.mean([c.max() < 0.90 for c in curves])
+    return (f"{len(runs)} | {np.mean(n85):.2f} | {np.mean(n90):.2f} | {100 * never85:.0f}% | {100 * never90:.0f}% | "
+            f"{curves[:, 0].mean():.3f} | {curves[:, 2].mean():.3f} | {curves[:, 4].mean():.3f} | "
+            f"{1000 * np.median(times) if times else float('nan'):.0f}")
 
 
 def save_overlays(frames, per, method: str, out: str) -> None:  # noqa: ANN001
@@ -483,6 +506,9 @@ def main() -> None:
     ap.add_argument("--overlays", metavar="OUT", help="--real: write one overlay PNG per frame and method here")
     ap.add_argument("--verbose", action="store_true", help="--real: one line per object")
     ap.add_argument("--frames", nargs="*", help="--real: only these frames (by folder name)")
+    ap.add_argument("--void-band", type=int, default=5, metavar="PX",
+                    help="--real: also the protocol with a band of PX px around each true outline ignored "
+                         "(PASCAL VOC's void border; 0 = strict only)")
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
 
@@ -495,7 +521,7 @@ def main() -> None:
             methods.append("sam")
         try:
             real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose,
-                           set(args.frames or ()))
+                           set(args.frames or ()), max(args.void_band, 0))
         except InputError as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(2) from None

@@ -5,6 +5,9 @@ cy}), `labels.png` (0 = background, 1..N objects) and optionally `gt.json` (`obj
 z]}}`, camera metres). The protocol is that of click-based interactive segmentation (RITM, SimpleClick,
 SAM): the first click at the object's most interior pixel, each next one at the most interior pixel of the
 largest error region, positive where the mask misses the object and negative where it takes what is not.
+Beside the strict protocol, the void-band variant (PASCAL VOC's 5 px void border) ignores a thin band around
+each true outline, in the IoU and in where the next click goes: labels projected from annotated poses sit a
+few pixels off the image edges, and that sliver along the whole outline is no error a click can fix.
 """
 
 from __future__ import annotations
@@ -99,8 +102,21 @@ def load_frames(root: str | Path) -> list[RealFrame]:
     return [load_frame(d) for d in dirs]
 
 
-def iou(mask: np.ndarray, truth: np.ndarray) -> float:
-    """Intersection over union of two masks."""
+def void_band(truth: np.ndarray, width: int) -> np.ndarray | None:
+    """Pixels within `width` px of the outline of `truth`, on either side (None for `width` 0): the void
+    border of PASCAL VOC, ignored by the void-band variant of the protocol."""
+    if width <= 0:
+        return None
+    from scipy.ndimage import binary_dilation, binary_erosion
+
+    outline = truth & ~binary_erosion(truth, border_value=1)
+    return binary_dilation(outline, np.ones((3, 3), bool), iterations=width)
+
+
+def iou(mask: np.ndarray, truth: np.ndarray, void: np.ndarray | None = None) -> float:
+    """Intersection over union of two masks, the pixels of `void` left out of both."""
+    if void is not None:
+        mask, truth = mask & ~void, truth & ~void
     return float((mask & truth).sum() / max(int((mask | truth).sum()), 1))
 
 
@@ -111,13 +127,15 @@ def merged_into(mask: np.ndarray, labels: np.ndarray, own: int, share: float = 0
     return [int(i) for i, n in zip(ids, inside, strict=True) if i not in (0, own) and n > share * total[i]]
 
 
-def next_click(mask: np.ndarray, truth: np.ndarray) -> tuple[int, int, int] | None:
+def next_click(mask: np.ndarray, truth: np.ndarray, void: np.ndarray | None = None) -> tuple[int, int, int] | None:
     """The protocol's next click (u, v, 1 = on the object / 0 = not on it): the most interior pixel of the
-    largest connected error region (missed object or wrongly included), or None when there is no error."""
+    largest connected error region (missed object or wrongly included, outside `void`), or None when there
+    is no error."""
     from scipy.ndimage import label
 
     best: tuple[int, np.ndarray, int] | None = None
-    for wrong, positive in ((truth & ~mask, 1), (mask & ~truth, 0)):
+    keep = np.ones_like(truth) if void is None else ~void
+    for wrong, positive in ((truth & ~mask & keep, 1), (mask & ~truth & keep, 0)):
         parts, n = label(wrong)
         if not n:
             continue

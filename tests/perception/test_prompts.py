@@ -118,6 +118,27 @@ def test_next_click_goes_to_the_largest_error_region():
     assert merged_into(wrong, labels, 1) == [2] and merged_into(truth, labels, 1) == []
 
 
+def test_the_void_band_variant_ignores_a_thin_band_around_the_true_outline():
+    from md3d.perception.benchmark_real import iou, next_click, void_band
+
+    truth = np.zeros((40, 50), bool)
+    truth[10:30, 10:35] = True
+    truth[0:8, 40:50] = True  # a second piece cut by the image border: the border is no outline
+    assert void_band(truth, 0) is None
+    band = void_band(truth, 3)
+    assert band[10, 20] and band[7, 20] and band[12, 20] and not band[14, 20] and not band[20, 20]
+    assert not band[0, 45] and band[8, 45] and not band[3, 45]
+    shifted = truth.copy()  # the inner piece offset by 2 px from the image, as a label projected from a pose
+    shifted[10:30, 10:35] = False
+    shifted[12:32, 12:37] = True
+    assert iou(shifted, truth) < 0.85 and iou(shifted, truth, band) == 1.0
+    assert next_click(shifted, truth) is not None and next_click(shifted, truth, band) is None
+    missed = shifted.copy()
+    missed[15:25, 15:30] = False  # a real miss inside: still the next click, positive, outside the band
+    u, v, positive = next_click(missed, truth, band)
+    assert positive == 1 and truth[v, u] and not band[v, u]
+
+
 REAL = DATA / "real_clutter"
 
 
@@ -240,3 +261,4 @@ def test_the_real_frame_benchmark_runs_on_any_folder_of_that_layout(two_boxes, t
     assert r.returncode == 0, r.stderr
     assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 0 |" in r.stdout
     assert "NoC@85" in r.stdout and "| convexity | held-out | 3 |" in r.stdout
+    assert "| convexity (void 5 px) | all | 3 |" in r.stdout  # the void-band variant beside the strict rows
