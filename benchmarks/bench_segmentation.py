@@ -298,11 +298,12 @@ def real_segmenter(method: str, sam_dir: str | None):  # noqa: ANN201
     return CONVEXITY
 
 
-def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
-    """Per object of a real frame: (label, IoU, merged labels, centre error m or nan, seconds), one click."""
+def evaluate_real(frame, method: str, sam_dir: str | None = None, void_px: int = 0):  # noqa: ANN001, ANN201
+    """Per object of a real frame: (label, IoU, merged labels, centre error m or nan, seconds, mask, IoU with
+    a void band of `void_px` px around the true outline left out), one click."""
     from md3d.errors import InputError, PerceptionError
     from md3d.perception import perceive
-    from md3d.perception.benchmark_real import iou, merged_into
+    from md3d.perception.benchmark_real import iou, merged_into, void_band
     from md3d.perception.surface import clear_cache
 
     source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": frame.depth, "K": frame.K}
@@ -324,7 +325,8 @@ def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN0
         dt = time.perf_counter() - t0
         err = np.nan if obj.centre is None else (np.inf if centre is None else
                                                  float(np.linalg.norm(centre - obj.centre)))
-        rows.append((obj.label, iou(mask, truth), merged_into(mask, frame.labels, obj.label), err, dt, mask))
+        rows.append((obj.label, iou(mask, truth), merged_into(mask, frame.labels, obj.label), err, dt, mask,
+                     iou(mask, truth, void_band(truth, void_px))))
     return rows
 
 
@@ -381,13 +383,15 @@ def click_protocol(seg, frame, click, inputs, truth, void):  # noqa: ANN001, ANN
 
 
 def _real_cells(rows) -> str:  # noqa: ANN001
-    """Table cells of one-click rows: objects, median IoU, IoU >= 0.8, merges, centre error, time."""
+    """Table cells of one-click rows: objects, median IoU, IoU >= 0.8 (strict, void band), merges, centre
+    error."""
     ious = np.array([r[1] for r in rows])
+    void = np.array([r[6] for r in rows])
     merges = sum(len(r[2]) > 0 for r in rows)
     errs = np.array([r[3] for r in rows if not np.isnan(r[3])])
     centre = (f"{100 * np.median(errs):.2f} | {100 * (errs <= 0.015).mean():.0f}%" if len(errs) else "- | -")
     return (f"{len(rows)} | {np.median(ious):.3f} | {100 * (ious >= 0.8).mean():.0f}% "
-            f"({int((ious >= 0.8).sum())}) | {merges} | {centre}")
+            f"({int((ious >= 0.8).sum())}) | {100 * (void >= 0.8).mean():.0f}% | {merges} | {centre}")
 
 
 def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
@@ -406,11 +410,11 @@ def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | 
     n_obj = sum(len(f.objects) for f in frames)
     print(f"\n## real frames: {len(frames)} frames, {n_obj} objects ({root}), one click at each object's most "
           "interior pixel\n")
-    print("| method | frames | objects | median IoU | IoU>=0.8 | merges | median centre err cm | err<=1.5cm | "
-          "ms first click | ms later click |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
+    print(f"| method | frames | objects | median IoU | IoU>=0.8 | IoU>=0.8 void {void_px} px | merges | "
+          "median centre err cm | err<=1.5cm | ms first click | ms later click |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
     for method in methods:
-        per = {f.name: evaluate_real(f, method, sam_dir) for f in frames}
+        per = {f.name: evaluate_real(f, method, sam_dir, void_px) for f in frames}
         if verbose:
             for f in frames:
                 for obj, r in zip(f.objects, per[f.name], strict=True):

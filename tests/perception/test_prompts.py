@@ -259,6 +259,6 @@ def test_the_real_frame_benchmark_runs_on_any_folder_of_that_layout(two_boxes, t
     r = subprocess.run([sys.executable, "benchmarks/bench_segmentation.py", "--real", str(tmp_path), "--methods",
                         "convexity", "true-mask"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 0 |" in r.stdout
+    assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 100% | 0 |" in r.stdout
     assert "NoC@85" in r.stdout and "| convexity | held-out | 3 |" in r.stdout
     assert "| convexity (void 5 px) | all | 3 |" in r.stdout  # the void-band variant beside the strict rows
