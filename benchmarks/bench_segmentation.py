@@ -395,7 +395,8 @@ def _real_cells(rows) -> str:  # noqa: ANN001
 
 
 def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
-                   verbose: bool, only: set[str] | None = None, void_px: int = 5) -> None:
+                   verbose: bool, only: set[str] | None = None, void_px: int = 5,
+                   timing: tuple[tuple[int, int], int] | None = None) -> None:
     """Print the one-click and interactive tables on the real frames under `root`."""
     from md3d.perception.benchmark_real import load_frames
 
@@ -407,6 +408,8 @@ def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | 
     groups["held-out"] = [f.name for f in frames if f.name not in dev]
     groups["all"] = [f.name for f in frames]
     groups = {g: set(names) for g, names in groups.items() if names}
+    if timing:
+        timing_table(frames, *timing)
     n_obj = sum(len(f.objects) for f in frames)
     print(f"\n## real frames: {len(frames)} frames, {n_obj} objects ({root}), one click at each object's most "
           "interior pixel\n")
@@ -467,6 +470,60 @@ def _protocol_cells(runs) -> str:  # noqa: ANN001
             f"{1000 * np.median(times) if times else float('nan'):.0f}")
 
 
+def click_times(frame, repeats: int) -> dict[str, float]:  # noqa: ANN001
+    """Median seconds, cache cleared before each run, of a new frame's first click (filter, normals, plane,
+    label map, mask), a click on another object of it and a correcting prompt (a negative point in the mask)."""
+    from md3d.perception.segmenters import ConvexitySegmenter
+    from md3d.perception.surface import clear_cache
+
+    first, other = sorted(frame.objects, key=lambda o: -o.pixels)[:2]
+    seg = ConvexitySegmenter()
+    runs = []
+    for _ in range(repeats + 1):
+        clear_cache()
+        t0 = time.perf_counter()
+        pm, valid, plane, planes = real_inputs(frame, first.click)
+        mask = seg(frame.rgb, first.click, pointmap=pm, valid=valid, plane=plane, planes=planes)
+        t1 = time.perf_counter()
+        seg(frame.rgb, other.click, pointmap=pm, valid=valid, plane=plane, planes=planes)
+        t2 = time.perf_counter()
+        vv, uu = np.nonzero(mask)
+        prompt = [(int(uu[len(uu) // 2]), int(vv[len(vv) // 2]), 0)]
+        seg(frame.rgb, first.click, pointmap=pm, valid=valid, plane=plane, planes=planes, points=prompt)
+        runs.append({"new frame": t1 - t0, "another object": t2 - t1, "a prompt": time.perf_counter() - t2})
+    runs = runs[1:]  # the first run compiles / loads numba's cache
+    return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+
+
+def timing_table(frames, size: tuple[int, int], repeats: int) -> None:  # noqa: ANN001
+    """Click times at `size` on a synthetic scene rendered at that size (the baseline) and on each source's
+    first frame scaled to it."""
+    from md3d.perception.benchmark_real import RealFrame, RealObject, upscaled
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    sc = cluttered_scene(2, 45.0, size, sensor=True)
+    labels = np.zeros(sc.instance.shape, np.int32)
+    for k, obj in enumerate(sc.objects, start=1):
+        labels[sc.instance == obj.instance_id] = k
+    objs = [RealObject(k, obj.click, int((labels == k).sum())) for k, obj in enumerate(sc.objects, start=1)]
+    rows = [("synthetic seed 2, 45 deg (baseline)", RealFrame("synthetic", "synthetic", sc.rgb, sc.depth, sc.K,
+                                                                labels, objs))]
+    seen = set()
+    for f in frames:
+        if f.source not in seen and len(f.objects) >= 2:
+            seen.add(f.source)
+            rows.append((f"{f.name} (scaled)", upscaled(f, size)))
+    print(f"\nClick times at {size[1]}x{size[0]}, one thread, median of {repeats} (cache cleared each run):\n")
+    print("| frame | new frame ms | another object ms | a prompt ms | new frame / baseline |")
+    print("|---|---:|---:|---:|---:|", flush=True)
+    base = None
+    for name, frame in rows:
+        t = click_times(frame, repeats)
+        base = base or t["new frame"]
+        print(f"| {name} | {1000 * t['new frame']:.0f} | {1000 * t['another object']:.0f} | "
+              f"{1000 * t['a prompt']:.0f} | {t['new frame'] / base:.2f}x |", flush=True)
+
+
 def save_overlays(frames, per, method: str, out: str) -> None:  # noqa: ANN001
     """One PNG per frame and method: every object's one-click mask outlined (green: IoU >= 0.8, red: not)
     over the image, the true outlines in white and the clicks marked."""
@@ -510,6 +567,9 @@ def main() -> None:
     ap.add_argument("--overlays", metavar="OUT", help="--real: write one overlay PNG per frame and method here")
     ap.add_argument("--verbose", action="store_true", help="--real: one line per object")
     ap.add_argument("--frames", nargs="*", help="--real: only these frames (by folder name)")
+    ap.add_argument("--real-timing", action="store_true",
+                    help="--real: first the click times at --size on a synthetic scene and on each source's first "
+                         "frame scaled to it")
     ap.add_argument("--void-band", type=int, default=5, metavar="PX",
                     help="--real: also the protocol with a band of PX px around each true outline ignored "
                          "(PASCAL VOC's void border; 0 = strict only)")
@@ -525,7 +585,8 @@ def main() -> None:
             methods.append("sam")
         try:
             real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose,
-                           set(args.frames or ()), max(args.void_band, 0))
+                           set(args.frames or ()), max(args.void_band, 0),
+                           (tuple(args.size), args.repeats) if args.real_timing else None)
         except InputError as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(2) from None

@@ -13,7 +13,7 @@ few pixels off the image edges, and that sliver along the whole outline is no er
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -111,6 +111,26 @@ def void_band(truth: np.ndarray, width: int) -> np.ndarray | None:
 
     outline = truth & ~binary_erosion(truth, border_value=1)
     return binary_dilation(outline, np.ones((3, 3), bool), iterations=width)
+
+
+def upscaled(frame: RealFrame, size: tuple[int, int]) -> RealFrame:
+    """The frame resized to `size` (H, W), for timing at another resolution: scaled by the smallest whole
+    factor that covers it (nearest neighbour: no depth is invented between surfaces), then centre-cropped;
+    K follows, and the objects whose click the crop cuts off are left out."""
+    h, w = frame.labels.shape
+    k = int(np.ceil(max(size[0] / h, size[1] / w)))
+    v0, u0 = (k * h - size[0]) // 2, (k * w - size[1]) // 2
+    crop = (slice(v0, v0 + size[0]), slice(u0, u0 + size[1]))
+    K = frame.K.astype(np.float64).copy()
+    K[:2, :2] *= k
+    K[:2, 2] = k * K[:2, 2] + (k - 1) / 2 - np.array([u0, v0])  # pixel centres of the k x k blocks
+    big = [np.repeat(np.repeat(a, k, 0), k, 1)[crop] for a in (frame.rgb, frame.depth, frame.labels)]
+    objects = []
+    for o in frame.objects:
+        u, v = k * o.click[0] - u0, k * o.click[1] - v0
+        if 0 <= u < size[1] and 0 <= v < size[0]:
+            objects.append(replace(o, click=(u, v), pixels=int((big[2] == o.label).sum())))
+    return replace(frame, rgb=big[0], depth=big[1], labels=big[2], K=K, objects=objects)
 
 
 def iou(mask: np.ndarray, truth: np.ndarray, void: np.ndarray | None = None) -> float:

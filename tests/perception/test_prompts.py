@@ -139,6 +139,29 @@ def test_the_void_band_variant_ignores_a_thin_band_around_the_true_outline():
     assert positive == 1 and truth[v, u] and not band[v, u]
 
 
+def test_a_frame_scaled_for_timing_keeps_its_geometry_and_clicks():
+    from md3d.geometry import unproject_pixel
+    from md3d.perception.benchmark_real import RealFrame, RealObject, upscaled
+
+    h, w = 48, 64
+    depth = np.linspace(0.5, 1.0, h * w, dtype=np.float32).reshape(h, w)
+    labels = np.zeros((h, w), np.int32)
+    labels[20:30, 10:20] = 1
+    labels[0:4, 40:50] = 2  # cut off by the crop below
+    K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
+    frame = RealFrame("f", "test", np.zeros((h, w, 3), np.uint8), depth, K, labels,
+                      [RealObject(1, (15, 25), 100), RealObject(2, (45, 2), 40)])
+    big = upscaled(frame, (72, 128))
+    assert big.depth.shape == big.labels.shape == (72, 128) and big.rgb.shape == (72, 128, 3)
+    assert [o.label for o in big.objects] == [1]
+    (u, v), = [o.click for o in big.objects]
+    assert big.labels[v, u] == 1 and big.objects[0].pixels == 400
+    # a pixel's 3D point is the same before and after: K follows the scale and the crop
+    small = unproject_pixel(np.array([[15.0, 25.0]]), depth[25, 15][None], K)
+    scaled = unproject_pixel(np.array([[30.5, 38.5]]), big.depth[38, 30][None], big.K)
+    np.testing.assert_allclose(scaled, small, atol=1e-6)
+
+
 REAL = DATA / "real_clutter"
 
 
