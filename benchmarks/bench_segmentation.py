@@ -4,6 +4,7 @@ per-object mask IoU and centre error, old perception vs new, and per-stage timin
     python benchmarks/bench_segmentation.py [--seeds 0 1] [--heldout 2 3 4 5] [--size 720 1280] [--repeats 5]
                                             [--exact-depth] [--holes]
     python benchmarks/bench_segmentation.py --real DIR [--dev-frames NAME ...] [--sam-dir DIR] [--overlays OUT]
+                                            [--void-band PX] [--real-timing [--size H W] [--repeats N]]
 
 Scene seeds are split: `--seeds` (0, 1) are the development set the segmenter was tuned on, `--heldout`
 (2..5) were never looked at while changing code; both sets are reported, the held-out one is the number.
@@ -28,7 +29,9 @@ were judged on; the rest are held out); then the interactive protocol of click-b
 click at the most interior pixel of the largest error region, up to 10 clicks): NoC@85 / NoC@90 (clicks
 to reach that IoU, 10 when never) and the share never reached, strict and, beside it, with a void band of
 `--void-band` px around each true outline ignored (PASCAL VOC's void border: labels projected from
-annotated poses sit a few pixels off the image edges). Goals (issue 22): one-click IoU >= 0.8 for
+annotated poses sit a few pixels off the image edges). --real-timing first times a new frame, a click on
+another object and a prompt at --size on a synthetic scene rendered at that size (the baseline) and on each
+source's first real frame scaled to it. Goals (issue 22): one-click IoU >= 0.8 for
 >= 80% of objects, <= 1 merge per 20 objects, NoC@85 <= 2.0, median centre error <= 1.5 cm.
 """
 
