@@ -37,6 +37,22 @@ def test_positive_points_join_their_pieces_and_negative_ones_drop_theirs():
     assert split[5:15, 35:40].all() and not split[5:15, 50:55].any()  # one holds both: it is split
 
 
+def test_a_positive_point_on_a_larger_piece_adds_only_its_part_on_the_near_side_of_the_fold():
+    h, w = 44, 70
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    pts = np.stack([uu * 1e-3, vv * 1e-3, np.where(uu < 20, 1.0, 1.0 + (uu - 20) * 1e-3)], axis=-1)
+    labels = np.zeros((h, w), np.int32)
+    labels[2:8, 5:20] = 1  # the mask so far
+    labels[22:32, 10:20] = 4  # a missed part of the object, fused at a fold with a larger neighbour:
+    labels[10:40, 20:60] = 4
+    img = np.full((h, w, 3), 128, np.uint8)
+    out = apply_prompts(labels == 1, labels, (10, 5), [(13, 27, 1)], pts, img, 2, 10, 30.0)
+    assert out[2:8, 5:20].all() and out[22:32, 10:20].all() and not out[10:40, 27:60].any()  # cut near u = 20
+    # a piece no larger than the mask joins whole
+    whole = apply_prompts(labels == 4, labels, (40, 25), [(10, 5, 1)], pts, img, 2, 10, 30.0)
+    np.testing.assert_array_equal(whole, labels > 0)
+
+
 def test_a_negative_point_in_the_clicked_piece_splits_it_at_the_fold():
     labels, pts, img = _two_patches()
     piece = labels == 3

@@ -1,6 +1,7 @@
 """Click-to-fix prompts on a label map: positive points join their pieces, negative ones split off or drop theirs.
 
-A positive point (u, v, 1) adds the label under it; on a pixel no label holds (no depth, or standing off
+A positive point (u, v, 1) adds the label under it (of a label larger than the mask, the part nearer the
+point than the label's most interior pixel, split as below); on a pixel no label holds (no depth, or standing off
 the table too little to count as an object) it adds the connected such pixels of about its colour around
 it, never clean table. A negative point (u, v, 0) drops the label under it, unless a positive prompt (the first
 click included) lies in the same label: then that label is split between the prompts by the shortest
@@ -55,12 +56,38 @@ def apply_prompts(mask: np.ndarray, labels: np.ndarray, click: tuple[float, floa
         elif p:
             lab = int(labels[v, u])
             if lab:
-                mask |= labels == lab
+                mask |= _join(mask, labels == lab, points3d, u, v)
             else:
                 mask |= colour_region(image, free, u, v, reach, max_colour)
         else:
             mask = _drop(mask, labels, points3d, positives, pix, u, v, radius)
     return mask
+
+
+def _join(mask: np.ndarray, piece: np.ndarray, points3d: np.ndarray, u: int, v: int) -> np.ndarray:
+    """What a positive prompt at (u, v) adds of the `piece` under it: all of it, unless the piece is larger
+    than the mask; then the part nearer the prompt than the piece's most interior pixel (split at the fold
+    between them, as for a negative prompt): a piece that holds a missed part of the object and a larger
+    neighbour it is fused with gives the part, not the neighbour."""
+    if int(piece.sum()) <= int(mask.sum()):
+        return piece
+    from scipy.ndimage import distance_transform_edt
+
+    sl = _box(piece, 1)
+    inside = distance_transform_edt(np.pad(piece[sl], 1))[1:-1, 1:-1]
+    cv, cu = np.unravel_index(int(np.argmax(inside)), inside.shape)
+    centre = (int(cu) + sl[1].start, int(cv) + sl[0].start)
+    if (centre[0] - u) ** 2 + (centre[1] - v) ** 2 <= 4:
+        return piece
+    return piece & split_piece(piece, points3d, [(u, v)], [centre])
+
+
+def _box(mask: np.ndarray, pad: int) -> tuple[slice, slice]:
+    """The bounding box of `mask` grown by `pad` px, clipped to the image."""
+    vv, uu = np.nonzero(mask)
+    h, w = mask.shape
+    return (slice(max(int(vv.min()) - pad, 0), min(int(vv.max()) + pad + 1, h)),
+            slice(max(int(uu.min()) - pad, 0), min(int(uu.max()) + pad + 1, w)))
 
 
 def _drop(mask: np.ndarray, labels: np.ndarray, points3d: np.ndarray, positives: list[tuple[int, int]],
