@@ -53,6 +53,29 @@ def test_a_positive_point_on_a_larger_piece_adds_only_its_part_on_the_near_side_
     np.testing.assert_array_equal(whole, labels > 0)
 
 
+def test_a_positive_point_on_table_level_pixels_unlike_the_table_adds_them_never_the_table(box_scene):
+    from md3d.perception.segmenters.convexity import unlike_table
+
+    image = box_scene.image.copy()
+    box = np.all(image == (200, 40, 40), axis=2)
+    u = box_scene.object_px[0]
+    bottom = int(np.nonzero(box[:, u])[0].max())
+    strip = np.zeros_like(box)
+    strip[bottom + 4:bottom + 9, u - 8:u + 9] = True  # a low red rim on the table, off the box's outline
+    image[strip] = (200, 40, 40)
+    table = ~box & (box_scene.depth > 0)
+    np.testing.assert_array_equal(unlike_table(image, table, 30.0), ~table | strip)
+    cfg = depth_cfg(box_scene.depth.copy(), box_scene.K)
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9]}
+    plain = perceive(image, cfg, clicks).object_mask
+    assert not (plain & strip).any()
+    rim = perceive(image, cfg, {**clicks, "object_points": [[u, bottom + 6, 1]]}).object_mask
+    np.testing.assert_array_equal(rim, plain | strip)
+    tu, tv = box_scene.target_px
+    far = perceive(image, cfg, {**clicks, "object_points": [[tu, tv, 1]]}).object_mask
+    assert (far & ~plain).sum() == 1 and far[tv, tu]  # the clicked pixel only: table-coloured table stays table
+
+
 def test_a_negative_point_in_the_clicked_piece_splits_it_at_the_fold():
     labels, pts, img = _two_patches()
     piece = labels == 3

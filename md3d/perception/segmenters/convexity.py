@@ -232,10 +232,16 @@ class ConvexitySegmenter:
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
                            merge, heights if merge else None, pointmap.points[..., 2], ground if merge else None,
                            table)
-        if points:  # a positive prompt off every label may add pixels without depth, never clean table
+        if points:  # a positive prompt off every label may add pixels without depth, never table-coloured table
+            addable = ~table
+            if any(p[2] and table[int(round(p[1])), int(round(p[0]))] for p in points):  # a low rim, a foot
+                from md3d.perception.surface import array_key, cached
+
+                addable |= cached(("unlike table", key, array_key(image), _plane_key([plane]), self.min_height,
+                                   self.hole_colour), lambda: table & unlike_table(image, table, self.hole_colour))
             mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
                                  pixel_radius(labels.shape[1], self.click_radius),
-                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour, ~table,
+                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour, addable,
                                  pixel_radius(labels.shape[1], PROMPT_EDGE))
         if self.hole_radius > 0 and not pointmap.valid.all() and mask.any():
             mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
@@ -281,6 +287,13 @@ def colour_fill(mask: np.ndarray, labels: np.ndarray, image: np.ndarray, measure
     out[sl] = ~ok & (((owner > 0) & np.isin(owner, np.unique(lab[mask[sl] & ok]))) |
                      ((owner == 0) & _walled_by(~ok, mask[sl] & ok, ok)))
     return out
+
+
+def unlike_table(image: np.ndarray, table: np.ndarray, max_colour: float) -> np.ndarray:
+    """Pixels whose colour is more than `max_colour` (0..255, largest channel) from the median colour of the
+    `table` pixels: table-level pixels that do not look like the table may be an object's low part."""
+    ref = np.median(image[table][::7], axis=0).astype(np.int16)
+    return (np.abs(image.astype(np.int16) - ref) > max_colour).any(axis=2)
 
 
 def _walled_by(holes: np.ndarray, mask: np.ndarray, solid: np.ndarray, share: float = 0.5) -> np.ndarray:
