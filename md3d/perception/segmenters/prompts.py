@@ -1,15 +1,16 @@
 """Click-to-fix prompts on a label map: positive points join their pieces, negative ones split off or drop theirs.
 
 A positive point (u, v, 1) adds the label under it (of a label larger than the mask, the part nearer the
-point than the label's most interior pixel, split as below); on a pixel no label holds (no depth, or standing off
-the table too little to count as an object) it adds the connected such pixels of about its colour around
-it, never clean table. A negative point (u, v, 0) drops the label under it, unless a positive prompt (the first
-click included) lies in the same label: then that label is split between the prompts by the shortest
-path over its surface (3D steps, dearer across folds of the normals), and only the pixels nearer a
-positive prompt stay. A negative point on mask pixels no label holds (a filled hole or a colour fill)
-drops the connected piece of them it is on. A prompt within a few pixels of the mask's outline (a sliver
-the mask missed or took along an edge) moves the outline there instead: the pixels of its surface within
-that reach are added or removed. Everything works from the frame's cached label map.
+point than the label's most interior pixel, split as below); on a pixel no label holds (no depth, or
+standing off the table too little to count as an object) it adds the connected such pixels of about its
+colour around it, among those the segmenter lets it add (never table that looks like the table). A
+negative point (u, v, 0) drops the label under it, unless a positive prompt (the first click included) lies
+in the same label: then that label is split between the prompts by the shortest path over its surface (3D
+steps, dearer across folds of the normals), and only the pixels nearer a positive prompt stay. A negative
+point on mask pixels no label holds (a filled hole or a colour fill) drops the connected piece of them it
+is on. A prompt within a few pixels of the mask's outline (a sliver the mask missed or took along an edge)
+moves the outline there instead: the pixels of its surface within that reach are added or removed.
+Everything works from the frame's cached label map.
 """
 
 from __future__ import annotations
