@@ -4,6 +4,7 @@ per-object mask IoU and centre error, old perception vs new, and per-stage timin
     python benchmarks/bench_segmentation.py [--seeds 0 1] [--heldout 2 3 4 5] [--size 720 1280] [--repeats 5]
                                             [--exact-depth] [--holes]
     python benchmarks/bench_segmentation.py --real DIR [--dev-frames NAME ...] [--sam-dir DIR] [--overlays OUT]
+                                            [--void-band PX] [--real-timing [--size H W] [--repeats N]]
 
 Scene seeds are split: `--seeds` (0, 1) are the development set the segmenter was tuned on, `--heldout`
 (2..5) were never looked at while changing code; both sets are reported, the held-out one is the number.
@@ -26,7 +27,11 @@ one-click IoU, whether the mask takes most of another object (a merge), the cent
 one, and the time per frame, in rows per source and per frame split (`--dev-frames`: the frames changes
 were judged on; the rest are held out); then the interactive protocol of click-based segmentation (next
 click at the most interior pixel of the largest error region, up to 10 clicks): NoC@85 / NoC@90 (clicks
-to reach that IoU, 10 when never) and the share never reached. Goals (issue 22): one-click IoU >= 0.8 for
+to reach that IoU, 10 when never) and the share never reached, strict and, beside it, with a void band of
+`--void-band` px around each true outline ignored (PASCAL VOC's void border: labels projected from
+annotated poses sit a few pixels off the image edges). --real-timing first times a new frame, a click on
+another object and a prompt at --size on a synthetic scene rendered at that size (the baseline) and on each
+source's first real frame scaled to it. Goals (issue 22): one-click IoU >= 0.8 for
 >= 80% of objects, <= 1 merge per 20 objects, NoC@85 <= 2.0, median centre error <= 1.5 cm.
 """
 
@@ -296,11 +301,12 @@ def real_segmenter(method: str, sam_dir: str | None):  # noqa: ANN201
     return CONVEXITY
 
 
-def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
-    """Per object of a real frame: (label, IoU, merged labels, centre error m or nan, seconds), one click."""
+def evaluate_real(frame, method: str, sam_dir: str | None = None, void_px: int = 0):  # noqa: ANN001, ANN201
+    """Per object of a real frame: (label, IoU, merged labels, centre error m or nan, seconds, mask, IoU with
+    a void band of `void_px` px around the true outline left out), one click."""
     from md3d.errors import InputError, PerceptionError
     from md3d.perception import perceive
-    from md3d.perception.benchmark_real import iou, merged_into
+    from md3d.perception.benchmark_real import iou, merged_into, void_band
     from md3d.perception.surface import clear_cache
 
     source = {"_target_": "md3d.perception.sources.SyntheticSource", "depth": frame.depth, "K": frame.K}
@@ -322,15 +328,17 @@ def evaluate_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN0
         dt = time.perf_counter() - t0
         err = np.nan if obj.centre is None else (np.inf if centre is None else
                                                  float(np.linalg.norm(centre - obj.centre)))
-        rows.append((obj.label, iou(mask, truth), merged_into(mask, frame.labels, obj.label), err, dt, mask))
+        rows.append((obj.label, iou(mask, truth), merged_into(mask, frame.labels, obj.label), err, dt, mask,
+                     iou(mask, truth, void_band(truth, void_px))))
     return rows
 
 
-def interactive_real(frame, method: str, sam_dir: str | None = None):  # noqa: ANN001, ANN201
-    """Per object of a real frame: the IoU after each of up to MAX_CLICKS protocol clicks and the seconds of
-    every click after the first (the label map cached)."""
-    from md3d.errors import InputError, PerceptionError
-    from md3d.perception.benchmark_real import iou, next_click
+def interactive_real(frame, method: str, sam_dir: str | None = None, void_px: int = 0):  # noqa: ANN001, ANN201
+    """Per object of a real frame, for the strict protocol and (with `void_px`) its void-band variant: the IoU
+    after each of up to MAX_CLICKS protocol clicks and the seconds of every click after the first (the label
+    map cached)."""
+    from md3d.errors import InputError
+    from md3d.perception.benchmark_real import void_band
     from md3d.perception.pointmap import build
     from md3d.perception.surface import clear_cache
 
@@ -339,48 +347,61 @@ def interactive_real(frame, method: str, sam_dir: str | None = None):  # noqa: A
     out = []
     for obj in frame.objects:
         truth = frame.labels == obj.label
+        voids = {"strict": None} | ({f"void {void_px} px": void_band(truth, void_px)} if void_px else {})
         try:
-            pm, valid, plane, planes = real_inputs(frame, obj.click)
+            inputs = real_inputs(frame, obj.click)
         except InputError:  # no depth under the first click
-            out.append(([0.0] * MAX_CLICKS, []))
+            out.append({k: ([0.0] * MAX_CLICKS, []) for k in voids})
             continue
-        points: list[tuple[int, int, int]] = []
-        mask = np.zeros_like(truth)
-        ious, times = [], []
-        for k in range(MAX_CLICKS):
-            if k:
-                nxt = next_click(mask, truth)
-                if nxt is None:
-                    ious += [ious[-1]] * (MAX_CLICKS - k)
-                    break
-                points.append(nxt)
-            t0 = time.perf_counter()
-            try:
-                mask = np.asarray(seg(frame.rgb, obj.click, pointmap=pm, valid=valid, plane=plane, voxel_size=None,
-                                      planes=planes, points=points or None), dtype=bool)
-            except PerceptionError:
-                mask = np.zeros_like(truth)
-            if k:
-                times.append(time.perf_counter() - t0)
-            ious.append(iou(mask, truth))
-        out.append((ious, times))
+        out.append({k: click_protocol(seg, frame, obj.click, inputs, truth, void) for k, void in voids.items()})
     return out
 
 
+def click_protocol(seg, frame, click, inputs, truth, void):  # noqa: ANN001, ANN201 - (IoUs, seconds)
+    """The protocol for one object: IoU (outside `void`) after each click, seconds of each further click."""
+    from md3d.errors import PerceptionError
+    from md3d.perception.benchmark_real import iou, next_click
+
+    pm, valid, plane, planes = inputs
+    points: list[tuple[int, int, int]] = []
+    mask = np.zeros_like(truth)
+    ious, times = [], []
+    for k in range(MAX_CLICKS):
+        if k:
+            nxt = next_click(mask, truth, void)
+            if nxt is None:
+                ious += [ious[-1]] * (MAX_CLICKS - k)
+                break
+            points.append(nxt)
+        t0 = time.perf_counter()
+        try:
+            mask = np.asarray(seg(frame.rgb, click, pointmap=pm, valid=valid, plane=plane, voxel_size=None,
+                                  planes=planes, points=points or None), dtype=bool)
+        except PerceptionError:
+            mask = np.zeros_like(truth)
+        if k:
+            times.append(time.perf_counter() - t0)
+        ious.append(iou(mask, truth, void))
+    return ious, times
+
+
 def _real_cells(rows) -> str:  # noqa: ANN001
-    """Table cells of one-click rows: objects, median IoU, IoU >= 0.8, merges, centre error, time."""
+    """Table cells of one-click rows: objects, median IoU, IoU >= 0.8 (strict, void band), merges, centre
+    error."""
     ious = np.array([r[1] for r in rows])
+    void = np.array([r[6] for r in rows])
     merges = sum(len(r[2]) > 0 for r in rows)
     errs = np.array([r[3] for r in rows if not np.isnan(r[3])])
     centre = (f"{100 * np.median(errs):.2f} | {100 * (errs <= 0.015).mean():.0f}%" if len(errs) else "- | -")
     return (f"{len(rows)} | {np.median(ious):.3f} | {100 * (ious >= 0.8).mean():.0f}% "
-            f"({int((ious >= 0.8).sum())}) | {merges} | {centre}")
+            f"({int((ious >= 0.8).sum())}) | {100 * (void >= 0.8).mean():.0f}% | {merges} | {centre}")
 
 
 def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | None, overlays: str | None,
-                   verbose: bool, only: set[str] | None = None) -> None:
+                   verbose: bool, only: set[str] | None = None, void_px: int = 5,
+                   timing: tuple[tuple[int, int], int] | None = None) -> None:
     """Print the one-click and interactive tables on the real frames under `root`."""
-    from md3d.perception.benchmark_real import clicks_to_reach, load_frames
+    from md3d.perception.benchmark_real import load_frames
 
     frames = [f for f in load_frames(root) if not only or f.name in only]
     groups = {}
@@ -390,14 +411,16 @@ def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | 
     groups["held-out"] = [f.name for f in frames if f.name not in dev]
     groups["all"] = [f.name for f in frames]
     groups = {g: set(names) for g, names in groups.items() if names}
+    if timing:
+        timing_table(frames, *timing)
     n_obj = sum(len(f.objects) for f in frames)
     print(f"\n## real frames: {len(frames)} frames, {n_obj} objects ({root}), one click at each object's most "
           "interior pixel\n")
-    print("| method | frames | objects | median IoU | IoU>=0.8 | merges | median centre err cm | err<=1.5cm | "
-          "ms first click | ms later click |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
+    print(f"| method | frames | objects | median IoU | IoU>=0.8 | IoU>=0.8 void {void_px} px | merges | "
+          "median centre err cm | err<=1.5cm | ms first click | ms later click |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
     for method in methods:
-        per = {f.name: evaluate_real(f, method, sam_dir) for f in frames}
+        per = {f.name: evaluate_real(f, method, sam_dir, void_px) for f in frames}
         if verbose:
             for f in frames:
                 for obj, r in zip(f.objects, per[f.name], strict=True):
@@ -421,23 +444,87 @@ def real_benchmark(root: str, methods: list[str], dev: set[str], sam_dir: str | 
           "mIoU 5 clicks | ms further click |")
     print("|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|", flush=True)
     for method in inter:
-        per = {f.name: interactive_real(f, method, sam_dir) for f in frames}
+        per = {f.name: interactive_real(f, method, sam_dir, void_px) for f in frames}
         if verbose:
             for f in frames:
-                for obj, (ious, _) in zip(f.objects, per[f.name], strict=True):
-                    print(f"  {method} {f.name} #{obj.label} " + " ".join(f"{x:.2f}" for x in ious), flush=True)
-        for g, names in groups.items():
-            runs = [r for n in sorted(names) for r in per[n]]
-            curves = np.array([r[0] for r in runs])
-            times = [t for r in runs for t in r[1]]
-            n85 = [clicks_to_reach(list(c), 0.85, MAX_CLICKS) for c in curves]
-            n90 = [clicks_to_reach(list(c), 0.90, MAX_CLICKS) for c in curves]
-            never85 = np.mean([c.max() < 0.85 for c in curves])
-            never90 = np.mean([c.max() < 0.90 for c in curves])
-            print(f"| {method} | {g} | {len(runs)} | {np.mean(n85):.2f} | {np.mean(n90):.2f} | {100 * never85:.0f}% | "
-                  f"{100 * never90:.0f}% | {curves[:, 0].mean():.3f} | {curves[:, 2].mean():.3f} | "
-                  f"{curves[:, 4].mean():.3f} | {1000 * np.median(times) if times else float('nan'):.0f} |",
-                  flush=True)
+                for obj, r in zip(f.objects, per[f.name], strict=True):
+                    for variant, (ious, _) in r.items():
+                        print(f"  {method} {variant} {f.name} #{obj.label} " + " ".join(f"{x:.2f}" for x in ious),
+                              flush=True)
+        for variant in next(iter(per.values()))[0]:
+            name = method if variant == "strict" else f"{method} ({variant})"
+            for g, names in groups.items():
+                runs = [r[variant] for n in sorted(names) for r in per[n]]
+                print(f"| {name} | {g} | {_protocol_cells(runs)} |", flush=True)
+
+
+def _protocol_cells(runs) -> str:  # noqa: ANN001
+    """Table cells of the protocol: objects, NoC@85/90, never reached, mIoU after 1/3/5 clicks, ms per click."""
+    from md3d.perception.benchmark_real import clicks_to_reach
+
+    curves = np.array([r[0] for r in runs])
+    times = [t for r in runs for t in r[1]]
+    n85 = [clicks_to_reach(list(c), 0.85, MAX_CLICKS) for c in curves]
+    n90 = [clicks_to_reach(list(c), 0.90, MAX_CLICKS) for c in curves]
+    never85 = np.mean([c.max() < 0.85 for c in curves])
+    never90 = np.mean([c.max() < 0.90 for c in curves])
+    return (f"{len(runs)} | {np.mean(n85):.2f} | {np.mean(n90):.2f} | {100 * never85:.0f}% | {100 * never90:.0f}% | "
+            f"{curves[:, 0].mean():.3f} | {curves[:, 2].mean():.3f} | {curves[:, 4].mean():.3f} | "
+            f"{1000 * np.median(times) if times else float('nan'):.0f}")
+
+
+def click_times(frame, repeats: int) -> dict[str, float]:  # noqa: ANN001
+    """Median seconds, cache cleared before each run, of a new frame's first click (filter, normals, plane,
+    label map, mask), a click on another object of it and a correcting prompt (a negative point in the mask)."""
+    from md3d.perception.segmenters import ConvexitySegmenter
+    from md3d.perception.surface import clear_cache
+
+    first, other = sorted(frame.objects, key=lambda o: -o.pixels)[:2]
+    seg = ConvexitySegmenter()
+    runs = []
+    for _ in range(repeats + 1):
+        clear_cache()
+        t0 = time.perf_counter()
+        pm, valid, plane, planes = real_inputs(frame, first.click)
+        mask = seg(frame.rgb, first.click, pointmap=pm, valid=valid, plane=plane, planes=planes)
+        t1 = time.perf_counter()
+        seg(frame.rgb, other.click, pointmap=pm, valid=valid, plane=plane, planes=planes)
+        t2 = time.perf_counter()
+        vv, uu = np.nonzero(mask)
+        prompt = [(int(uu[len(uu) // 2]), int(vv[len(vv) // 2]), 0)]
+        seg(frame.rgb, first.click, pointmap=pm, valid=valid, plane=plane, planes=planes, points=prompt)
+        runs.append({"new frame": t1 - t0, "another object": t2 - t1, "a prompt": time.perf_counter() - t2})
+    runs = runs[1:]  # the first run compiles / loads numba's cache
+    return {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+
+
+def timing_table(frames, size: tuple[int, int], repeats: int) -> None:  # noqa: ANN001
+    """Click times at `size` on a synthetic scene rendered at that size (the baseline) and on each source's
+    first frame scaled to it."""
+    from md3d.perception.benchmark_real import RealFrame, RealObject, upscaled
+    from md3d.perception.benchmark_scenes import cluttered_scene
+
+    sc = cluttered_scene(2, 45.0, size, sensor=True)
+    labels = np.zeros(sc.instance.shape, np.int32)
+    for k, obj in enumerate(sc.objects, start=1):
+        labels[sc.instance == obj.instance_id] = k
+    objs = [RealObject(k, obj.click, int((labels == k).sum())) for k, obj in enumerate(sc.objects, start=1)]
+    rows = [("synthetic seed 2, 45 deg (baseline)", RealFrame("synthetic", "synthetic", sc.rgb, sc.depth, sc.K,
+                                                                labels, objs))]
+    seen = set()
+    for f in frames:
+        if f.source not in seen and len(f.objects) >= 2:
+            seen.add(f.source)
+            rows.append((f"{f.name} (scaled)", upscaled(f, size)))
+    print(f"\nClick times at {size[1]}x{size[0]}, one thread, median of {repeats} (cache cleared each run):\n")
+    print("| frame | new frame ms | another object ms | a prompt ms | new frame / baseline |")
+    print("|---|---:|---:|---:|---:|", flush=True)
+    base = None
+    for name, frame in rows:
+        t = click_times(frame, repeats)
+        base = base or t["new frame"]
+        print(f"| {name} | {1000 * t['new frame']:.0f} | {1000 * t['another object']:.0f} | "
+              f"{1000 * t['a prompt']:.0f} | {t['new frame'] / base:.2f}x |", flush=True)
 
 
 def save_overlays(frames, per, method: str, out: str) -> None:  # noqa: ANN001
@@ -483,6 +570,12 @@ def main() -> None:
     ap.add_argument("--overlays", metavar="OUT", help="--real: write one overlay PNG per frame and method here")
     ap.add_argument("--verbose", action="store_true", help="--real: one line per object")
     ap.add_argument("--frames", nargs="*", help="--real: only these frames (by folder name)")
+    ap.add_argument("--real-timing", action="store_true",
+                    help="--real: first the click times at --size on a synthetic scene and on each source's first "
+                         "frame scaled to it")
+    ap.add_argument("--void-band", type=int, default=5, metavar="PX",
+                    help="--real: also the protocol with a band of PX px around each true outline ignored "
+                         "(PASCAL VOC's void border; 0 = strict only)")
     args = ap.parse_args()
     from md3d.perception.benchmark_scenes import cluttered_scene
 
@@ -495,7 +588,8 @@ def main() -> None:
             methods.append("sam")
         try:
             real_benchmark(args.real, methods, set(args.dev_frames), args.sam_dir, args.overlays, args.verbose,
-                           set(args.frames or ()))
+                           set(args.frames or ()), max(args.void_band, 0),
+                           (tuple(args.size), args.repeats) if args.real_timing else None)
         except InputError as exc:
             print(f"error: {exc}", file=sys.stderr)
             raise SystemExit(2) from None

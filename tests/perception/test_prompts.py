@@ -37,6 +37,45 @@ def test_positive_points_join_their_pieces_and_negative_ones_drop_theirs():
     assert split[5:15, 35:40].all() and not split[5:15, 50:55].any()  # one holds both: it is split
 
 
+def test_a_positive_point_on_a_larger_piece_adds_only_its_part_on_the_near_side_of_the_fold():
+    h, w = 44, 70
+    vv, uu = np.mgrid[0:h, 0:w].astype(np.float64)
+    pts = np.stack([uu * 1e-3, vv * 1e-3, np.where(uu < 20, 1.0, 1.0 + (uu - 20) * 1e-3)], axis=-1)
+    labels = np.zeros((h, w), np.int32)
+    labels[2:8, 5:20] = 1  # the mask so far
+    labels[22:32, 10:20] = 4  # a missed part of the object, fused at a fold with a larger neighbour:
+    labels[10:40, 20:60] = 4
+    img = np.full((h, w, 3), 128, np.uint8)
+    out = apply_prompts(labels == 1, labels, (10, 5), [(13, 27, 1)], pts, img, 2, 10, 30.0)
+    assert out[2:8, 5:20].all() and out[22:32, 10:20].all() and not out[10:40, 27:60].any()  # cut near u = 20
+    # a piece no larger than the mask joins whole
+    whole = apply_prompts(labels == 4, labels, (40, 25), [(10, 5, 1)], pts, img, 2, 10, 30.0)
+    np.testing.assert_array_equal(whole, labels > 0)
+
+
+def test_a_positive_point_on_table_level_pixels_unlike_the_table_adds_them_never_the_table(box_scene):
+    from md3d.perception.segmenters.convexity import unlike_table
+
+    image = box_scene.image.copy()
+    box = np.all(image == (200, 40, 40), axis=2)
+    u = box_scene.object_px[0]
+    bottom = int(np.nonzero(box[:, u])[0].max())
+    strip = np.zeros_like(box)
+    strip[bottom + 4:bottom + 9, u - 8:u + 9] = True  # a low red rim on the table, off the box's outline
+    image[strip] = (200, 40, 40)
+    table = ~box & (box_scene.depth > 0)
+    np.testing.assert_array_equal(unlike_table(image, table, 30.0), ~table | strip)
+    cfg = depth_cfg(box_scene.depth.copy(), box_scene.K)
+    clicks = {"object": box_scene.object_px, "target": box_scene.target_px, "gripper_xyz": [0.1, -0.3, 0.9]}
+    plain = perceive(image, cfg, clicks).object_mask
+    assert not (plain & strip).any()
+    rim = perceive(image, cfg, {**clicks, "object_points": [[u, bottom + 6, 1]]}).object_mask
+    np.testing.assert_array_equal(rim, plain | strip)
+    tu, tv = box_scene.target_px
+    far = perceive(image, cfg, {**clicks, "object_points": [[tu, tv, 1]]}).object_mask
+    assert (far & ~plain).sum() == 1 and far[tv, tu]  # the clicked pixel only: table-coloured table stays table
+
+
 def test_a_negative_point_in_the_clicked_piece_splits_it_at_the_fold():
     labels, pts, img = _two_patches()
     piece = labels == 3
@@ -116,6 +155,50 @@ def test_next_click_goes_to_the_largest_error_region():
     labels[truth] = 1
     labels[5:25, 20:35] = 2
     assert merged_into(wrong, labels, 1) == [2] and merged_into(truth, labels, 1) == []
+
+
+def test_the_void_band_variant_ignores_a_thin_band_around_the_true_outline():
+    from md3d.perception.benchmark_real import iou, next_click, void_band
+
+    truth = np.zeros((40, 50), bool)
+    truth[10:30, 10:35] = True
+    truth[0:8, 40:50] = True  # a second piece cut by the image border: the border is no outline
+    assert void_band(truth, 0) is None
+    band = void_band(truth, 3)
+    assert band[10, 20] and band[7, 20] and band[12, 20] and not band[14, 20] and not band[20, 20]
+    assert not band[0, 45] and band[8, 45] and not band[3, 45]
+    shifted = truth.copy()  # the inner piece offset by 2 px from the image, as a label projected from a pose
+    shifted[10:30, 10:35] = False
+    shifted[12:32, 12:37] = True
+    assert iou(shifted, truth) < 0.85 and iou(shifted, truth, band) == 1.0
+    assert next_click(shifted, truth) is not None and next_click(shifted, truth, band) is None
+    missed = shifted.copy()
+    missed[15:25, 15:30] = False  # a real miss inside: still the next click, positive, outside the band
+    u, v, positive = next_click(missed, truth, band)
+    assert positive == 1 and truth[v, u] and not band[v, u]
+
+
+def test_a_frame_scaled_for_timing_keeps_its_geometry_and_clicks():
+    from md3d.geometry import unproject_pixel
+    from md3d.perception.benchmark_real import RealFrame, RealObject, upscaled
+
+    h, w = 48, 64
+    depth = np.linspace(0.5, 1.0, h * w, dtype=np.float32).reshape(h, w)
+    labels = np.zeros((h, w), np.int32)
+    labels[20:30, 10:20] = 1
+    labels[0:4, 40:50] = 2  # cut off by the crop below
+    K = np.array([[60.0, 0, 31.5], [0, 60.0, 23.5], [0, 0, 1]])
+    frame = RealFrame("f", "test", np.zeros((h, w, 3), np.uint8), depth, K, labels,
+                      [RealObject(1, (15, 25), 100), RealObject(2, (45, 2), 40)])
+    big = upscaled(frame, (72, 128))
+    assert big.depth.shape == big.labels.shape == (72, 128) and big.rgb.shape == (72, 128, 3)
+    assert [o.label for o in big.objects] == [1]
+    (u, v), = [o.click for o in big.objects]
+    assert big.labels[v, u] == 1 and big.objects[0].pixels == 400
+    # a pixel's 3D point is the same before and after: K follows the scale and the crop
+    small = unproject_pixel(np.array([[15.0, 25.0]]), depth[25, 15][None], K)
+    scaled = unproject_pixel(np.array([[30.5, 38.5]]), big.depth[38, 30][None], big.K)
+    np.testing.assert_allclose(scaled, small, atol=1e-6)
 
 
 REAL = DATA / "real_clutter"
@@ -238,5 +321,6 @@ def test_the_real_frame_benchmark_runs_on_any_folder_of_that_layout(two_boxes, t
     r = subprocess.run([sys.executable, "benchmarks/bench_segmentation.py", "--real", str(tmp_path), "--methods",
                         "convexity", "true-mask"], cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 0 |" in r.stdout
+    assert "| convexity | YCB-Video | 3 |" in r.stdout and "| true-mask | all | 3 | 1.000 | 100% (3) | 100% | 0 |" in r.stdout
     assert "NoC@85" in r.stdout and "| convexity | held-out | 3 |" in r.stdout
+    assert "| convexity (void 5 px) | all | 3 |" in r.stdout  # the void-band variant beside the strict rows
