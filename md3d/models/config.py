@@ -8,56 +8,16 @@ their model was trained with filled in by `upgrade_export_config` before validat
 from __future__ import annotations
 
 import copy
-import dataclasses
-import types
 import typing
 from dataclasses import dataclass
 from typing import Any
 
 from md3d.errors import InputError
 from md3d.latent_edit import GripperLatentConfig, ObjectLatentConfig
+from md3d.utils.typed import build_dataclass
 
 CONDITIONS = ("edited", "first_frame")
 TRAIN_MODES = ("full", "temporal", "lora")
-
-
-def _is_dataclass_type(tp: Any) -> bool:
-    return isinstance(tp, type) and dataclasses.is_dataclass(tp)
-
-
-def _optional_dataclass(tp: Any) -> type | None:
-    """The dataclass in `X` or `X | None`, else None."""
-    if _is_dataclass_type(tp):
-        return tp
-    if typing.get_origin(tp) in (typing.Union, types.UnionType):
-        inner = [a for a in typing.get_args(tp) if a is not type(None)]
-        if len(inner) == 1 and _is_dataclass_type(inner[0]):
-            return inner[0]
-    return None
-
-
-def build_dataclass(cls: type, data: Any, path: str) -> Any:
-    """`cls(**data)` with nested dataclasses built the same way; unknown or missing keys raise InputError."""
-    if not isinstance(data, typing.Mapping):
-        raise InputError(f"{path}: expected a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
-    if unknown:
-        raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; expected some of {', '.join(sorted(fields))}")
-    missing = sorted(n for n, f in fields.items() if n not in data and f.default is dataclasses.MISSING
-                     and f.default_factory is dataclasses.MISSING)
-    if missing:
-        raise InputError(f"{path}: missing key(s) {', '.join(missing)}")
-    values = {}
-    for name, value in data.items():
-        sub = _optional_dataclass(hints[name])
-        values[name] = build_dataclass(sub, value, f"{path}.{name}") if sub is not None and value is not None \
-            else value
-    try:
-        return cls(**values)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: {exc}") from exc
 
 
 def _positive(path: str, value: Any, integer: bool = False) -> Any:
