@@ -70,14 +70,14 @@ def main() -> None:
     scenes: list[tuple[str, PointMap, GridConfig, np.ndarray | None]] = []
     pm = tum_pointmap()
     if pm is not None:
-        scenes.append(("TUM desk (real Kinect)", pm, GridConfig(fit="scene"), None))
+        scenes.append(("TUM desk (real Kinect)", pm, GridConfig.shipped(fit="scene"), None))
     try:
         from md3d.data.synthetic import demo_scene
 
         demo = demo_scene(image_size=(H, W))
         lo, hi = demo.occupancy.bounds
         scenes.append(("synthetic demo", PointMap.from_depth(demo.depth, demo.K),
-                       GridConfig(bounds=[lo.tolist(), hi.tolist()]), np.asarray(demo.object_voxels, bool)))
+                       GridConfig.shipped(bounds=[lo.tolist(), hi.tolist()]), np.asarray(demo.object_voxels, bool)))
     except ImportError:
         pass
     if not scenes:

@@ -88,7 +88,7 @@ def main() -> None:
     print("| scene | stage | md3d wall (ms) | md3d CPU (ms) | reference wall (ms) | reference CPU (ms) "
           "| speed-up (wall) | speed-up (CPU) |", flush=True)
     print("|---|---|---:|---:|---:|---:|---:|---:|", flush=True)
-    cfg = PlannerConfig()
+    cfg = PlannerConfig.shipped()
     rows = []
     for name, s in _scenes(args.quick):
         occupancy = s.grid.occupied.mean()

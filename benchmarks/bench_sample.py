@@ -36,12 +36,14 @@ REAL = {
 
 
 def compose(*overrides: str):
-    """conf/sample.yaml with overrides, as sample.py composes it."""
+    """conf/sample.yaml with overrides, typed as sample.py runs it (md3d.pipeline.config.SampleConfig)."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
+    from md3d.pipeline.config import sample_config
+
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
-        return hydra_compose("sample", overrides=list(overrides))
+        return sample_config(hydra_compose("sample", overrides=list(overrides)))
 
 
 def median(values: list[float]) -> float:
@@ -51,8 +53,6 @@ def median(values: list[float]) -> float:
 
 def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object, tuple]:
     """Run the demo `repeats` times in-process (backbone loaded once); per-run stage timings."""
-    from omegaconf import OmegaConf
-
     from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.inputs import inputs_from_config
     from md3d.pipeline.run import run_job
@@ -65,9 +65,9 @@ def pipeline_runs(repeats: int) -> tuple[list[dict[str, float]], object, object,
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         print("warm-up run (numba / torch) ...", file=sys.stderr, flush=True)
-        run_job(cfg, inputs, generators, Path(tmp) / "warmup", OmegaConf.to_yaml(cfg))  # numba / torch warm-up
+        run_job(cfg, inputs, generators, Path(tmp) / "warmup", cfg.to_yaml())  # numba / torch warm-up
         for i in range(repeats):
-            runs.append(run_job(cfg, inputs, generators, Path(tmp) / f"run{i}", OmegaConf.to_yaml(cfg)).timings)
+            runs.append(run_job(cfg, inputs, generators, Path(tmp) / f"run{i}", cfg.to_yaml()).timings)
             total = sum(v for k, v in runs[-1].items() if "/" not in k)
             print(f"run {i + 1}/{repeats}: {total:.2f} s", file=sys.stderr, flush=True)
     scene = perceive(cfg, inputs)
@@ -130,10 +130,10 @@ def matmul_rate(n: int = 1536, repeats: int = 5) -> float:
 
 def planning_seconds(scene, frames: int, repeats: int) -> tuple[float, object]:
     """Median planner time on the demo's perceived 64^3 grid for `frames` frames, and the plan."""
-    from md3d.planning import make_config, plan_pick_and_place
+    from md3d.planning import plan_pick_and_place
 
     cfg = compose()
-    config = make_config(cfg.planner, cfg.velocity)
+    config = cfg.plan
     times = []
     for _ in range(repeats + 1):
         t0 = time.perf_counter()

@@ -88,7 +88,7 @@ def legacy(scene, click):  # noqa: ANN001, ANN201 - (mask, centre)
     from md3d.perception.segmenters import GeometricSegmenter
 
     pm = PointMap.from_depth(scene.depth, scene.K)
-    cfg = GridConfig(fit="scene")
+    cfg = GridConfig.shipped(fit="scene")
     valid = filter_pointmap(pm, cfg.edge_threshold)
     _, vs = scene_frame(pm, valid, cfg)
     idx = np.flatnonzero(valid)
@@ -170,8 +170,8 @@ def stage_times(scene, repeats: int) -> dict[str, float]:  # noqa: ANN001
     from md3d.perception.surface import clear_cache
 
     pm = PointMap.from_depth(scene.depth, scene.K)
-    cfg = GridConfig()
-    col = GridConfig(densify="column")
+    cfg = GridConfig.shipped()
+    col = GridConfig.shipped(densify="column")
     obj = scene.objects[0]
     u, v = obj.click
     runs = []
@@ -281,7 +281,7 @@ def real_inputs(frame, click):  # noqa: ANN001, ANN201 - (PointMap, valid, suppo
     from md3d.perception.plane import support_plane
     from md3d.perception.pointmap import PointMap
 
-    cfg = GridConfig()
+    cfg = GridConfig.shipped()
     pm = PointMap.from_depth(frame.depth, frame.K)
     valid = filter_pointmap(pm, cfg.edge_threshold, cfg.min_confidence)
     plane, planes = support_plane(pm, valid, cfg, above=surface_point(pm.points, valid, click, "object"),

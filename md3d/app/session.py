@@ -13,6 +13,8 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.pipeline.config import SampleConfig, sample_config
+from md3d.pipeline.generator import LazyGenerator
 from md3d.utils.trust import integer, number
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -41,10 +43,6 @@ class Choices:
     extra: str = ""  # more key=value settings, space separated (md3d.app.settings; e.g. scene.checkpoint=/weights/vggt)
 
 
-def _list(values: Any) -> str:
-    return "[" + ",".join(f"{float(v):g}" for v in values) + "]"
-
-
 def parse_intrinsics(text: str) -> list[float]:
     """'fx,fy,cx,cy' (commas or spaces) -> four floats; InputError otherwise."""
     parts = [p for p in str(text).replace(",", " ").replace("[", " ").replace("]", " ").split() if p]
@@ -57,12 +55,19 @@ def parse_intrinsics(text: str) -> list[float]:
     return values
 
 
-def overrides(choices: Choices, out_dir: Path) -> list[str]:
-    """The sample.py command-line overrides of a run (the page shows them as the equivalent command).
+@dataclass(frozen=True)
+class RunFields:
+    """The page's fields, parsed (md3d.app.settings: registry names, typed clicks and settings, no code):
+    the preset chosen for each config group, and the typed values of sample.yaml's keys (a dotted key sets
+    one setting of a group or of `grid`)."""
 
-    Every field is parsed first (md3d.app.settings: registry names, typed clicks and settings, no code), and
-    each override is written from the typed value, so what a client sends never reaches Hydra as text."""
-    from md3d.app.settings import checked_text, literal, parse_clicks, parse_more_settings
+    groups: tuple[tuple[str, str], ...]  # (group, preset name)
+    values: tuple[tuple[str, Any], ...]  # (key or group.key, typed value)
+
+
+def run_fields(choices: Choices, out_dir: Path) -> RunFields:
+    """Every field of the page parsed and typed; InputError names the first bad one."""
+    from md3d.app.settings import checked_text, parse_clicks, parse_more_settings
     from md3d.utils.registry import choose
 
     c = choices
@@ -76,34 +81,45 @@ def overrides(choices: Choices, out_dir: Path) -> list[str]:
     scene = "synthetic" if c.source == "demo" else c.source
     extra = parse_more_settings(c.extra, {"scene": scene, "segmenter": "convexity", "planner": planner,
                                           "velocity": velocity})
-    args = [f"planner={planner}", f"velocity={velocity}", f"seed={_int(c.seed, 'seed')}", f"out_dir={out_dir}"]
+    groups: list[tuple[str, str]] = [("planner", planner), ("velocity", velocity)]
     if not ckpt:  # an export names its own backbone
-        args.insert(0, f"backbone={choose('backbone', c.backbone, 'backbone')}")
-    if "segmenter" in extra:  # a group choice comes before the settings of that group
-        args.append(f"segmenter={extra.pop('segmenter')}")
+        groups.insert(0, ("backbone", choose("backbone", c.backbone, "backbone")))
+    if "segmenter" in extra:
+        groups.append(("segmenter", extra.pop("segmenter")))
+    values: list[tuple[str, Any]] = [("seed", _int(c.seed, "seed")), ("out_dir", str(out_dir))]
     if c.source != "demo":
         if not image:
             raise InputError("image: load an image (or pick the built-in demo scene)")
-        args += [f"image={literal(image)}", f"scene={c.source}"]
+        groups.append(("scene", c.source))
+        values.append(("image", image))
     if c.source == "depth":
         if not depth:
             raise InputError("depth: give the depth file of the image (.npy in metres or a 16-bit PNG)")
-        scale = number(positive=True)(c.depth_scale, "depth_scale")
-        args += [f"scene.depth={literal(depth)}", f"scene.intrinsics={_list(parse_intrinsics(c.intrinsics))}",
-                 f"scene.depth_scale={scale:g}"]
+        values += [("scene.depth", depth), ("scene.intrinsics", parse_intrinsics(c.intrinsics)),
+                   ("scene.depth_scale", number(positive=True)(c.depth_scale, "depth_scale"))]
     if prompt:
-        args.append(f"prompt={json.dumps(prompt)}")
+        values.append(("prompt", prompt))
     for key in (*CLICK_ORDER, "gripper_height", "gripper_xyz", "box", "object_points"):
         if clicks.get(key) is not None:  # gripper_height: the table-click gripper mode (md3d.perception Clicks)
-            args.append(f"{key}={literal(clicks[key])}")
+            values.append((key, clicks[key]))
     if ckpt:
-        args.append(f"ckpt={literal(ckpt)}")
+        values.append(("ckpt", ckpt))
     if _int(c.num_frames or 0, "frames") > 0:
-        args.append(f"num_frames={int(c.num_frames)}")
+        values.append(("num_frames", int(c.num_frames)))
     if _int(c.steps or 0, "denoising steps") > 0:
-        args.append(f"num_inference_steps={int(c.steps)}")
-    args += [f"{k}={literal(v)}" for k, v in extra.items()]
-    return args
+        values.append(("num_inference_steps", int(c.steps)))
+    values += list(extra.items())
+    return RunFields(tuple(groups), tuple(values))
+
+
+def overrides(choices: Choices, out_dir: Path) -> list[str]:
+    """The sample.py command-line overrides equivalent to the page's fields (the page shows them), written
+    from the typed values; the run itself is built from those values directly (`run_config`)."""
+    from md3d.app.settings import literal
+
+    fields = run_fields(choices, out_dir)
+    return [*(f"{group}={name}" for group, name in fields.groups),
+            *(f"{key}={json.dumps(value) if key == 'prompt' else literal(value)}" for key, value in fields.values)]
 
 
 def _int(value: Any, where: str) -> int:
@@ -113,22 +129,42 @@ def _int(value: Any, where: str) -> int:
     return integer()(value, where)
 
 
-def compose(args: list[str]) -> Any:
-    """conf/sample.yaml composed with `args`, exactly as sample.py would see them."""
+def compose_presets(groups: tuple[tuple[str, str], ...]) -> dict[str, Any]:
+    """conf/sample.yaml composed with md3d's own presets for `groups` (registry names), as a plain mapping."""
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
     from hydra.core.global_hydra import GlobalHydra
     from hydra.errors import HydraException
+    from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):
-            return hydra_compose("sample", overrides=args)
+            composed = hydra_compose("sample", overrides=[f"{group}={name}" for group, name in groups])
+        return OmegaConf.to_container(composed, resolve=True)
     except (HydraException, OmegaConfBaseException) as exc:
         from md3d.utils.cli import one_line_config_error
 
         raise InputError(f"config: {one_line_config_error(str(exc))}") from exc
+
+
+def run_config(fields: RunFields) -> SampleConfig:
+    """The typed run configuration: the shipped YAML with the chosen presets, and the typed field values laid
+    over it as data (they never pass through Hydra or OmegaConf), validated as sample.py's own config."""
+    mapping = compose_presets(fields.groups)
+    for key, value in fields.values:
+        group, dot, setting = key.partition(".")
+        if dot:
+            mapping[group] = {**mapping[group], setting: _as_config(value)}
+        else:
+            mapping[key] = _as_config(value)
+    return sample_config(mapping)
+
+
+def _as_config(value: Any) -> Any:
+    """Tuples of the typed fields as the lists a config holds."""
+    return [_as_config(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
 class AppSession:
@@ -141,12 +177,11 @@ class AppSession:
         self.runs = 0
         self._preview: tuple[tuple, Any, Any] | None = None  # (key, SegmentationFrame, segmenter)
 
-    def generator(self, cfg: Any) -> Any:
+    def generator(self, cfg: SampleConfig) -> LazyGenerator:
         """The LazyGenerator for this config's weights, created once and reused by later runs."""
         from md3d.pipeline.generator import LazyGenerator, checkpoint
 
-        key = (json.dumps(_plain(cfg.backbone), sort_keys=True), checkpoint(cfg), str(cfg.get("device")),
-               str(cfg.get("dtype")))
+        key = (json.dumps(cfg.backbone_dict, sort_keys=True), checkpoint(cfg), cfg.run.device, cfg.run.dtype)
         if key not in self.generators:
             handle = LazyGenerator(cfg)
             handle.check()
@@ -163,17 +198,16 @@ class AppSession:
         self.runs += 1
         return self.out_root / f"{datetime.datetime.now():%Y-%m-%d_%H-%M-%S}_{self.runs:03d}"
 
-    def config(self, choices: Choices, out_dir: Path) -> tuple[Any, list[str]]:
-        """The composed run config and its overrides."""
-        args = overrides(choices, out_dir)
-        if self.demo_ckpt is not None and not any(a.startswith("demo_ckpt=") for a in args):
-            args.append(f"demo_ckpt={self.demo_ckpt}")
-        return compose(args), args
+    def config(self, choices: Choices, out_dir: Path) -> tuple[SampleConfig, list[str]]:
+        """The typed run config of the page's fields, and the equivalent sample.py overrides."""
+        fields = run_fields(choices, out_dir)
+        if self.demo_ckpt is not None:  # the server's own setting ("null": none)
+            demo = None if self.demo_ckpt in ("null", "") else self.demo_ckpt
+            fields = RunFields(fields.groups, (*fields.values, ("demo_ckpt", demo)))
+        return run_config(fields), overrides(choices, out_dir)
 
     def run(self, choices: Choices, report: Any, on_stage: Any) -> Any:
         """Run one job (md3d.pipeline.run.run_job); returns its JobResult. Raises md3d errors on bad input."""
-        from omegaconf import OmegaConf
-
         from md3d.pipeline.inputs import inputs_from_config
         from md3d.pipeline.run import run_job
         from md3d.pipeline.timing import StageTimer
@@ -185,8 +219,7 @@ class AppSession:
         on_stage("warnings", _warnings(cfg, inputs.image_path))
         if inputs.notes:
             on_stage("grounding", list(inputs.notes))
-        return run_job(cfg, inputs, generators, out_dir, OmegaConf.to_yaml(cfg, resolve=True), StageTimer(),
-                       report, on_stage)
+        return run_job(cfg, inputs, generators, out_dir, cfg.to_yaml(), StageTimer(), report, on_stage)
 
 
     def mask_preview(self, choices: Choices) -> np.ndarray | None:
@@ -213,24 +246,18 @@ class AppSession:
             else:
                 from md3d.io import read_image
 
-                image, scene = read_image(choices.image), cfg.scene
-            frame = segmentation_frame(image, scene, tuple(click), cfg.get("grid"))
-            self._preview = (key, frame, build(cfg.segmenter, "segmenter"))
+                image, scene = read_image(choices.image, cfg.perception.limits), cfg.perception.scene
+            frame = segmentation_frame(image, scene, tuple(click), cfg.perception.grid)
+            self._preview = (key, frame, build(cfg.perception.segmenter, "segmenter"))
         _, frame, segmenter = self._preview
         points = [tuple(p) for p in choices.clicks.get("object_points") or []]
         return frame.mask(segmenter, tuple(click), choices.clicks.get("box"), points)
 
 
-def _warnings(cfg: Any, image_path: str | None) -> list[str]:
+def _warnings(cfg: SampleConfig, image_path: str | None) -> list[str]:
     from md3d.pipeline.settings import run_warnings
 
     return run_warnings(cfg, image_path)
-
-
-def _plain(node: Any) -> Any:
-    from omegaconf import DictConfig, OmegaConf
-
-    return OmegaConf.to_container(node, resolve=True) if isinstance(node, DictConfig) else node
 
 
 def zip_run(folder: Path) -> Path:

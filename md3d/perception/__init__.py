@@ -9,7 +9,7 @@ Typical use (the same keys as `conf/perception.yaml`, which `sample.py` composes
                    "depth": "depth.png", "depth_scale": 1000, "intrinsics": [fx, fy, cx, cy]},
         clicks={"object": [u, v], "target": [u, v], "gripper": [u, v]},   # or gripper_xyz=[x, y, z], or
         # gripper=[u, v] on the table below the gripper with gripper_height=0.2 (along the table normal)
-        grid_cfg={"shape": [64, 64, 64], "extrude": 4},     # None = defaults (GridConfig)
+        grid_cfg={"shape": [64, 64, 64], "extrude": 4},     # over perception.yaml's grid: (GridConfig)
         segmenter_cfg=None,                                 # None = ConvexitySegmenter
     )
     scene.grid               # md3d.planning OccupancyGrid (extras: object_voxels, unknown, gripper_voxels)

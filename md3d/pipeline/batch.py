@@ -26,7 +26,9 @@ from pathlib import Path
 from typing import Any
 
 from md3d.errors import InputError, Md3dError
+from md3d.pipeline.config import SampleConfig
 from md3d.pipeline.folders import DONE_MARKER, is_done
+from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.pipeline.jobspec import PATH_KEYS, SCENE_KEYS, JobSpec, check_line, job_folder_name, parse_job
 from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
@@ -123,12 +125,11 @@ def _plain_value(value: Any) -> Any:
     return [_plain_value(v) for v in value] if isinstance(value, tuple) else value
 
 
-def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) -> Any:
-    """The run config of one job: `cfg` with the job's typed keys (md3d.pipeline.jobspec; paths resolved
-    against `base_dir`); a job without a seed gets `cfg.seed + index`, so the jobs of a batch differ yet
-    repeat exactly. A point-map source named by the job is md3d's own preset (conf/scene/) with its settings."""
-    from omegaconf import OmegaConf
-
+def job_config(cfg: SampleConfig, job: dict[str, Any], base_dir: Path, index: int = 0) -> SampleConfig:
+    """The typed run config of one job: `cfg` with the job's typed keys (md3d.pipeline.jobspec; paths
+    resolved against `base_dir`), built and validated as sample.py's own; a job without a seed gets
+    `seed + index`, so the jobs of a batch differ yet repeat exactly. A point-map source named by the job is
+    md3d's own preset (conf/scene/) with its settings."""
     from md3d.utils.registry import preset
 
     spec: JobSpec = parse_job(job, int(job.get("_line", 0)))
@@ -136,20 +137,19 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
     def resolve(value: Any) -> Any:
         return value if value is None or Path(str(value)).is_absolute() else str(base_dir / str(value))
 
-    job_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-    job_cfg.batch = None
     skip = {"line", "id", "scene", *SCENE_KEYS}
     overrides = {k: _plain_value(resolve(v) if k in PATH_KEYS else v) for k, v in vars(spec).items()
                  if k not in skip and v is not None}
     overrides.setdefault("image", None)
-    overrides.setdefault("seed", int(cfg.get("seed") or 0) + index)
+    overrides.setdefault("seed", cfg.run.seed + index)
     if overrides["image"] is None:
         raise InputError("image: every batch job needs an image")
+    base_scene = dict(cfg.perception.scene)
     choice = spec.scene
     if choice is not None and choice.name is not None:  # another point-map source, md3d's own preset
-        job_cfg.scene = OmegaConf.create(preset("scene", choice.name))
+        base_scene = preset("scene", choice.name)
     scene = dict(choice.params) if choice is not None else {}
-    unknown = sorted(set(scene) - {k for k in job_cfg.scene if not str(k).startswith("_")})
+    unknown = sorted(set(scene) - {k for k in base_scene if not str(k).startswith("_")})
     if unknown:
         raise InputError(f"scene: unknown keys {unknown} for the configured point-map source")
     scene.update({k: _plain_value(getattr(spec, k)) for k in SCENE_KEYS if getattr(spec, k) is not None})
@@ -157,19 +157,18 @@ def job_config(cfg: Any, job: dict[str, Any], base_dir: Path, index: int = 0) ->
         scene["depth"] = resolve(scene["depth"])
         if isinstance(scene.get("intrinsics"), str):
             scene["intrinsics"] = resolve(scene["intrinsics"])
-        if "depth" not in job_cfg.scene or "Synthetic" in str(job_cfg.scene.get("_target_", "")):
-            job_cfg.scene = OmegaConf.create(preset("scene", DEPTH_PRESET))
-    return OmegaConf.merge(job_cfg, {**overrides, "scene": scene})
+        if "depth" not in base_scene or "Synthetic" in str(base_scene.get("_target_", "")):
+            base_scene = preset("scene", DEPTH_PRESET)
+    return cfg.replace(**overrides, batch=None, scene={**base_scene, **scene})
 
 
-def batch_slice(cfg: Any) -> tuple[int, int]:
+def batch_slice(cfg: SampleConfig) -> tuple[int, int]:
     """(slice index, number of slices) of a batch run; (0, 1) when not sliced; InputError when out of range."""
-    num = cfg.get("num_slices") or 1
-    index = cfg.get("slice")
+    num, index = cfg.batch.num_slices, cfg.batch.slice
     try:
         num, index = int(num), int(0 if index is None else index)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"slice / num_slices: expected integers, got {cfg.get('slice')!r} / {num!r}") from exc
+        raise InputError(f"slice / num_slices: expected integers, got {cfg.batch.slice!r} / {num!r}") from exc
     if num < 1 or not 0 <= index < num:
         raise InputError(f"slice: expected 0 <= slice < num_slices={num}, got {index}")
     return index, num
@@ -179,16 +178,15 @@ def slice_suffix(index: int, num: int) -> str:
     return "" if num == 1 else f"-{index:05d}-of-{num:05d}"
 
 
-def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummary:
+def run_batch(cfg: SampleConfig, generators: LazyGenerator, settings_yaml: str = "") -> BatchSummary:
     """Run every unfinished job of `cfg.batch` (of its slice, with `slice=i num_slices=n`) into
     `cfg.out_dir/jobs/<id>`, then write the shards (`out_dir/shards`, or `out_dir/slices/<i>-of-<n>`)."""
-    from omegaconf import OmegaConf
     from tqdm import tqdm
 
     from md3d.data.curation import slice_dir
     from md3d.pipeline.timing import StageTimer
 
-    jobs_file = Path(str(cfg.batch))
+    jobs_file = Path(str(cfg.batch.batch))
     jobs = read_jobs(jobs_file)
     slice_index, num_slices = batch_slice(cfg)
     mine = [(i, j) for i, j in enumerate(jobs) if i % num_slices == slice_index]
@@ -225,7 +223,7 @@ def run_batch(cfg: Any, generators: Any, settings_yaml: str = "") -> BatchSummar
         bar.set_postfix_str(name)
         try:
             job_cfg = job_config(cfg, job, jobs_file.parent, index)
-            run_job(job_cfg, inputs_from_config(job_cfg), generators, folder, OmegaConf.to_yaml(job_cfg), timer)
+            run_job(job_cfg, inputs_from_config(job_cfg), generators, folder, job_cfg.to_yaml(), timer)
             record_job_hash(folder, digest)
             summary.ran.append(name)
         except Exception as exc:  # noqa: BLE001 - one bad job must not stop the batch; its reason is kept

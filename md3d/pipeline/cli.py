@@ -6,44 +6,48 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from md3d.pipeline.config import SampleConfig, sample_config
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.utils.cli import reports_errors
 
 
-def check_trajectory_file(cfg: Any) -> None:
+def check_trajectory_file(cfg: SampleConfig) -> None:
     """Fail fast (before any work) on a trajectory file that cannot be read or has the wrong shape."""
     from md3d.pipeline.control import check_trajectory_shape, read_trajectory_file
 
-    if cfg.get("trajectory"):
-        check_trajectory_shape(read_trajectory_file(cfg.trajectory)["points"])
+    if cfg.run.trajectory:
+        check_trajectory_shape(read_trajectory_file(cfg.run.trajectory)["points"])
 
 
-def merge_batch(cfg: Any) -> Path:
+def merge_batch(cfg: SampleConfig) -> Path:
     """`merge=true`: out_dir/manifest.json over the shards of every finished slice (curate.py's merge)."""
     from md3d.data.curation import merge_slices
     from md3d.errors import DataError
 
+    out_dir = Path(str(cfg.output.out_dir))
     try:
-        manifest = merge_slices(cfg.out_dir, allow_partial=bool(cfg.get("merge_partial", False)))
+        manifest = merge_slices(out_dir, allow_partial=cfg.batch.merge_partial)
     except DataError as exc:  # the curation's message, in sample.py's words
         raise DataError(str(exc).replace("curate.py slice=i", "sample.py batch=JOBS slice=i")) from exc
     total = sum(int(s.get("num_episodes", 0)) for s in manifest.get("splits", {}).values())
     print(f"merged {total} episodes from {manifest.get('generator', {}).get('slices', {}).get('merged')} "
-          f"slices into {Path(str(cfg.out_dir)) / 'manifest.json'}", file=sys.stderr)
-    print(Path(str(cfg.out_dir)).resolve(), flush=True)
-    return Path(str(cfg.out_dir))
+          f"slices into {out_dir / 'manifest.json'}", file=sys.stderr)
+    print(out_dir.resolve(), flush=True)
+    return out_dir
 
 
-def sample_main(cfg: Any) -> Path:
-    """Run `cfg` (single job or `batch=`) holding the output's lock (md3d.utils.lock: a second process
-    into the same out_dir, or batch slice, is refused), print the stage timings and the output folder last.
-    SIGTERM is handled like Ctrl-C: the temporary folder is removed and one line says so."""
+def sample_main(composed: Any) -> Path:
+    """Run the composed conf/sample.yaml (single job or `batch=`), typed first (md3d.pipeline.config: a
+    missing or unknown key is one `error:` line), holding the output's lock (md3d.utils.lock: a second
+    process into the same out_dir, or batch slice, is refused); print the stage timings and the output
+    folder last. SIGTERM is handled like Ctrl-C: the temporary folder is removed and one line says so."""
     from md3d.pipeline.outputs import default_out_dir
     from md3d.utils.cli import interrupt_on_sigterm
     from md3d.utils.lock import output_lock
 
+    cfg = composed if isinstance(composed, SampleConfig) else sample_config(composed)
     tag = ""
-    if cfg.get("batch") and not cfg.get("merge"):
+    if cfg.batch.batch and not cfg.batch.merge:
         from md3d.pipeline.batch import batch_slice, slice_suffix
 
         tag = slice_suffix(*batch_slice(cfg))
@@ -51,21 +55,19 @@ def sample_main(cfg: Any) -> Path:
         return _sample(cfg)
 
 
-def _sample(cfg: Any) -> Path:
-    from omegaconf import OmegaConf
-
+def _sample(cfg: SampleConfig) -> Path:
     from md3d.pipeline.generator import LazyGenerator
     from md3d.pipeline.outputs import checked_out_dir
     from md3d.pipeline.timing import StageTimer, print_timings
 
-    cfg.out_dir = checked_out_dir(cfg)
-    settings = OmegaConf.to_yaml(cfg, resolve=True)
-    if cfg.get("merge"):
+    cfg = cfg.replace(out_dir=checked_out_dir(cfg))
+    settings = cfg.to_yaml()
+    if cfg.batch.merge:
         return merge_batch(cfg)
-    if cfg.get("batch"):
+    if cfg.batch.batch:
         from md3d.pipeline.batch import batch_slice, read_jobs, run_batch
 
-        read_jobs(cfg.batch)  # a malformed jobs file or slice stops here, before any model is loaded
+        read_jobs(cfg.batch.batch)  # a malformed jobs file or slice stops here, before any model is loaded
         batch_slice(cfg)
         generators = LazyGenerator(cfg)
         generators.check()
@@ -90,7 +92,7 @@ def _sample(cfg: Any) -> Path:
     warnings = run_warnings(cfg, inputs.image_path)
     for warning in warnings:
         print(f"warning: {warning}", file=sys.stderr, flush=True)
-    result = run_job(cfg, inputs, generators, Path(str(cfg.out_dir)), settings, StageTimer(), TerminalReporter(),
+    result = run_job(cfg, inputs, generators, Path(str(cfg.output.out_dir)), settings, StageTimer(), TerminalReporter(),
                      keep_failed=True)
     print_timings(result.timings)
     for warning in warnings:  # repeated after the table, where the user looks when the run ends

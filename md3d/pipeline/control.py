@@ -12,12 +12,15 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from md3d.errors import InputError
 from md3d.tracks import PickPlaceTracks, relatively_static_track
+
+if TYPE_CHECKING:
+    from md3d.planning import Plan
 
 APPROACH, MANIPULATE, RETURN = 0, 1, 2
 
@@ -27,11 +30,11 @@ class Motion(PickPlaceTracks):
     """What the video is generated from: the tracks (md3d.tracks.PickPlaceTracks) and where they came from."""
 
     source: str  # "planner" or "trajectory"
-    plan: Any = None  # the md3d.planning.Plan when planned, else None
+    plan: Plan | None = None  # when planned
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def motion_from_plan(plan: Any) -> Motion:
+def motion_from_plan(plan: Plan) -> Motion:
     """Wrap a planner result (md3d.planning.Plan) without changing any of its arrays."""
     return Motion(plan.gripper_xyz, plan.object_xyz, plan.gripper_closed, plan.stage, "planner", plan=plan)
 

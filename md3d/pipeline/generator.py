@@ -4,10 +4,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from md3d.errors import CheckpointError, InputError
 from md3d.pipeline.device import resolve_device, resolve_dtype
+
+if TYPE_CHECKING:
+    from md3d.models.base import VideoBackboneModule
+    from md3d.pipeline.config import SampleConfig
+    from md3d.pipeline.timing import StageTimer
 
 
 @dataclass(frozen=True)
@@ -59,20 +64,20 @@ def export_sampling(ckpt: str | Path) -> ExportSampling:
         raise CheckpointError(f"{ckpt}/md3d.json: no sampling settings ({exc}); re-export it with train.py") from exc
 
 
-def demo_checkpoint(cfg: Any) -> Path | None:
+def demo_checkpoint(cfg: SampleConfig) -> Path | None:
     """The trained demo model (`demo_ckpt`, relative to the current folder like every path) when this run
     is the built-in demo (no image, no batch, no ckpt) and that export exists; else None."""
-    demo = cfg.get("demo_ckpt")
-    if cfg.get("ckpt") or cfg.get("image") is not None or cfg.get("batch") or not demo:
+    demo = cfg.run.demo_ckpt
+    if cfg.run.ckpt or cfg.perception.image is not None or cfg.batch.batch or not demo:
         return None
     path = Path(str(demo))
     return path if (path / "md3d.json").is_file() else None
 
 
-def checkpoint(cfg: Any) -> str | None:
+def checkpoint(cfg: SampleConfig) -> str | None:
     """The weights folder of this run: `ckpt`, else the demo model for the built-in demo, else None."""
-    if cfg.get("ckpt"):
-        return str(cfg.ckpt)
+    if cfg.run.ckpt:
+        return str(cfg.run.ckpt)
     demo = demo_checkpoint(cfg)
     return None if demo is None else str(demo)
 
@@ -88,33 +93,33 @@ def backbone_overridden() -> bool:
     return any(str(o).lstrip("+~").split("=", 1)[0].split(".", 1)[0] == "backbone" for o in task)
 
 
-def backbone_for(cfg: Any) -> Any:
+def backbone_for(cfg: SampleConfig) -> dict[str, Any]:
     """The backbone config to load. With an export (`ckpt`, or the demo model) it is the export's own: just
     its name, so md3d.json's settings are used and nothing is repeated, unless the command line names
     `backbone` keys (e.g. backbone.sampling.num_inference_steps=50): then they apply, and a backbone other
     than the export's is refused by the loader."""
     ckpt = checkpoint(cfg)
     if ckpt is None:
-        return cfg.backbone
+        return cfg.backbone_dict
     if demo_checkpoint(cfg) is None and backbone_overridden():
-        return cfg.backbone
+        return cfg.backbone_dict
     return {"name": export_sampling(ckpt).backbone}
 
 
-def load_generator(cfg: Any) -> Any:
-    """Load the backbone (weights from `cfg.ckpt` when given), move it to `cfg.device` / `cfg.dtype`, and
-    optionally offload its parts to the CPU between uses (`cfg.cpu_offload`, CUDA only).
+def load_generator(cfg: SampleConfig) -> VideoBackboneModule:
+    """Load the backbone (weights from `ckpt` when given), move it to `device` / `dtype`, and optionally
+    offload its parts to the CPU between uses (`cpu_offload`, CUDA only).
 
     An export (or the built-in demo's trained model) brings its own backbone and settings."""
     from md3d.models import load_backbone
 
     LazyGenerator(cfg).check()
     ckpt = checkpoint(cfg)
-    device = resolve_device(cfg.get("device", "auto"))
-    dtype = resolve_dtype(cfg.get("dtype", "auto"), device)
+    device = resolve_device(cfg.run.device)
+    dtype = resolve_dtype(cfg.run.dtype, device)
     module = load_backbone(backbone_for(cfg), ckpt)
     module.eval()
-    if cfg.get("cpu_offload") and device.startswith("cuda"):
+    if cfg.run.cpu_offload and device.startswith("cuda"):
         module.to(dtype=dtype)
         _offload(module, device)
     else:
@@ -122,7 +127,7 @@ def load_generator(cfg: Any) -> Any:
     return module
 
 
-def _offload(module: Any, device: str) -> None:
+def _offload(module: VideoBackboneModule, device: str) -> None:
     """Model CPU offload, as diffusers' enable_model_cpu_offload: every component stays on the CPU and is
     moved to `device` when it runs (accelerate hooks; diffusers VAEs trigger them from encode/decode too),
     pushing the previously used one back. Inputs are created on `device` (the module's device)."""
@@ -144,12 +149,12 @@ def _offload(module: Any, device: str) -> None:
 class LazyGenerator:
     """Loads the backbone on first use (after perception and planning succeeded) and keeps it for later jobs."""
 
-    def __init__(self, cfg: Any, module: Any = None) -> None:
+    def __init__(self, cfg: SampleConfig, module: VideoBackboneModule | None = None) -> None:
         self.cfg = cfg
         self.module = module
         self.loads = 0  # how many times a backbone was loaded (the app reuses one across runs)
 
-    def get(self, timer: Any = None) -> Any:
+    def get(self, timer: StageTimer | None = None) -> VideoBackboneModule:
         """The loaded module; the first call loads it (timed as stage 'loading' on `timer`)."""
         if self.module is None:
             if timer is None:
@@ -162,6 +167,6 @@ class LazyGenerator:
 
     def check(self) -> None:
         """Fail fast on a checkpoint directory that does not exist (before any other work)."""
-        ckpt = self.cfg.get("ckpt")
+        ckpt = self.cfg.run.ckpt
         if self.module is None and ckpt is not None and not Path(str(ckpt)).is_dir():
             raise CheckpointError(f"ckpt: no such directory {ckpt} (give the folder train.py exported)")

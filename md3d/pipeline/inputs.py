@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from md3d.errors import InputError
 from md3d.perception.config import CLICK_KEYS
+from md3d.utils.limits import Limits
+
+if TYPE_CHECKING:
+    from md3d.perception.objects import Clicks
+    from md3d.pipeline.config import SampleConfig
 
 # The clicks a job takes (md3d.perception Clicks), `gripper_height` (the table-click gripper mode) included.
 INPUT_KEYS = CLICK_KEYS
@@ -22,7 +28,7 @@ class SampleInputs:
 
     image: np.ndarray  # (H, W, 3) uint8
     prompt: str
-    clicks: Any  # md3d.perception.objects.Clicks
+    clicks: Clicks
     seed: int = 0
     image_path: str | None = None  # None for the built-in demo scene
     scene_arrays: dict[str, Any] | None = None  # the demo's exact depth and K for scene=synthetic
@@ -53,7 +59,7 @@ def make_inputs(
 
 
 def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, Any], seed: Any = 0,
-                limits: Any = None) -> SampleInputs:
+                limits: Limits | None = None) -> SampleInputs:
     """Read the image (InputError if missing, unreadable or over `limits`) and validate the job."""
     from md3d.io import read_image
 
@@ -61,9 +67,8 @@ def load_inputs(image_path: str | os.PathLike, prompt: Any, clicks: dict[str, An
     return make_inputs(read_image(path, limits), prompt, clicks, seed, image_path=str(path))
 
 
-def _optional_int(cfg: Any, key: str, low: int) -> int | None:
-    """`cfg[key]` as an integer >= low, or None when unset; InputError otherwise (0 is not 'unset')."""
-    value = cfg.get(key)
+def _optional_int(value: Any, key: str, low: int) -> int | None:
+    """`value` as an integer >= low, or None when unset; InputError otherwise (0 is not 'unset')."""
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
@@ -71,25 +76,24 @@ def _optional_int(cfg: Any, key: str, low: int) -> int | None:
     return int(value)
 
 
-def check_sample_settings(cfg: Any) -> Any:
-    """Validate the run settings once, before any work (num_frames, num_inference_steps, guidance_scale, fps,
-    grid size, `limits`); return the md3d.utils.limits.Limits in force."""
-    from md3d.utils.limits import Limits, check_grid_shape
+def check_sample_settings(cfg: SampleConfig) -> Limits:
+    """Validate the run's sizes once, before any work (num_frames, num_inference_steps, guidance_scale, fps,
+    grid size, against `limits`); return the md3d.utils.limits.Limits in force."""
+    from md3d.utils.limits import check_grid_shape
 
-    limits = Limits.from_config(cfg)
-    check_grid_shape(cfg, limits)
-    frames = _optional_int(cfg, "num_frames", 2)
+    limits = cfg.perception.limits
+    check_grid_shape(cfg.perception.grid.shape, limits)
+    frames = _optional_int(cfg.run.num_frames, "num_frames", 2)
     if frames is not None:
         limits.check("max_frames", frames, f"num_frames={frames}")
     check_model_limits(cfg, limits, frames_given=frames is not None)
-    _optional_int(cfg, "num_inference_steps", 1)
-    if cfg.get("trajectory"):
+    _optional_int(cfg.run.num_inference_steps, "num_inference_steps", 1)
+    if cfg.run.trajectory:
         from md3d.pipeline.control import read_trajectory_file
 
-        rows = len(read_trajectory_file(cfg.trajectory)["points"])
-        limits.check("max_frames", rows, f"trajectory: {Path(str(cfg.trajectory)).name} has {rows} frames")
-    for key in ("guidance_scale", "fps"):
-        value = cfg.get(key)
+        rows = len(read_trajectory_file(cfg.run.trajectory)["points"])
+        limits.check("max_frames", rows, f"trajectory: {Path(str(cfg.run.trajectory)).name} has {rows} frames")
+    for key, value in (("guidance_scale", cfg.run.guidance_scale), ("fps", cfg.output.fps)):
         if value is None:
             continue
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value) or value < 0 \
@@ -99,7 +103,7 @@ def check_sample_settings(cfg: Any) -> Any:
     return limits
 
 
-def check_model_limits(cfg: Any, limits: Any, frames_given: bool) -> None:
+def check_model_limits(cfg: SampleConfig, limits: Limits, frames_given: bool) -> None:
     """The limits against what the model would be asked for when no `num_frames` is given: an export's
     md3d.json (frames and frame size; it came with the export, not from the user) or the backbone config."""
     from md3d.pipeline.generator import checkpoint, export_sampling
@@ -108,15 +112,13 @@ def check_model_limits(cfg: Any, limits: Any, frames_given: bool) -> None:
     if ckpt is not None and Path(ckpt).is_dir():
         export = export_sampling(ckpt)
         where = f"ckpt: {Path(ckpt).name}/md3d.json"
-        if not frames_given and not cfg.get("trajectory"):
+        if not frames_given and not cfg.run.trajectory:
             limits.check("max_frames", export.num_frames, f"{where} asks for {export.num_frames} frames")
         limits.check("max_image_pixels", export.height * export.width,
                      f"{where} asks for {export.width}x{export.height} frames")
         return
-    backbone = cfg.get("backbone") or {}
-    value = backbone.get("num_frames") if hasattr(backbone, "get") else None
-    if not frames_given and not cfg.get("trajectory") and isinstance(value, int) and not isinstance(value, bool):
-        limits.check("max_frames", value, f"backbone.num_frames={value}")
+    if not frames_given and not cfg.run.trajectory:
+        limits.check("max_frames", cfg.backbone.num_frames, f"backbone.num_frames={cfg.backbone.num_frames}")
 
 
 def demo_inputs(prompt: Any = None, seed: Any = 0, clicks: dict[str, Any] | None = None) -> SampleInputs:
@@ -143,16 +145,10 @@ def demo_arrays(demo: Any = None) -> dict[str, np.ndarray]:
     return {"depth": np.asarray(demo.depth, dtype=np.float32), "K": np.asarray(demo.K)}
 
 
-def config_value(cfg: Any, key: str, default: Any = None) -> Any:
-    """`cfg[key]` of a mapping or an attribute of an object; `default` when missing or None."""
-    value = cfg.get(key, default) if hasattr(cfg, "get") else getattr(cfg, key, default)
-    return default if value is None else value
-
-
-def user_scene_config(cfg: Any, image_path: str) -> Any:
+def user_scene_config(cfg: SampleConfig, image_path: str) -> Mapping[str, Any]:
     """The point-map source of a user image: one that does not fall back to the demo scene."""
-    scene = cfg.scene
-    if str(config_value(scene, "_target_", "")).endswith("SyntheticSource") and config_value(scene, "depth") is None:
+    scene = cfg.perception.scene
+    if str(scene.get("_target_", "")).endswith("SyntheticSource") and scene.get("depth") is None:
         raise InputError(
             f"image={image_path}: say where its 3D comes from: scene=depth scene.depth=FILE "
             "scene.intrinsics=[fx,fy,cx,cy] (an RGB-D frame), or scene=vggt / scene=depth_model"
@@ -160,7 +156,7 @@ def user_scene_config(cfg: Any, image_path: str) -> Any:
     return scene
 
 
-def qwen_box_finder(model_dir: Any) -> Any:
+def qwen_box_finder(model_dir: str | None) -> Any:
     """The curation's Qwen-VL grounding stage from a local folder, as perception's box finder (None without
     a folder: perception then names `grounding_model=DIR`)."""
     if not model_dir:
@@ -170,40 +166,40 @@ def qwen_box_finder(model_dir: Any) -> Any:
     return QwenGrounder(model_dir, device="cpu", max_distance=2.0)
 
 
-def grounded_clicks(cfg: Any, image: np.ndarray, prompt: Any, clicks: dict[str, Any],
-                    scene: Any) -> tuple[dict[str, Any], tuple[str, ...]]:
-    """`clicks` with object / target found from the instruction when missing (cfg.grounding: words | qwen |
+def grounded_clicks(cfg: SampleConfig, image: np.ndarray, prompt: str | None, clicks: dict[str, Any],
+                    scene: Mapping[str, Any]) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """`clicks` with object / target found from the instruction when missing (grounding: words | qwen |
     none) and the notes saying what was found; printed to stderr as `md3d: grounding: ...` lines."""
     import sys
 
     from md3d.perception.grounding import ground_clicks, missing_parts, require_clicks
 
     given = {k: v for k, v in clicks.items() if v is not None}
-    grounding = str(cfg.get("grounding") or "none")
+    grounding = cfg.run.grounding
     if not missing_parts(given):
         return clicks, ()
     require_clicks(given, grounding)
     if prompt is None or not str(prompt).strip():
         raise InputError('prompt: empty instruction; give one, e.g. prompt="put the carrot on the plate"')
-    found, notes = ground_clicks(image, scene, str(prompt), given, grounding, cfg.get("grid"), cfg.get("segmenter"),
-                                 qwen_box_finder(cfg.get("grounding_model")) if grounding == "qwen" else None)
+    finder = qwen_box_finder(cfg.run.grounding_model) if grounding == "qwen" else None
+    found, notes = ground_clicks(image, scene, str(prompt), given, grounding, cfg.perception.grid,
+                                 cfg.perception.segmenter, finder)
     for note in notes:
         print(f"md3d: grounding={grounding}: {note}", file=sys.stderr, flush=True)
     return found, tuple(notes)
 
 
-def inputs_from_config(cfg: Any) -> SampleInputs:
-    """The job described by the config (its settings validated first): `image=...` with its prompt and
-    clicks, or the demo scene; an object or target without a click is found from the instruction."""
+def inputs_from_config(cfg: SampleConfig) -> SampleInputs:
+    """The job described by the config (its sizes checked first): `image=...` with its prompt and clicks, or
+    the demo scene; an object or target without a click is found from the instruction."""
     from md3d.io import read_image
-    from md3d.perception.config import clicks_from_config
 
     limits = check_sample_settings(cfg)
-    clicks = clicks_from_config(cfg)
-    seed = cfg.get("seed", 0)
-    prompt = cfg.get("prompt")
+    clicks = cfg.perception.clicks()
+    seed = cfg.run.seed
+    prompt = cfg.run.prompt
     given = {k: v for k, v in clicks.items() if v is not None}
-    if cfg.get("image") is None:
+    if cfg.perception.image is None:
         if not given and prompt is None:
             return demo_inputs(None, seed, None)  # the built-in demo, its own clicks and instruction
         from md3d.data.synthetic import demo_scene
@@ -215,7 +211,7 @@ def inputs_from_config(cfg: Any) -> SampleInputs:
         inputs = demo_inputs(prompt, seed, found)
         inputs.notes = notes
         return inputs
-    path = Path(str(cfg.image))
+    path = Path(str(cfg.perception.image))
     image = read_image(path, limits)
     from md3d.perception.grounding import missing_parts
 
@@ -226,4 +222,3 @@ def inputs_from_config(cfg: Any) -> SampleInputs:
     inputs = make_inputs(image, prompt, clicks, seed, image_path=str(path))
     inputs.notes = notes
     return inputs
-

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -14,18 +14,21 @@ from md3d.pipeline.control import Motion
 from md3d.utils.atomic import write_npz_atomic, write_text_atomic
 from md3d.viz.overlay import GRIPPER_COLOR, OBJECT_COLOR, draw_tracks, overlay_masks
 
+if TYPE_CHECKING:
+    from md3d.pipeline.config import SampleConfig
+
 STAGE_NAMES = ("approach", "manipulate", "return")
 
 
-def default_out_dir(cfg: Any) -> str:
+def default_out_dir(cfg: SampleConfig) -> str:
     """`out_dir`, else outputs/sample/<date>_<time> for a run and outputs/batch/<jobs file name> for a batch
     (the same folder every time, so rerunning a batch resumes it)."""
     import datetime
 
-    if cfg.get("out_dir"):
-        return str(cfg.out_dir)
-    if cfg.get("batch"):
-        return str(Path("outputs") / "batch" / Path(str(cfg.batch)).stem)
+    if cfg.output.out_dir:
+        return str(cfg.output.out_dir)
+    if cfg.batch.batch:
+        return str(Path("outputs") / "batch" / Path(str(cfg.batch.batch)).stem)
     return str(Path("outputs") / "sample" / f"{datetime.datetime.now():%Y-%m-%d_%H-%M-%S}")
 
 
@@ -33,16 +36,15 @@ SAMPLE_KIND = "sample"  # out_dir marker kinds (md3d.utils.atomic): one run / ba
 BATCH_KIND = "batch"
 
 
-def checked_out_dir(cfg: Any) -> str:
+def checked_out_dir(cfg: SampleConfig) -> str:
     """`default_out_dir(cfg)` after the shared out_dir policy's boundary check (md3d.utils.atomic.prepare_out_dir):
     a run refuses someone else's folder, a file, or its own earlier output without `overwrite=true`; a batch
     folder is continued (resumed)."""
     from md3d.utils.atomic import prepare_out_dir
 
     out = default_out_dir(cfg)
-    batch = bool(cfg.get("batch"))
-    prepare_out_dir(out, BATCH_KIND if batch else SAMPLE_KIND, overwrite=bool(cfg.get("overwrite", False)),
-                    resume=batch)
+    batch = bool(cfg.batch.batch)
+    prepare_out_dir(out, BATCH_KIND if batch else SAMPLE_KIND, overwrite=cfg.output.overwrite, resume=batch)
     return out
 
 

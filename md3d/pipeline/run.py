@@ -16,7 +16,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from md3d.pipeline import stages
 from md3d.pipeline.control import Motion
@@ -25,10 +25,15 @@ from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import SampleInputs
 from md3d.pipeline.outputs import SAMPLE_KIND
 from md3d.pipeline.progress import Reporter, quiet
-from md3d.pipeline.settings import RunInfo, frame_fit, gripper_radius, model_frame, num_frames, run_info
+from md3d.pipeline.settings import RunInfo, gripper_radius, model_frame, num_frames, run_info
 from md3d.pipeline.timing import StageTimer
 from md3d.utils.atomic import atomic_dir, describe_existing
 from md3d.utils.seed import seed_everything
+
+if TYPE_CHECKING:
+    from md3d.perception import SceneEstimate
+    from md3d.pipeline.config import SampleConfig
+    from md3d.pipeline.stages import Condition
 
 __all__ = ["DONE_MARKER", "FAILED_KIND", "JobResult", "failed_dir", "first_frame_mask", "is_done", "run_job"]
 
@@ -46,8 +51,8 @@ class JobResult:
     motion: Motion
     num_frames: int
     info: RunInfo | None = None
-    scene: Any = None
-    condition: Any = None
+    scene: SceneEstimate | None = None
+    condition: Condition | None = None
 
 
 def _noop(stage: str, value: Any) -> None:
@@ -108,7 +113,7 @@ def _stage(timer: StageTimer, name: str) -> Iterator[None]:
                   "`make install` compiles them ahead)", file=sys.stderr, flush=True)
 
 
-def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: str | Path,
+def run_job(cfg: SampleConfig, inputs: SampleInputs, generators: LazyGenerator, out_dir: str | Path,
             settings_yaml: str = "", timer: StageTimer | None = None, report: Reporter = quiet,
             on_stage: StageHook = _noop, keep_failed: bool = False) -> JobResult:
     """Run one job into `out_dir` (atomically) and return its timings; raises md3d errors on bad input.
@@ -124,7 +129,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
     timer = timer or StageTimer()
     out_dir = Path(out_dir)
     seed_everything(inputs.seed)
-    frame_hw, fit_mode = model_frame(cfg), frame_fit(cfg)
+    frame_hw, fit_mode = model_frame(cfg), cfg.run.frame_fit
     with atomic_dir(out_dir, kind=SAMPLE_KIND) as tmp, _failed_outputs(tmp, out_dir, keep_failed):
         with timer.stage(COMPILING):
             compiled = compile_notice()
@@ -149,7 +154,7 @@ def run_job(cfg: Any, inputs: SampleInputs, generators: LazyGenerator, out_dir: 
             cond = stages.condition(module, inputs, scene, motion, radius, report, framed=framed)
         on_stage("condition", cond)
         start = time.perf_counter()
-        result = stages.generate(module, cond, cfg.get("num_inference_steps"), cfg.get("guidance_scale"), report)
+        result = stages.generate(module, cond, cfg.run.num_inference_steps, cfg.run.guidance_scale, report)
         wall = time.perf_counter() - start
         for name, sec in stages.split_generation_time(wall, getattr(result, "timings", None)).items():
             timer.add(name, sec)

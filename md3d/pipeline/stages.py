@@ -7,9 +7,10 @@ GenerationResult, `write` the folder. `md3d.pipeline.run.run_job` chains them fo
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -17,9 +18,15 @@ from md3d.errors import InputError
 from md3d.latent_edit.condition import TrajectoryCondition
 from md3d.pipeline.control import Motion, motion_from_plan, motion_from_trajectory
 from md3d.pipeline.framing import FrameFit, check_object_in_frame, fit_condition
-from md3d.pipeline.inputs import SampleInputs, config_value, user_scene_config
+from md3d.pipeline.inputs import SampleInputs, user_scene_config
 from md3d.pipeline.progress import Reporter, quiet, step_reporter
 from md3d.pipeline.settings import RunInfo
+
+if TYPE_CHECKING:
+    from md3d.models.base import GenerationResult, VideoBackboneModule
+    from md3d.perception import SceneEstimate
+    from md3d.pipeline.config import SampleConfig
+    from md3d.pipeline.timing import StageTimer
 
 
 @dataclass
@@ -43,43 +50,42 @@ class Condition:
         return self.trajectory.gripper_radius
 
 
-def scene_config(cfg: Any, inputs: SampleInputs) -> Any:
+def scene_config(cfg: SampleConfig, inputs: SampleInputs) -> Mapping[str, Any]:
     """The point-map source for this job; a user image needs one that does not fall back to the demo scene."""
-    scene = cfg.scene
-    target = str(config_value(scene, "_target_", ""))
-    if target.endswith("SyntheticSource") and inputs.scene_arrays and config_value(scene, "depth") is None:
-        from omegaconf import OmegaConf
-
-        return {**OmegaConf.to_container(scene, resolve=True), **inputs.scene_arrays}  # demo: rendered once
+    scene = cfg.perception.scene
+    target = str(scene.get("_target_", ""))
+    if target.endswith("SyntheticSource") and inputs.scene_arrays and scene.get("depth") is None:
+        return {**scene, **inputs.scene_arrays}  # the demo: rendered once
     if inputs.image_path is not None:
         return user_scene_config(cfg, inputs.image_path)
     return scene
 
 
-def perceive(cfg: Any, inputs: SampleInputs, report: Reporter = quiet) -> Any:
+def perceive(cfg: SampleConfig, inputs: SampleInputs, report: Reporter = quiet) -> SceneEstimate:
     """Stage 1: the image's occupancy, object mask and 3D object/target/grasp/gripper (md3d.perception)."""
     from md3d.perception import perceive as perceive_image
     from md3d.pipeline.jit import compile_notice
 
     report("perceive", 0, 1)
     compile_notice()  # run_job times it on its own line first; here for callers of this stage alone
-    scene = perceive_image(inputs.image, scene_config(cfg, inputs), inputs.clicks, cfg.get("grid"),
-                           cfg.get("segmenter"))
+    scene = perceive_image(inputs.image, scene_config(cfg, inputs), inputs.clicks, cfg.perception.grid,
+                           cfg.perception.segmenter)
     report("perceive", 1, 1)
     return scene
 
 
-def plan(cfg: Any, scene: Any, num_frames: int | None, report: Reporter = quiet) -> Motion:
+def plan(cfg: SampleConfig, scene: SceneEstimate, num_frames: int | None, report: Reporter = quiet) -> Motion:
     """Stage 2: the 3D motion: the three-stage planner (keypoint/affordance control) or a trajectory file."""
     report("plan", 0, 1)
-    if cfg.get("trajectory"):
-        motion = motion_from_trajectory(cfg.trajectory, scene.points, scene.object_centre, scene.grasp_point,
+    trajectory = cfg.run.trajectory
+    if trajectory:
+        motion = motion_from_trajectory(trajectory, scene.points, scene.object_centre, scene.grasp_point,
                                         scene.place_point)
         if num_frames is not None and motion.num_frames != num_frames:
-            raise InputError(f"trajectory: {cfg.trajectory} has {motion.num_frames} points but {num_frames} frames "
+            raise InputError(f"trajectory: {trajectory} has {motion.num_frames} points but {num_frames} frames "
                              f"are asked for; give one point per frame (or leave num_frames unset)")
     else:
-        from md3d.planning import make_config, plan_pick_and_place
+        from md3d.planning import plan_pick_and_place
 
         motion = motion_from_plan(plan_pick_and_place(
             scene.grid,
@@ -88,7 +94,7 @@ def plan(cfg: Any, scene: Any, num_frames: int | None, report: Reporter = quiet)
             place=scene.place_point,
             num_frames=int(num_frames),
             object_voxels=scene.object_voxels,
-            config=make_config(cfg.get("planner"), cfg.get("velocity")),
+            config=cfg.plan,
             object_centre=scene.object_centre,  # differs from the grasp point under affordance control
         ))
     report("plan", 1, 1)
@@ -105,7 +111,7 @@ def _first_frame_image(image: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
     return np.asarray(Image.fromarray(image).resize((w, h), Image.BILINEAR))
 
 
-def trajectory_condition(scene: Any, motion: Motion, gripper_radius: float) -> TrajectoryCondition:
+def trajectory_condition(scene: SceneEstimate, motion: Motion, gripper_radius: float) -> TrajectoryCondition:
     """The typed condition of the motion in the perceived scene (K and object mask at the image's resolution)."""
     return TrajectoryCondition(K=scene.K, gripper_xyz=motion.gripper_xyz, object_xyz=motion.object_xyz,
                                closed=motion.gripper_closed, object_mask=np.asarray(scene.object_mask, dtype=bool),
@@ -121,7 +127,7 @@ class Framed:
     fit: FrameFit
 
 
-def frame(inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: float, frame_hw: tuple[int, int],
+def frame(inputs: SampleInputs, scene: SceneEstimate, motion: Motion, gripper_radius: float, frame_hw: tuple[int, int],
           frame_fit: str = "crop") -> Framed:
     """The typed condition of the plan in the window of the image the model's (height, width) frame shows;
     InputError when the object is not in it (right after planning: nothing is loaded yet)."""
@@ -131,7 +137,7 @@ def frame(inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: floa
     return Framed(image, trajectory, fit)
 
 
-def condition(module: Any, inputs: SampleInputs, scene: Any, motion: Motion, gripper_radius: float,
+def condition(module: VideoBackboneModule, inputs: SampleInputs, scene: SceneEstimate, motion: Motion, gripper_radius: float,
               report: Reporter = quiet, framed: Framed | None = None, frame_fit: str = "crop") -> Condition:
     """Stage 3: what `module` will be told: the tracks projected as the spheres it paints into its latent
     (md3d.latent_edit.condition_masks at the module's size), shown over the first frame. `framed` is the
@@ -154,8 +160,8 @@ def condition(module: Any, inputs: SampleInputs, scene: Any, motion: Motion, gri
     return cond
 
 
-def generate(module: Any, cond: Condition, num_inference_steps: int | None = None,
-             guidance_scale: float | None = None, report: Reporter = quiet) -> Any:
+def generate(module: VideoBackboneModule, cond: Condition, num_inference_steps: int | None = None,
+             guidance_scale: float | None = None, report: Reporter = quiet) -> GenerationResult:
     """Stage 4: the backbone's sampling loop on the condition (the pipeline's one call into the model);
     each denoising step is reported as ("generate", steps_done, total)."""
     steps = int(num_inference_steps or module.config.sampling.num_inference_steps)
@@ -167,15 +173,15 @@ def generate(module: Any, cond: Condition, num_inference_steps: int | None = Non
     return result
 
 
-def write_scene(folder: str | Path, inputs: SampleInputs, scene: Any) -> None:
+def write_scene(folder: str | Path, inputs: SampleInputs, scene: SceneEstimate) -> None:
     """The perception files (occupancy.npz, scene.ply, mask.png, scene.json, overlay.png, occupancy.png)."""
     from md3d.perception import save_scene
 
     save_scene(scene, Path(folder), inputs.image)
 
 
-def write(folder: str | Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, cond: Condition,
-          result: Any, timer: Any, report: Reporter = quiet) -> Path:
+def write(folder: str | Path, info: RunInfo, inputs: SampleInputs, scene: SceneEstimate, motion: Motion,
+          cond: Condition, result: GenerationResult, timer: StageTimer, report: Reporter = quiet) -> Path:
     """Stage 5: every output file of the job into `folder` (videos, plan, plots, report; the scene files too
     unless `write_scene` wrote them already, as run_job does right after perception)."""
     from md3d.pipeline.writer import write_outputs

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -27,11 +27,16 @@ from md3d.pipeline.timing import StageTimer, ordered
 from md3d.utils.atomic import write_text_atomic
 from md3d.viz.report import scene_payload, write_report
 
+if TYPE_CHECKING:
+    from md3d.models.base import GenerationResult
+    from md3d.perception import SceneEstimate
+    from md3d.pipeline.framing import FrameFit
+
 OUTPUT_FILES = ("video.mp4", "overlay.mp4", "condition.mp4", "plan.npz", "plan.json", "occupancy.npz",
                 "scene.ply", "plan_3d.png", "velocity.png", "report.html")
 
 
-def write_plots(folder: Path, scene: Any, motion: Motion) -> None:
+def write_plots(folder: Path, scene: SceneEstimate, motion: Motion) -> None:
     """plan_3d.png (occupancy with the A* and optimised paths) and velocity.png (speed per frame)."""
     from md3d.viz.planning import plot_motion_3d, plot_speeds
     from md3d.viz.table import scene_table_frame
@@ -41,7 +46,7 @@ def write_plots(folder: Path, scene: Any, motion: Motion) -> None:
     plot_speeds(folder / "velocity.png", motion.gripper_xyz, plan=motion.plan)
 
 
-def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
+def report_scene(scene: SceneEstimate, motion: Motion) -> dict[str, Any]:
     """The 3D payload of report.html: occupancy, per-frame tracks, the planner's paths, the key points."""
     paths: dict[str, np.ndarray] = {"gripper": motion.gripper_xyz, "object": motion.object_xyz}
     plan = motion.plan
@@ -59,9 +64,9 @@ def report_scene(scene: Any, motion: Motion) -> dict[str, Any]:
     return payload
 
 
-def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion,
+def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: SceneEstimate, motion: Motion,
                      K_video: np.ndarray, frames_shape: tuple[int, ...], gripper_radius: float,
-                     timings: dict[str, float], fit: Any = None) -> None:
+                     timings: dict[str, float], fit: FrameFit | None = None) -> None:
     """plan.npz, plan.json and meta.json (the episode schema's meta of this generated clip); `fit` is the
     md3d.pipeline.framing.FrameFit of the window the video shows (recorded as `frame` / `frame_window`)."""
     fps = info.fps
@@ -85,8 +90,8 @@ def write_plan_files(folder: Path, info: RunInfo, inputs: SampleInputs, scene: A
     ))
 
 
-def report_facts(info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, frames_shape: tuple[int, ...],
-                 gripper_radius: float, fit: Any = None) -> dict[str, Any]:
+def report_facts(info: RunInfo, inputs: SampleInputs, scene: SceneEstimate, motion: Motion, frames_shape: tuple[int, ...],
+                 gripper_radius: float, fit: FrameFit | None = None) -> dict[str, Any]:
     """The facts listed beside the 3D view of report.html."""
     t, h, w = frames_shape[:3]
     return {
@@ -105,8 +110,8 @@ def report_facts(info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion
     }
 
 
-def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: Any, motion: Motion, cond: Any,
-                  result: Any, timer: StageTimer) -> None:
+def write_outputs(folder: Path, info: RunInfo, inputs: SampleInputs, scene: SceneEstimate, motion: Motion, cond: Any,
+                  result: GenerationResult, timer: StageTimer) -> None:
     """Videos, plan files, plots, config.yaml and report.html into `folder` (each timed as an 'outputs/...'
     row of `timer`); done.json last. `cond` is the job's md3d.pipeline.stages.Condition."""
     folder = Path(folder)

@@ -51,7 +51,7 @@ def main(argv: list[str] | None = None) -> Path:
 
     ready = warmup()  # compiles the numba kernels once (then loads them from the cache), timed apart
     scene = tabletop_scene(args.grid, seed=args.seed)
-    config = PlannerConfig(method=args.method, velocity=args.velocity)
+    config = PlannerConfig.shipped(method=args.method, velocity=args.velocity)
     plan = plan_pick_and_place(scene.grid, scene.start, scene.grasp, scene.place, num_frames=args.frames,
                                object_voxels=scene.object_voxels, config=config)
     with atomic_dir(out) as tmp:

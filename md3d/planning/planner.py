@@ -36,9 +36,11 @@ def _number(name: str, value: Any, positive: bool) -> float:
     raise InputError(f"{name}: expected a number {'> 0' if positive else '>= 0'}, got {value!r}")
 
 
-@dataclass
+@dataclass(frozen=True)
 class PlannerConfig:
-    """Every knob of the planner; sizes are in voxels. The defaults are the paper's method (A* + CHOMP, sine).
+    """Every knob of the planner; sizes are in voxels. Its values are conf/planner/*.yaml and conf/velocity/*.yaml
+    (`make_config`, `PlannerConfig.shipped()`: the paper's method, A* + CHOMP with the sine profile); none is
+    written here.
 
     method: astar_chomp (A* then Eq. 1-5), astar (A* only), linear (straight lines, an ablation baseline).
     clearance_vox: A* keeps the gripper point more than this from occupied voxel centres (where it can).
@@ -48,21 +50,21 @@ class PlannerConfig:
     carried segment adds it to both (None: the bounding radius of `object_voxels`, or 0 without them).
     """
 
-    method: str = "astar_chomp"
-    clearance_vox: float = 2.0
-    safe_distance_vox: float = 2.0
-    points_per_path: int = 48
-    iterations: int = 200
-    lr: float = 0.1
-    w_len: float = 1.0
-    w_acc: float = 5.0
-    w_cur: float = 1.0
-    w_col: float = 10.0
-    curvature_eps: float = 1e-6
-    object_radius_vox: float | None = None
-    velocity: str = "sine"
-    velocity_ramp: float = 0.25
-    astar_heuristic: str = "euclidean"
+    method: str
+    clearance_vox: float
+    safe_distance_vox: float
+    points_per_path: int
+    iterations: int
+    lr: float
+    w_len: float
+    w_acc: float
+    w_cur: float
+    w_col: float
+    curvature_eps: float
+    object_radius_vox: float | None
+    velocity: str
+    velocity_ramp: float
+    astar_heuristic: str
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -74,17 +76,23 @@ class PlannerConfig:
                 f"planner.astar_heuristic: expected one of {', '.join(HEURISTICS)}, got {self.astar_heuristic!r}"
             )
         for name in ("clearance_vox", "safe_distance_vox", "w_len", "w_acc", "w_cur", "w_col", "curvature_eps"):
-            setattr(self, name, _number(f"planner.{name}", getattr(self, name), positive=False))
-        self.lr = _number("planner.lr", self.lr, positive=True)
-        self.velocity_ramp = _number("velocity.ramp", self.velocity_ramp, positive=True)
+            object.__setattr__(self, name, _number(f"planner.{name}", getattr(self, name), positive=False))
+        object.__setattr__(self, "lr", _number("planner.lr", self.lr, positive=True))
+        object.__setattr__(self, "velocity_ramp", _number("velocity.ramp", self.velocity_ramp, positive=True))
         if self.object_radius_vox is not None:
-            self.object_radius_vox = _number("planner.object_radius_vox", self.object_radius_vox, positive=False)
+            object.__setattr__(self, "object_radius_vox",
+                               _number("planner.object_radius_vox", self.object_radius_vox, positive=False))
         for name, low in (("points_per_path", 3), ("iterations", 0)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
                 raise InputError(f"planner.{name}: expected an integer >= {low}, got {value!r}")
-            setattr(self, name, int(value))
+            object.__setattr__(self, name, int(value))
         get_profile(self.velocity, self.velocity_ramp)  # validates the ramp
+
+    @classmethod
+    def shipped(cls, **changes: Any) -> PlannerConfig:
+        """The paper's planner (conf/planner/astar_chomp.yaml, conf/velocity/sine.yaml) with `changes`."""
+        return dataclasses.replace(make_config(None, None), **changes)
 
 
 def _plain(cfg: Any, what: str) -> dict[str, Any]:
@@ -100,15 +108,26 @@ def _plain(cfg: Any, what: str) -> dict[str, Any]:
     return {str(k): v for k, v in cfg.items() if not str(k).startswith("_")}
 
 
+# Where a planner or velocity preset has no key for a setting its method does not use, the value comes from
+# these presets (conf/planner/astar_chomp.yaml: the paper's; conf/velocity/trapezoid.yaml: the only ramp).
+BASE_PLANNER, BASE_VELOCITY, RAMP_VELOCITY = "astar_chomp", "sine", "trapezoid"
+
+
 def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerConfig:
-    """Build a PlannerConfig from the Hydra groups `planner/` and `velocity/` (dicts, DictConfigs or None).
+    """Build a PlannerConfig from the Hydra groups `planner/` and `velocity/` (dicts, DictConfigs or None:
+    the paper's presets, conf/planner/astar_chomp.yaml and conf/velocity/sine.yaml).
 
     The planner group's `name` (or `method`) is the method; the velocity group has `name` (sine | trapezoid |
-    minjerk | constant) and optionally `ramp`.
+    minjerk | constant) and optionally `ramp`. A key a preset leaves out (a setting its method does not use)
+    is conf/planner/astar_chomp.yaml's; the ramp, conf/velocity/trapezoid.yaml's.
     Keys starting with `_` (e.g. `_target_`) are ignored; unknown keys are an InputError.
     """
-    values = _plain(planner_cfg, "planner config")
-    velocity = _plain(velocity_cfg, "velocity config")
+    from md3d.utils.registry import preset
+
+    given = _plain(planner_cfg, "planner config") if planner_cfg is not None else preset("planner", BASE_PLANNER)
+    velocity = _plain(velocity_cfg, "velocity config") if velocity_cfg is not None else \
+        preset("velocity", BASE_VELOCITY)
+    values = dict(given)
     if "name" in values:  # the group's name is the method
         name = values.pop("name")
         if values.setdefault("method", name) != name:
@@ -120,10 +139,11 @@ def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerCon
     v_unknown = sorted(set(velocity) - {"name", "ramp"})
     if v_unknown:
         raise InputError(f"velocity config: unknown keys {v_unknown}; expected name and optionally ramp")
-    if "name" in velocity:
-        values["velocity"] = velocity["name"]
-    if "ramp" in velocity:
-        values["velocity_ramp"] = velocity["ramp"]
+    base = preset("planner", BASE_PLANNER)
+    base["method"] = base.pop("name")
+    values = {**base, **values}
+    values["velocity"] = velocity.get("name", BASE_VELOCITY)
+    values["velocity_ramp"] = velocity.get("ramp", preset("velocity", RAMP_VELOCITY)["ramp"])
     return PlannerConfig(**values)
 
 
@@ -375,7 +395,7 @@ def plan_pick_and_place(
     if not isinstance(grid, OccupancyGrid):
         raise InputError(f"grid: expected an OccupancyGrid, got {type(grid).__name__}")
     if config is None:
-        cfg = PlannerConfig()
+        cfg = PlannerConfig.shipped()
     elif isinstance(config, PlannerConfig):
         cfg = config
     else:

@@ -53,7 +53,7 @@ def key_set(cls: type) -> set[str]:
     return keys
 
 
-def _plain(data: Any) -> Any:
+def plain(data: Any) -> Any:
     """A DictConfig as a resolved plain container; anything else unchanged."""
     try:
         from omegaconf import DictConfig, ListConfig, OmegaConf
@@ -67,13 +67,16 @@ def _plain(data: Any) -> Any:
 def build_dataclass(cls: type, data: Any, path: str) -> Any:
     """`cls(**data)` with nested (and flat) dataclasses built the same way; an unknown or missing key, or a
     value the dataclass refuses, raises InputError naming it (`path.key`)."""
-    data = _plain(data)
+    if isinstance(data, cls):
+        return data
+    data = plain(data)
     if not isinstance(data, Mapping):
-        raise InputError(f"{path}: expected a mapping, got {type(data).__name__}")
+        raise InputError(f"{path or 'config'}: expected a mapping, got {type(data).__name__}")
     keys = key_set(cls)
     unknown = sorted(str(k) for k in set(data) - keys)
     if unknown:
-        raise InputError(f"{path}: unknown key(s) {', '.join(unknown)}; expected some of {', '.join(sorted(keys))}")
+        raise InputError(f"{path or 'config'}: unknown key(s) {', '.join(unknown)}; expected some of "
+                         f"{', '.join(sorted(keys))}")
     return _build(cls, data, path)
 
 
@@ -83,7 +86,7 @@ def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
     missing = sorted(f.name for f in fields if not _is_flat(f) and f.name not in data
                      and f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING)
     if missing:
-        raise InputError(f"{path}: missing key(s) {', '.join(missing)}")
+        raise InputError(f"{path or 'config'}: missing key(s) {', '.join(missing)}")
     values = {}
     for f in fields:
         if _is_flat(f):
@@ -98,7 +101,7 @@ def _build(cls: type, data: Mapping[str, Any], path: str) -> Any:
     try:
         return cls(**values)
     except (TypeError, ValueError) as exc:
-        raise InputError(f"{path}: {exc}") from exc
+        raise InputError(f"{path or 'config'}: {exc}") from exc
 
 
 def as_mapping(obj: Any) -> dict[str, Any]:

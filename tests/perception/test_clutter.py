@@ -28,7 +28,7 @@ def _masks(scene, segmenter):
     pm = PointMap.from_depth(scene.depth, scene.K)
     valid = filter_pointmap(pm)
     first = scene.objects[0].click
-    plane, planes = support_plane(pm, valid, GridConfig(), above=pm.points[first[1], first[0]], click=first)
+    plane, planes = support_plane(pm, valid, GridConfig.shipped(), above=pm.points[first[1], first[0]], click=first)
     out = []
     for obj in scene.objects:
         try:
@@ -154,11 +154,11 @@ def test_column_densify_fills_under_the_object():
     box_scene = render_box_on_table(tilt_deg=60.0, distance=0.6)  # the top in view
     pm = PointMap.from_depth(box_scene.depth, box_scene.K)
     valid = filter_pointmap(pm)
-    plane, _ = support_plane(pm, valid, GridConfig())
+    plane, _ = support_plane(pm, valid, GridConfig.shipped())
     frame = (box_scene.box_centre - 0.4, 0.8 / 32)
-    cfg = GridConfig(shape=(32, 32, 32), densify="column")
+    cfg = GridConfig.shipped(shape=(32, 32, 32), densify="column")
     col = occupancy_from_pointmap(pm, valid, cfg, frame, plane).occupied
-    none = occupancy_from_pointmap(pm, valid, GridConfig(shape=(32, 32, 32), densify="none"), frame).occupied
+    none = occupancy_from_pointmap(pm, valid, GridConfig.shipped(shape=(32, 32, 32), densify="none"), frame).occupied
     idx = np.floor((box_scene.box_centre - frame[0]) / frame[1]).astype(int)
     assert col[tuple(idx)] and not none[tuple(idx)]  # the box's inside is solid only with completion
     assert col.sum() > none.sum()
@@ -258,10 +258,36 @@ def test_cup_seen_in_pieces_merges_by_footprint():
     assert not without[labels == 1].any()
 
 
-def test_close_flying_is_part_of_the_label_map_cache_key():
+def _convexity_fields() -> list[str]:
+    import dataclasses
+
+    from md3d.perception.segmenters.convexity import ConvexitySettings
+
+    return [f.name for f in dataclasses.fields(ConvexitySettings)]
+
+
+@pytest.mark.parametrize("name", _convexity_fields())
+def test_every_convexity_setting_is_part_of_the_label_map_cache_key(name):
     from md3d.perception.segmenters import ConvexitySegmenter
 
-    assert ConvexitySegmenter(close_flying=True).params() != ConvexitySegmenter().params()
+    shipped = ConvexitySegmenter()
+    value = getattr(shipped.settings, name)
+    changed = (not value) if isinstance(value, bool) else 12.5 if value is None else value * 2 + 1
+    assert ConvexitySegmenter(**{name: changed}).params() != shipped.params()
+
+
+def test_convexity_settings_are_the_yaml_keys():
+    from md3d.utils.registry import settable_keys
+
+    assert set(_convexity_fields()) == set(settable_keys("segmenter", "convexity"))
+
+
+def test_convexity_refuses_an_unknown_setting():
+    from md3d.errors import InputError
+    from md3d.perception.segmenters import ConvexitySegmenter
+
+    with pytest.raises(InputError, match="unknown key.*fold_angle"):
+        ConvexitySegmenter(fold_angle=30.0)
 
 
 def _tops_scene(h: int = 80, w: int = 120):

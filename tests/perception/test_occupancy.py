@@ -66,7 +66,7 @@ def test_grid_frame_from_percentiles_and_given_bounds():
 
 def test_grid_config_rejects_unknown_keys_and_bad_values():
     assert GridConfig.from_any({"shape": [32, 32, 32]}).shape == (32, 32, 32)
-    with pytest.raises(InputError, match="unknown keys"):
+    with pytest.raises(InputError, match="unknown key"):
         GridConfig.from_any({"resolution": 64})
     with pytest.raises(InputError, match="densify"):
         GridConfig.from_any({"densify": "nksr"})

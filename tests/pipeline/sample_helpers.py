@@ -7,13 +7,20 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 
 
-def compose_cfg(*overrides: str):
-    """conf/sample.yaml composed with `overrides`, as sample.py would see it; a trained demo model lying in
-    runs/ is ignored (demo_ckpt=null) unless an override names one, so tests use the tiny backbone."""
+def compose_raw(*overrides: str):
+    """conf/sample.yaml composed with `overrides`, as sample.py's Hydra main receives it; a trained demo model
+    lying in runs/ is ignored (demo_ckpt=null) unless an override names one, so tests use the tiny backbone."""
     from tests.conftest import compose_config
 
     pinned = [] if any(o.startswith("demo_ckpt=") for o in overrides) else ["demo_ckpt=null"]
     return compose_config("sample", [*pinned, *overrides])
+
+
+def compose_cfg(*overrides: str):
+    """`compose_raw(*overrides)` typed (md3d.pipeline.config.SampleConfig), as the pipeline runs it."""
+    from md3d.pipeline.config import sample_config
+
+    return sample_config(compose_raw(*overrides))
 
 
 def user_overrides(scene: dict, **extra) -> list[str]:

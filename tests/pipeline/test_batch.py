@@ -79,15 +79,17 @@ def test_job_config_resolves_paths_seeds_and_sources(tmp_path):
     cfg = compose_cfg("seed=10")
     job = {"image": "a.png", "depth": "d.npy", "intrinsics": [1, 2, 3, 4], "prompt": "p", "object": [1, 2]}
     jc = job_config(cfg, job, tmp_path, index=3)
-    assert jc.image == str(tmp_path / "a.png") and jc.seed == 13
-    assert jc.scene._target_.endswith("DepthSource") and jc.scene.depth == str(tmp_path / "d.npy")
-    assert list(jc.scene.intrinsics) == [1, 2, 3, 4] and jc.batch is None
+    scene = jc.perception.scene
+    assert jc.perception.image == str(tmp_path / "a.png") and jc.run.seed == 13
+    assert scene["_target_"].endswith("DepthSource") and scene["depth"] == str(tmp_path / "d.npy")
+    assert list(scene["intrinsics"]) == [1, 2, 3, 4] and jc.batch.batch is None
     other = {"name": "vggt", "checkpoint": "/w"}  # a conf/scene preset by name: md3d's own _target_
     jc = job_config(cfg, {"image": "/abs.png", "seed": 5, "scene": other}, tmp_path, index=1)
-    assert jc.image == "/abs.png" and jc.seed == 5
-    assert jc.scene._target_ == "md3d.perception.sources.VGGTSource" and jc.scene.checkpoint == "/w"
+    assert jc.perception.image == "/abs.png" and jc.run.seed == 5
+    scene = jc.perception.scene
+    assert scene["_target_"] == "md3d.perception.sources.VGGTSource" and scene["checkpoint"] == "/w"
     jc = job_config(cfg, {"image": "/abs.png", "scene": "vggt"}, tmp_path)
-    assert jc.scene._target_.endswith("VGGTSource")
+    assert jc.perception.scene["_target_"].endswith("VGGTSource")
 
 
 @pytest.mark.slow

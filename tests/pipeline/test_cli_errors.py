@@ -8,14 +8,14 @@ import sys
 import numpy as np
 import pytest
 
-from .sample_helpers import REPO, compose_cfg, user_overrides
+from .sample_helpers import REPO, compose_raw, user_overrides
 
 
 def _fails(overrides, capsys, out, match):
     from md3d.pipeline.cli import main
 
     with pytest.raises(SystemExit) as exc:
-        main(compose_cfg(*overrides, f"out_dir={out}"))
+        main(compose_raw(*overrides, f"out_dir={out}"))
     assert exc.value.code == 2
     err = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
     assert len(err) == 1 and match in err[0], err

@@ -101,4 +101,4 @@ def test_export_brings_its_own_backbone_settings():
 
     cfg = compose_cfg(f"ckpt={REPO / 'assets' / 'demo_svd'}")  # the default backbone group is `demo` (tiny SVD)
     assert backbone_for(cfg) == {"name": "svd"}
-    assert backbone_for(compose_cfg()) is not None and backbone_for(compose_cfg()).name == "svd"
+    assert backbone_for(compose_cfg())["name"] == "svd"

@@ -19,13 +19,11 @@ pytestmark = pytest.mark.slow
 
 
 def _run(overrides, generators):
-    from omegaconf import OmegaConf
-
     from md3d.pipeline.inputs import inputs_from_config
     from md3d.pipeline.run import run_job
 
     cfg = compose_cfg(*overrides)
-    return run_job(cfg, inputs_from_config(cfg), generators, cfg.out_dir, OmegaConf.to_yaml(cfg))
+    return run_job(cfg, inputs_from_config(cfg), generators, cfg.output.out_dir, cfg.to_yaml())
 
 
 def _check_outputs(folder):
@@ -48,7 +46,7 @@ def test_demo_without_arguments_writes_every_output(demo_run):
 
 
 def test_plan_npz_equals_the_planner_for_the_same_scene(demo_run):
-    from md3d.planning import OccupancyGrid, Plan, make_config, plan_pick_and_place
+    from md3d.planning import OccupancyGrid, Plan, plan_pick_and_place
 
     cfg = compose_cfg()
     scene = json.loads((demo_run / "scene.json").read_text())
@@ -57,7 +55,7 @@ def test_plan_npz_equals_the_planner_for_the_same_scene(demo_run):
         object_voxels = z["object_voxels"]
     expected = plan_pick_and_place(grid, start=scene["gripper_start"], grasp=scene["grasp_point"],
                                    place=scene["place_point"], num_frames=14, object_voxels=object_voxels,
-                                   config=make_config(cfg.planner, cfg.velocity),
+                                   config=cfg.plan,
                                    object_centre=scene["object_centre"])
     saved = Plan.load(demo_run / "plan.npz")
     for name in ("gripper_xyz", "object_xyz", "gripper_closed", "stage"):

@@ -66,7 +66,7 @@ def test_astar_unreachable_returns_none():
 def test_planned_maze_path_is_near_the_geodesic(occupied_hits):
     occ = maze()
     grid = OccupancyGrid(occ, np.zeros(3), 1.0)
-    cfg = PlannerConfig(clearance_vox=1.5, safe_distance_vox=1.5)
+    cfg = PlannerConfig.shipped(clearance_vox=1.5, safe_distance_vox=1.5)
     start, goal = grid.voxel_to_world([2, 2, 2]), grid.voxel_to_world([25, 2, 2])
     plan = plan_pick_and_place(grid, start, goal, grid.voxel_to_world([25, 40, 2]), config=cfg)
     trav = ndimage.distance_transform_edt(~occ) > 1.5

@@ -58,7 +58,7 @@ def test_paths_never_enter_an_occupied_voxel(tabletop, tabletop_plan, occupied_h
 
 def test_safe_distance_kept_where_the_astar_path_had_it(tabletop, tabletop_plan):
     s, plan = tabletop, tabletop_plan
-    cfg = PlannerConfig()
+    cfg = PlannerConfig.shipped()
     sdf = compute_sdf(s.grid.occupied & ~s.object_voxels)
     for initial, optimised in zip(plan.initial_paths, plan.optimized_paths, strict=True):
         a = resample_polyline(s.grid.world_to_voxel(initial), 400)
@@ -119,7 +119,7 @@ def test_carried_segment_keeps_the_object_radius_clear(tabletop):
         path = s.grid.world_to_voxel(plan.optimized_paths[1])
         values = sample_sdf(sdf, path)[0]
         return values[len(values) // 4 : 3 * len(values) // 4].min()  # away from the table-top endpoints
-    assert clearance_over_wall(wide) >= PlannerConfig().safe_distance_vox + 4.0 - 0.1
+    assert clearance_over_wall(wide) >= PlannerConfig.shipped().safe_distance_vox + 4.0 - 0.1
     assert clearance_over_wall(wide) > clearance_over_wall(narrow) + 2.0
 
 
@@ -257,7 +257,7 @@ def test_narrow_gap_drops_the_clearance_and_says_so(occupied_hits):
 
 def test_default_config_is_the_paper():
     cfg = make_config(None, None)
-    assert cfg == PlannerConfig()
+    assert cfg == PlannerConfig.shipped()
     assert (cfg.method, cfg.velocity, cfg.lr, cfg.curvature_eps) == ("astar_chomp", "sine", 0.1, 1e-6)
     yaml_cfg = make_config(OmegaConf.load(CONF / "planner" / "astar_chomp.yaml"),
                            OmegaConf.load(CONF / "velocity" / "sine.yaml"))

@@ -99,7 +99,7 @@ def test_every_scene_preset_is_a_name_a_job_may_give(tmp_path):
 
     for name in names("scene"):
         cfg = job_config(compose_cfg(), {"image": "a.png", "scene": name, "_line": 1}, tmp_path)
-        assert cfg.scene._target_.startswith("md3d.perception.sources.")
+        assert cfg.perception.scene["_target_"].startswith("md3d.perception.sources.")
 
 
 # ------------------------------------------------------------------------------------- the app's fields
@@ -160,11 +160,13 @@ def test_app_settings_that_are_documented_still_compose(tmp_path):
                        clicks={"object": [76, 128], "target": [184, 117], "gripper": [116, 25],
                                "box": [60, 110, 90, 140]})
     cfg, args = AppSession(tmp_path / "runs").config(choices, tmp_path / "out")
-    assert cfg.segmenter._target_.endswith("GeometricSegmenter") and cfg.segmenter.cell_size == 0.5
-    assert list(cfg.grid.shape) == [32, 32, 32] and list(cfg.box) == [60, 110, 90, 140]
+    segmenter = cfg.perception.segmenter
+    assert segmenter["_target_"].endswith("GeometricSegmenter") and segmenter["cell_size"] == 0.5
+    assert list(cfg.perception.grid.shape) == [32, 32, 32] and list(cfg.perception.box) == [60, 110, 90, 140]
     vggt = _choices(source="vggt", image="x.png", extra="scene.checkpoint=/weights/vggt")
     cfg, _ = AppSession(tmp_path / "runs").config(vggt, tmp_path / "out")
-    assert cfg.scene.checkpoint == "/weights/vggt" and cfg.scene._target_.endswith("VGGTSource")
+    scene = cfg.perception.scene
+    assert scene["checkpoint"] == "/weights/vggt" and scene["_target_"].endswith("VGGTSource")
 
 
 def test_prompt_points_and_box_are_validated(tmp_path):

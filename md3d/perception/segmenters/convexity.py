@@ -15,12 +15,15 @@ depth next to it that share its colour (colour_fill).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from functools import partial
+from typing import Any
 
 import numpy as np
 
-from md3d.errors import PerceptionError
+from md3d.errors import InputError, PerceptionError
 from md3d.perception.objects import footprint_share
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
@@ -30,6 +33,59 @@ PROMPT_REACH = 40.0  # px (at 640 px width): the largest colour region a positiv
 PROMPT_EDGE = 4.0  # px (at 640 px width): a prompt this close to the mask's outline moves the outline locally
 
 
+@dataclass(frozen=True)
+class ConvexitySettings:
+    """Every setting of `segmenter=convexity` (conf/segmenter/convexity.yaml, where each is documented and
+    valued; no value is written here). The fields are the label map's cache key (`params`)."""
+
+    min_height: float
+    max_jump: float
+    fold_deg: float
+    normal_step: float
+    smooth: float
+    fold_step: float
+    concavity: float
+    colour_edge: float | None
+    min_component: float
+    click_radius: float
+    fill_holes: bool
+    container_merge: bool
+    noise_sigmas: float
+    wall_band: float
+    grazing_deg: float
+    noise_baseline: float
+    close_gaps: float
+    close_flying: bool
+    split_tops: bool
+    top_neck: float
+    top_share: float
+    mixed_radius: float
+    hole_radius: float
+    hole_colour: float
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None and f.type == "float | None":
+                continue
+            cast = bool if f.type == "bool" else float
+            if cast is float and (isinstance(value, bool) or not isinstance(value, (int, float))):
+                raise InputError(f"segmenter.{f.name}: expected a number, got {value!r}")
+            if cast is bool and not isinstance(value, bool):
+                raise InputError(f"segmenter.{f.name}: expected true or false, got {value!r}")
+            object.__setattr__(self, f.name, cast(value))
+
+    @classmethod
+    def shipped(cls, **changes: Any) -> ConvexitySettings:
+        """conf/segmenter/convexity.yaml's settings with `changes` laid over them."""
+        from md3d.utils.registry import preset, settable_keys
+        from md3d.utils.typed import build_dataclass
+
+        shipped = preset("segmenter", "convexity")
+        values = {k: shipped[k] for k in settable_keys("segmenter", "convexity")}
+        return build_dataclass(cls, {**values, **changes}, "segmenter")
+
+
 class ConvexitySegmenter:
     """`segmenter=convexity` (the default): the clicked component of the depth-jump + concave-fold label map.
 
@@ -37,64 +93,19 @@ class ConvexitySegmenter:
     the segmenter behaves the same at any scene scale (metric or up to scale) and resolution.
     """
 
-    def __init__(
-        self,
-        min_height: float = 0.006,
-        max_jump: float = 0.02,
-        fold_deg: float = 45.0,
-        normal_step: float = 2.0,
-        smooth: float = 1.0,
-        fold_step: float = 6.0,
-        concavity: float = 0.2,
-        colour_edge: float | None = None,
-        min_component: float = 2e-4,
-        click_radius: float = 4.0,
-        fill_holes: bool = True,
-        container_merge: bool = True,
-        noise_sigmas: float = 4.0,
-        wall_band: float = 0.015,
-        grazing_deg: float = 75.0,
-        noise_baseline: float = 3.0,
-        close_gaps: float = 1.0,
-        close_flying: bool = False,
-        split_tops: bool = True,
-        top_neck: float = 0.6,
-        top_share: float = 0.01,
-        mixed_radius: float = 4.0,
-        hole_radius: float = 8.0,
-        hole_colour: float = 30.0,
-    ) -> None:
-        self.min_height = float(min_height)
-        self.max_jump = float(max_jump)
-        self.fold_deg = float(fold_deg)
-        self.normal_step = float(normal_step)
-        self.smooth = float(smooth)
-        self.concavity = float(concavity)
-        self.fold_step = float(fold_step)
-        self.colour_edge = None if colour_edge is None else float(colour_edge)
-        self.min_component = float(min_component)
-        self.click_radius = float(click_radius)
-        self.fill_holes = bool(fill_holes)
-        self.container_merge = bool(container_merge)
-        self.noise_sigmas = float(noise_sigmas)
-        self.wall_band = float(wall_band)
-        self.grazing_deg = float(grazing_deg)
-        self.noise_baseline = float(noise_baseline)
-        self.close_gaps = float(close_gaps)
-        self.close_flying = bool(close_flying)
-        self.split_tops = bool(split_tops)
-        self.top_neck = float(top_neck)
-        self.top_share = float(top_share)
-        self.mixed_radius = float(mixed_radius)
-        self.hole_radius = float(hole_radius)
-        self.hole_colour = float(hole_colour)
+    def __init__(self, settings: ConvexitySettings | None = None, **changes: Any) -> None:
+        """`settings` (default: conf/segmenter/convexity.yaml's) with `changes` laid over them; Hydra's
+        `_target_` instantiation passes every key of the YAML as a change."""
+        from md3d.utils.typed import build_dataclass
+
+        base = settings if settings is not None else ConvexitySettings.shipped()
+        self.settings = build_dataclass(ConvexitySettings, {**dataclasses.asdict(base), **changes},
+                                        "segmenter") if changes else base
 
     def params(self) -> tuple:
-        """The settings the label map depends on (part of its cache key)."""
-        return (self.min_height, self.max_jump, self.fold_deg, self.normal_step, self.smooth, self.fold_step,
-                self.concavity, self.colour_edge, self.min_component, self.noise_sigmas, self.wall_band,
-                self.grazing_deg, self.noise_baseline, self.close_gaps, self.close_flying, self.split_tops, self.top_neck,
-                self.top_share, self.mixed_radius)
+        """The settings as the label map's cache key: every field of ConvexitySettings, so a setting added
+        there is part of the key too."""
+        return dataclasses.astuple(self.settings)
 
     def label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                   walls: list[Plane] | None = None) -> np.ndarray:
@@ -112,7 +123,7 @@ class ConvexitySegmenter:
                    walls: list[Plane], key: str) -> np.ndarray:
         from md3d.perception.surface import array_key, cached
 
-        img_key = array_key(image) if self.colour_edge is not None else None
+        img_key = array_key(image) if self.settings.colour_edge is not None else None
         return cached(("labels", key, img_key, _plane_key([plane, *walls]), self.params()),
                       lambda: self._labels(image, pointmap, valid, plane, walls, key))
 
@@ -127,10 +138,10 @@ class ConvexitySegmenter:
             e1, e2 = plane.basis()
             pts = pointmap.points
             ground = np.stack([pts @ e1.astype(np.float32), pts @ e2.astype(np.float32)], -1)
-            table = valid & (heights < 0.5 * self.min_height * pts[..., 2])
+            table = valid & (heights < 0.5 * self.settings.min_height * pts[..., 2])
             return heights, ground, table
 
-        return cached(("support", key, _plane_key([plane]), self.min_height), compute)
+        return cached(("support", key, _plane_key([plane]), self.settings.min_height), compute)
 
     def _labels(self, image: np.ndarray, pm: PointMap, valid: np.ndarray, plane: Plane, walls: list[Plane],
                 key: str) -> np.ndarray:
@@ -145,69 +156,69 @@ class ConvexitySegmenter:
         depth = np.where(measured, pts[..., 2], np.float32(0.0))
         above = (pts.reshape(-1, 3) @ plane.normal.astype(np.float32) + np.float32(plane.offset)).reshape(h, w)
         # Foreground: above the plane by a fraction of the depth, and clear of the measured sensor noise.
-        thr = np.maximum(np.float32(self.min_height) * depth, np.float32(self.noise_sigmas * plane.noise) * depth**2)
+        thr = np.maximum(np.float32(self.settings.min_height) * depth, np.float32(self.settings.noise_sigmas * plane.noise) * depth**2)
         fg_all = measured & (above > thr)
         flat = pts.reshape(-1, 3)
         for wall in walls:
             near = np.abs(flat @ wall.normal.astype(np.float32) + np.float32(wall.offset)).reshape(h, w)
-            fg_all &= near > self.wall_band * depth
+            fg_all &= near > self.settings.wall_band * depth
         fg = fg_all & valid
         # Normals from points far enough apart to rise above the sensor's noise (plane.noise: std / depth^2)
         # at the objects' depth: a few px for a clean near view, more for a far, noisy Kinect frame.
         z_ref = float(np.median(depth[fg])) if fg.any() else 0.0
-        noisy = int(np.ceil(self.noise_baseline * plane.noise * z_ref * float(pm.K[0, 0])))
-        step = max(pixel_step(w, self.normal_step), noisy)
-        smooth = max(pixel_step(w, self.smooth), noisy // 2)
-        fold = max(pixel_step(w, self.fold_step), 2 * noisy)
-        normals = surface_normals(pts, valid, step, smooth, self.max_jump, key=key)
+        noisy = int(np.ceil(self.settings.noise_baseline * plane.noise * z_ref * float(pm.K[0, 0])))
+        step = max(pixel_step(w, self.settings.normal_step), noisy)
+        smooth = max(pixel_step(w, self.settings.smooth), noisy // 2)
+        fold = max(pixel_step(w, self.settings.fold_step), 2 * noisy)
+        normals = surface_normals(pts, valid, step, smooth, self.settings.max_jump, key=key)
         edges = boundary_pixels(pts, depth, normals, fg,
-                                self.max_jump, fold, float(np.cos(np.deg2rad(self.fold_deg))),
-                                self.concavity, float(np.cos(np.deg2rad(self.grazing_deg))))
-        if self.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
-            edges |= fg & colour_edges(image, self.colour_edge) & smooth_surface(normals, step, 0.94)
+                                self.settings.max_jump, fold, float(np.cos(np.deg2rad(self.settings.fold_deg))),
+                                self.settings.concavity, float(np.cos(np.deg2rad(self.settings.grazing_deg))))
+        if self.settings.colour_edge is not None:  # colour steps where the surface runs on smoothly (not shading at a fold)
+            edges |= fg & colour_edges(image, self.settings.colour_edge) & smooth_surface(normals, step, 0.94)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
-        if self.close_gaps > 0:  # bridge gaps of a pixel or two between boundary pieces so they do not leak
+        if self.settings.close_gaps > 0:  # bridge gaps of a pixel or two between boundary pieces so they do not leak
             from scipy.ndimage import binary_closing
 
-            r = pixel_step(w, self.close_gaps)
+            r = pixel_step(w, self.settings.close_gaps)
             # flying pixels (measured, filtered out as depth-edge mixtures) are boundary pieces too: the neck
             # left between the edge bands of two objects in contact is bridged like any other gap
-            pieces = edges | (measured & ~valid) if self.close_flying else edges
+            pieces = edges | (measured & ~valid) if self.settings.close_flying else edges
             edges = binary_closing(np.pad(pieces, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] & fg | edges
         labels, n = label(fg & ~edges, structure=four)
         if n:
             sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
-            small = sizes < max(4, self.min_component * h * w)
+            small = sizes < max(4, self.settings.min_component * h * w)
             small[0] = False
             if small.any():  # speckles between boundaries: boundary pixels too, joined to a neighbour below
                 keep = np.cumsum(~small) - 1
                 keep[small] = 0
                 labels = keep[labels].astype(np.int32)
-        labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.max_jump)
-        if self.mixed_radius > 0:  # edge pixels to the surface whose depth they are nearest (the table too)
+        labels = grow_boundary(labels.astype(np.int32), fg, fg_all, depth, self.settings.max_jump)
+        if self.settings.mixed_radius > 0:  # edge pixels to the surface whose depth they are nearest (the table too)
             from md3d.perception._kernels import nearest_surface_owner
 
             owner = nearest_surface_owner(labels, depth[..., None], fg_all & ~valid, valid & measured, fg,
-                                          pixel_step(w, self.mixed_radius), np.inf)
+                                          pixel_step(w, self.settings.mixed_radius), np.inf)
             fg_all = fg_all & (owner >= 0)
             labels = np.maximum(owner, 0).astype(np.int32)
         rest, m = label(fg_all & (labels == 0), structure=np.ones((3, 3), bool))
         if m:  # foreground the growth could not reach (isolated speckles): components of their own
             offset = int(labels.max())
             labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
-        if self.split_tops:  # several tops joined through faces the cues cannot part: one object per top
+        if self.settings.split_tops:  # several tops joined through faces the cues cannot part: one object per top
             up_cos = normals @ plane.normal.astype(np.float32)
             e1, e2 = (e.astype(np.float32) for e in plane.basis())
             ground = np.stack([pts @ e1, pts @ e2], axis=-1)
             cell = z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0)
-            min_pixels = max(4, int(self.min_component * h * w))
+            min_pixels = max(4, int(self.settings.min_component * h * w))
             labels = split_by_tops(labels, above, ground, up_cos, depth, cell, min_pixels, fold,
-                                   step=self.min_height, share=self.top_share, neck=self.top_neck)
+                                   step=self.settings.min_height, share=self.settings.top_share, neck=self.settings.top_neck)
             # and the other way: pieces of one top cut by what stands on it, sides cut off from their top
             labels = merge_occluded_tops(labels, pts, above, plane, up_cos, depth, min_pixels, fold,
-                                         step=self.min_height)
+                                         step=self.settings.min_height)
             labels = merge_topless(labels, above, ground, up_cos, depth, min_pixels, fold, cell,
-                                   step=self.min_height)
+                                   step=self.settings.min_height)
         return labels
 
     def __call__(
@@ -228,21 +239,21 @@ class ConvexitySegmenter:
         key = self._key(pointmap, valid)
         labels = self._label_map(image, pointmap, valid, plane, background_planes(plane, planes), key)
         heights, ground, table = self._support(pointmap, valid, plane, key)  # table: never a hole of the mask
-        merge = self.container_merge
-        mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.click_radius), box, self.fill_holes,
+        merge = self.settings.container_merge
+        mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.settings.click_radius), box, self.settings.fill_holes,
                            merge, heights if merge else None, pointmap.points[..., 2], ground if merge else None,
                            table)
         if points:  # a positive prompt off every label may add pixels without depth, never clean table
             mask = apply_prompts(mask, labels, click, points, pointmap.points, image,
-                                 pixel_radius(labels.shape[1], self.click_radius),
-                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.hole_colour, ~table,
+                                 pixel_radius(labels.shape[1], self.settings.click_radius),
+                                 pixel_radius(labels.shape[1], PROMPT_REACH), self.settings.hole_colour, ~table,
                                  pixel_radius(labels.shape[1], PROMPT_EDGE))
-        if self.hole_radius > 0 and not pointmap.valid.all() and mask.any():
+        if self.settings.hole_radius > 0 and not pointmap.valid.all() and mask.any():
             mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
-                                pixel_radius(labels.shape[1], self.hole_radius), self.hole_colour)
+                                pixel_radius(labels.shape[1], self.settings.hole_radius), self.settings.hole_colour)
             if points:  # the negative prompts hold against the fill too
                 mask = apply_prompts(mask, labels, click, [p for p in points if not p[2]], pointmap.points, image,
-                                     pixel_radius(labels.shape[1], self.click_radius), 0, self.hole_colour, None)
+                                     pixel_radius(labels.shape[1], self.settings.click_radius), 0, self.settings.hole_colour, None)
             if box is not None:
                 from md3d.perception.segmenters.geometric import _box_mask
 
