@@ -31,6 +31,7 @@ from md3d.pipeline.folders import DONE_MARKER, is_done
 from md3d.pipeline.generator import LazyGenerator
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.pipeline.jobspec import PATH_KEYS, SCENE_KEYS, JobSpec, check_line, job_folder_name, parse_job
+from md3d.pipeline.output_keys import HasOutput
 from md3d.pipeline.outputs import BATCH_KIND, default_out_dir
 from md3d.pipeline.run import run_job
 from md3d.utils.atomic import atomic_dir, clean_stale, read_marker, write_marker, write_text_atomic
@@ -162,7 +163,7 @@ def job_config(cfg: SampleConfig, job: dict[str, Any], base_dir: Path, index: in
     return cfg.replace(**overrides, batch=None, scene={**base_scene, **scene})
 
 
-def batch_slice(cfg: SampleConfig) -> tuple[int, int]:
+def batch_slice(cfg: HasOutput) -> tuple[int, int]:
     """(slice index, number of slices) of a batch run; (0, 1) when not sliced; InputError when out of range."""
     num, index = cfg.batch.num_slices, cfg.batch.slice
     try:

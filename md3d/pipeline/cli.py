@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from md3d.pipeline.config import SampleConfig, sample_config
 from md3d.pipeline.inputs import inputs_from_config
 from md3d.utils.cli import reports_errors
+
+if TYPE_CHECKING:
+    from md3d.pipeline.config import SampleConfig
 
 
 def check_trajectory_file(cfg: SampleConfig) -> None:
@@ -37,22 +40,26 @@ def merge_batch(cfg: SampleConfig) -> Path:
 
 
 def sample_main(composed: Any) -> Path:
-    """Run the composed conf/sample.yaml (single job or `batch=`), typed first (md3d.pipeline.config: a
-    missing or unknown key is one `error:` line), holding the output's lock (md3d.utils.lock: a second
-    process into the same out_dir, or batch slice, is refused); print the stage timings and the output
-    folder last. SIGTERM is handled like Ctrl-C: the temporary folder is removed and one line says so."""
+    """Run the composed conf/sample.yaml (single job or `batch=`) holding the output's lock (md3d.utils.lock:
+    a second process into the same out_dir, or batch slice, is refused), the config typed inside it
+    (md3d.pipeline.config: a missing or unknown key is one `error:` line); print the stage timings and the
+    output folder last. SIGTERM is handled like Ctrl-C: the temporary folder is removed and one line says so."""
+    from md3d.pipeline.output_keys import output_target
     from md3d.pipeline.outputs import default_out_dir
     from md3d.utils.cli import interrupt_on_sigterm
     from md3d.utils.lock import output_lock
 
-    cfg = composed if isinstance(composed, SampleConfig) else sample_config(composed)
+    typed = dataclasses.is_dataclass(composed)  # a SampleConfig already (tests, benchmarks)
+    target = composed if typed else output_target(composed)
     tag = ""
-    if cfg.batch.batch and not cfg.batch.merge:
+    if target.batch.batch and not target.batch.merge:
         from md3d.pipeline.batch import batch_slice, slice_suffix
 
-        tag = slice_suffix(*batch_slice(cfg))
-    with interrupt_on_sigterm(), output_lock(default_out_dir(cfg), tag=tag):
-        return _sample(cfg)
+        tag = slice_suffix(*batch_slice(target))
+    with interrupt_on_sigterm(), output_lock(default_out_dir(target), tag=tag):
+        from md3d.pipeline.config import sample_config
+
+        return _sample(composed if typed else sample_config(composed))
 
 
 def _sample(cfg: SampleConfig) -> Path:

@@ -18,19 +18,11 @@ from md3d.errors import InputError
 from md3d.models.config import BackboneConfig, backbone_config
 from md3d.perception.config import PerceptionConfig
 from md3d.pipeline.framing import FRAME_FITS
+from md3d.pipeline.output_keys import BatchSettings, OutputConfig
 from md3d.planning import PlannerConfig, make_config
 from md3d.utils.typed import as_mapping, build_dataclass, flat, plain
 
 GROUNDINGS = ("words", "qwen", "none")
-
-
-@dataclass(frozen=True)
-class OutputConfig:
-    """Where and how the run's files are written."""
-
-    out_dir: str | None  # None: outputs/sample/<date>_<time>, or outputs/batch/<jobs file name>
-    overwrite: bool
-    fps: float | None  # None: the export's, else backbone.sampling.fps
 
 
 @dataclass(frozen=True)
@@ -65,17 +57,6 @@ class RunSettings:
                 raise InputError(f"{key}: expected a positive number, got {value!r}")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int):
             raise InputError(f"seed: expected an integer, got {self.seed!r}")
-
-
-@dataclass(frozen=True)
-class BatchSettings:
-    """`batch=jobs.jsonl` and its slicing and merging."""
-
-    batch: str | None
-    slice: int | None
-    num_slices: int
-    merge: bool
-    merge_partial: bool
 
 
 @dataclass(frozen=True)

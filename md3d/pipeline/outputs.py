@@ -16,11 +16,12 @@ from md3d.viz.overlay import GRIPPER_COLOR, OBJECT_COLOR, draw_tracks, overlay_m
 
 if TYPE_CHECKING:
     from md3d.pipeline.config import SampleConfig
+    from md3d.pipeline.output_keys import HasOutput
 
 STAGE_NAMES = ("approach", "manipulate", "return")
 
 
-def default_out_dir(cfg: SampleConfig) -> str:
+def default_out_dir(cfg: HasOutput) -> str:
     """`out_dir`, else outputs/sample/<date>_<time> for a run and outputs/batch/<jobs file name> for a batch
     (the same folder every time, so rerunning a batch resumes it)."""
     import datetime
