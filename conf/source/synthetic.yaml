@@ -7,7 +7,7 @@ world:
   num_frames: 14           # frames per episode (the plan's length)
   fps: 5.0                 # Bridge records at 5 Hz
   grid_size: 64            # exact occupancy voxels per axis (camera frame)
-  gripper_radius: 0.03     # metres, stored as meta.gripper_radius
+  gripper_radius: ${gripper_radius}  # curate.yaml's (metres), stored as meta.gripper_radius
   max_attempts: 8          # scenes redrawn when the planner finds no path
   nthreads: 0              # Open3D ray-casting threads (0 = all)
   planner: ${planner}

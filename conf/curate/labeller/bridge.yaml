@@ -4,7 +4,7 @@ pointmap: ${curate.pointmap}
 gripper: ${curate.gripper}
 grounding: ${curate.grounding}
 segmenter: ${curate.segmenter}
-gripper_radius: 0.03      # metres (converted to scene units for up-to-scale point maps)
+gripper_radius: ${gripper_radius}  # curate.yaml's (metres; converted to scene units for up-to-scale point maps)
 lift_window: 2            # finger box centre -> 3D: median of valid points in a (2w+1)^2 window
 grid_size: 64             # segmentation cell scale = median depth / grid_size
 min_plane_share: 0.25     # support plane: nearest plane below the grasp with >= this share of the largest's inliers
