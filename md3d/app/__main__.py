@@ -9,9 +9,10 @@ from __future__ import annotations
 import ipaddress
 import os
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
+from md3d.app.budget import ClientBudget
 from md3d.errors import InputError
 
 
@@ -66,6 +67,20 @@ class AppOptions:
         "help": "generate the demo scene whenever the page loads (scripts/app_screenshot.sh)"})
     demo_frames: int = field(default=0, metadata={"help": "frames of that run (0 = the model's)"})
     demo_steps: int = field(default=0, metadata={"help": "denoising steps of that run (0 = the model's)"})
+    max_frames: int = field(default=ClientBudget.max_frames, metadata={
+        "help": "the most frames one request may ask for"})
+    max_steps: int = field(default=ClientBudget.max_steps, metadata={
+        "help": "the most denoising steps one request may ask for"})
+    max_planner_iterations: int = field(default=ClientBudget.max_planner_iterations, metadata={
+        "help": "the most trajectory-optimisation iterations one request may ask for (planner.iterations)"})
+    max_points_per_path: int = field(default=ClientBudget.max_points_per_path, metadata={
+        "help": "the most points per planned stage one request may ask for (planner.points_per_path)"})
+    max_grid_cells: int = field(default=ClientBudget.max_grid_cells, metadata={
+        "help": "the most occupancy voxels one request may ask for (the product of grid.shape)"})
+
+    def budget(self) -> ClientBudget:
+        """The per-request bounds these options set."""
+        return ClientBudget(**{f.name: getattr(self, f.name) for f in fields(ClientBudget)})
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -85,7 +100,12 @@ def main(argv: list[str] | None = None) -> None:
     from md3d.app.session import AppSession
     from md3d.app.ui import build_app
 
-    session = AppSession(args.out_root)
+    try:
+        budget = args.budget()
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        raise SystemExit(2) from None
+    session = AppSession(args.out_root, budget=budget)
     build_app(session, args.run_demo_on_load, args.demo_frames, args.demo_steps).queue().launch(
         server_name=args.host, server_port=args.port, allowed_paths=[str(session.out_root)], auth=auth)
 

@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from md3d.app.budget import ClientBudget
 from md3d.errors import InputError
 from md3d.pipeline.config import SampleConfig, sample_config
 from md3d.pipeline.generator import LazyGenerator
@@ -170,8 +171,10 @@ def _as_config(value: Any) -> Any:
 class AppSession:
     """Loaded backbones (one per backbone / checkpoint / device) and the folder the runs are written to."""
 
-    def __init__(self, out_root: str | Path = "outputs/app", demo_ckpt: str | None = None) -> None:
+    def __init__(self, out_root: str | Path = "outputs/app", demo_ckpt: str | None = None,
+                 budget: ClientBudget | None = None) -> None:
         self.out_root = Path(out_root).resolve()
+        self.budget = budget or ClientBudget()  # the most work one request may ask for
         self.demo_ckpt = demo_ckpt  # None: conf/sample.yaml's demo_ckpt
         self.generators: dict[tuple, Any] = {}
         self.runs = 0
@@ -204,7 +207,9 @@ class AppSession:
         if self.demo_ckpt is not None:  # the server's own setting ("null": none)
             demo = None if self.demo_ckpt in ("null", "") else self.demo_ckpt
             fields = RunFields(fields.groups, (*fields.values, ("demo_ckpt", demo)))
-        return run_config(fields), overrides(choices, out_dir)
+        cfg = run_config(fields)
+        self.budget.check(cfg)
+        return cfg, overrides(choices, out_dir)
 
     def run(self, choices: Choices, report: Any, on_stage: Any) -> Any:
         """Run one job (md3d.pipeline.run.run_job); returns its JobResult. Raises md3d errors on bad input."""

@@ -153,6 +153,35 @@ def test_app_clicks_prompt_and_paths_carry_no_code(tmp_path):
     assert not marker.exists()
 
 
+@pytest.mark.parametrize(("kw", "what", "option"), [
+    ({"num_frames": 100000}, "frames", "max_frames"),
+    ({"steps": 10**6}, "denoising steps", "max_steps"),
+    ({"extra": "planner.iterations=1000000000"}, "planner.iterations", "max_planner_iterations"),
+    ({"extra": "planner.points_per_path=100000"}, "planner.points_per_path", "max_points_per_path"),
+    ({"extra": "grid.shape=[256,256,256]"}, "grid.shape", "max_grid_cells"),
+])
+def test_app_bounds_the_work_one_request_may_ask_for(tmp_path, kw, what, option):
+    """A client cannot make one run take hours of the server's CPU; the server's option raises the bound."""
+    from md3d.app.budget import ClientBudget
+    from md3d.app.session import AppSession
+
+    with pytest.raises(InputError, match=rf"^{what}: .*\({option}=\d+; .*md3d.app {option}=N\)"):
+        AppSession(tmp_path / "runs").config(_choices(**kw), tmp_path / "out")
+    asked = {"frames": 100000, "denoising steps": 10**6, "planner.iterations": 10**9,
+             "planner.points_per_path": 100000, "grid.shape": 256**3}[what]
+    raised = ClientBudget(**{option: asked})
+    cfg, _ = AppSession(tmp_path / "runs", budget=raised).config(_choices(**kw), tmp_path / "out")
+    assert cfg.run.num_frames == kw.get("num_frames") and cfg.run.num_inference_steps == kw.get("steps")
+
+
+def test_app_budget_options_are_positive_integers(capsys):
+    from md3d.app.__main__ import AppOptions
+
+    with pytest.raises(InputError, match="max_planner_iterations: expected a positive integer"):
+        AppOptions(max_planner_iterations=0).budget()
+    assert AppOptions(max_frames=9).budget().max_frames == 9
+
+
 def test_app_settings_that_are_documented_still_compose(tmp_path):
     from md3d.app.session import AppSession
 
