@@ -32,11 +32,14 @@ demo: install
 app: install
 	$(PY) -m md3d.app
 
+# The tests run in up to 4 pytest-xdist workers (one per core); PYTEST_ARGS adds options, e.g. PYTEST_ARGS=-n0 runs
+# them in one process.
+PYTEST_ARGS ?=
 test: install
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n auto --maxprocesses=4 $(PYTEST_ARGS)
 
 test-fast: install
-	$(PY) -m pytest -q -m "not slow and not multiprocess"
+	$(PY) -m pytest -q -n auto --maxprocesses=4 -m "not slow and not multiprocess" $(PYTEST_ARGS)
 
 bench: install
 	for b in benchmarks/bench_*.py; do PYTHONUNBUFFERED=1 $(PY) $$b || exit 1; done
