@@ -23,6 +23,8 @@ vae:
   holdout: 0.1
   train_part: all       # all | decoder (keeps the encoder and latent space: trained denoisers stay valid)
   region_weight: 1.0    # reconstruction weight of the object's and gripper's pixels (1: all pixels alike)
+  crop: null            # side of random square crops of the frames (a multiple of the VAE's factor; null: whole)
+  crop_on_parts: 0.0    # share of the crops centred on an object or gripper pixel
 
 hydra:
   run:

@@ -330,6 +330,8 @@ class DiagnoseOptions:
     max_episodes: int | None = field(default=None, metadata={"help": "episodes at most"})
     seed: int = field(default=0, metadata={"help": "seed of the noise draws"})
     figure: int = field(default=0, metadata={"help": "scenes in diagnosis.png (0: no figure)"})
+    size: list[int] | None = field(default=None, metadata={"help": "[H, W] to measure at (default: the export's)"})
+    vae_only: bool = field(default=False, metadata={"help": "only the VAE round trip and the no-motion level"})
 
 
 def _main(argv: list[str] | None = None) -> None:

@@ -44,6 +44,9 @@ class VaePretrainConfig:
     region_weight: float = 1.0    # reconstruction weight of the pixels the object's and gripper's projected
                                   # spheres cover (1: every pixel alike); small moving parts are a few % of
                                   # the pixels, and their colour is what a tracker follows
+    crop: int | None = None       # train on random crop x crop windows of the frames (None: whole frames); the
+                                  # VAE is convolutional, so crops keep the detail at a fraction of the cost
+    crop_on_parts: float = 0.0    # share of the crops centred on a random object or gripper pixel of the clip
 
 
 def part_masks(ep: Any, height: int, width: int) -> np.ndarray:
@@ -123,13 +126,33 @@ def _to_tensor(clips: np.ndarray) -> Any:
 
 def _batches(frames: np.ndarray, cfg: VaePretrainConfig, rng: np.random.Generator,
              masks: np.ndarray | None = None) -> Iterable[tuple[np.ndarray, np.ndarray | None]]:
+    """Random clips of `cfg.clip_frames` frames (and their part masks), cropped with `cfg.crop`."""
     e, t = frames.shape[:2]
     n = min(cfg.clip_frames, t)
     while True:
         idx = rng.integers(0, e, cfg.batch_size)
         start = rng.integers(0, t - n + 1, cfg.batch_size)
-        clips = np.stack([frames[i, s:s + n] for i, s in zip(idx, start, strict=True)])
-        yield clips, None if masks is None else np.stack([masks[i, s:s + n] for i, s in zip(idx, start, strict=True)])
+        clips = [frames[i, s:s + n] for i, s in zip(idx, start, strict=True)]
+        parts = None if masks is None else [masks[i, s:s + n] for i, s in zip(idx, start, strict=True)]
+        if cfg.crop is not None:
+            windows = [crop_window(frames.shape[2:4], cfg.crop, rng, None if parts is None else parts[k],
+                                   cfg.crop_on_parts) for k in range(len(clips))]
+            clips = [c[:, y:y + cfg.crop, x:x + cfg.crop] for c, (y, x) in zip(clips, windows, strict=True)]
+            if parts is not None:
+                parts = [m[:, y:y + cfg.crop, x:x + cfg.crop] for m, (y, x) in zip(parts, windows, strict=True)]
+        yield np.stack(clips), None if parts is None else np.stack(parts)
+
+
+def crop_window(size: tuple[int, int], crop: int, rng: np.random.Generator, parts: np.ndarray | None = None,
+                on_parts: float = 0.0) -> tuple[int, int]:
+    """Top-left corner (y, x) of a crop x crop window in frames of `size` (H, W): with probability `on_parts`
+    centred on a random pixel of `parts` (T, H, W) (where it has one), else uniform."""
+    h, w = size
+    if parts is not None and on_parts > 0 and rng.random() < on_parts and parts.any():
+        _, ys, xs = np.nonzero(parts)
+        k = rng.integers(0, len(ys))
+        return (int(np.clip(ys[k] - crop // 2, 0, h - crop)), int(np.clip(xs[k] - crop // 2, 0, w - crop)))
+    return int(rng.integers(0, h - crop + 1)), int(rng.integers(0, w - crop + 1))
 
 
 def pixel_weights(masks: np.ndarray, region_weight: float) -> Any:
@@ -183,13 +206,18 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig, masks: np
         raise InputError(f"vae pretrain: need (E >= 2, T, H, W, 3) frames, got {frames.shape}")
     if cfg.train_part not in ("all", "decoder"):
         raise InputError(f"vae pretrain: vae.train_part must be all or decoder, got {cfg.train_part!r}")
-    if cfg.region_weight != 1.0 and masks is None:
-        raise InputError("vae pretrain: vae.region_weight needs the episodes' part masks")
+    if (cfg.region_weight != 1.0 or cfg.crop_on_parts > 0) and masks is None:
+        raise InputError("vae pretrain: vae.region_weight and vae.crop_on_parts need the episodes' part masks")
+    factor = 2 ** (len(vae.config.block_out_channels) - 1)
+    if cfg.crop is not None and not (0 < cfg.crop <= min(frames.shape[2:4]) and cfg.crop % factor == 0):
+        raise InputError(f"vae pretrain: vae.crop must be a multiple of the VAE's factor {factor} up to "
+                         f"{min(frames.shape[2:4])}, got {cfg.crop}")
     rng = np.random.default_rng(cfg.seed)
     order = rng.permutation(len(frames))
     n_hold = max(1, int(round(cfg.holdout * len(frames))))
     held, train = frames[order[:n_hold]], frames[order[n_hold:]]
-    train_masks = None if masks is None or cfg.region_weight == 1.0 else masks[order[n_hold:]]
+    uses_masks = cfg.region_weight != 1.0 or cfg.crop_on_parts > 0
+    train_masks = masks[order[n_hold:]] if masks is not None and uses_masks else None
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     vae.train()
@@ -213,7 +241,7 @@ def pretrain_vae(vae: Any, frames: np.ndarray, cfg: VaePretrainConfig, masks: np
         for group in opt.param_groups:
             group["lr"] = cfg.lr * lr_factor(progress)
         clips, part = next(batches)
-        weights = None if part is None else pixel_weights(part, cfg.region_weight)
+        weights = None if part is None or cfg.region_weight == 1.0 else pixel_weights(part, cfg.region_weight)
         loss, parts = vae_loss(vae, _to_tensor(clips), cfg, gen, weights)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -271,7 +299,7 @@ def run(backbone_cfg: Any, data_dir: str | Path, out_dir: str | Path, cfg: VaePr
         comps = build_tiny(classes, bcfg.tiny, seed=int(bcfg.tiny.get("seed", 0)))
     else:
         raise InputError("vae pretrain: the backbone config needs `tiny` settings or a `pretrained` folder")
-    if cfg.region_weight != 1.0:
+    if cfg.region_weight != 1.0 or cfg.crop_on_parts > 0:
         frames, masks = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes, with_masks=True)
     else:
         frames, masks = load_frames(data_dir, bcfg.height, bcfg.width, max_episodes), None

@@ -70,3 +70,12 @@ def test_vae_levels_at_twice_the_resolution_and_restored(tiny_svd):
     still = result["no_motion"]
     assert still["colour_match"] == still["colour_match_reference"] > 0.9  # the first frame repeated keeps it
     assert result["reference"]["object"] < still["object"]  # the moving reference beats the frozen video
+
+
+def test_cli_takes_the_size_and_vae_only_keys():
+    """`size=[H,W] vae_only=true` reach `run` (the documented 128x128 measurement)."""
+    from md3d.utils.cli import parse_overrides
+
+    args = parse_overrides(["ckpt=E", "reference=R", "out_dir=O", "size=[128,128]", "vae_only=true"],
+                           diagnose.DiagnoseOptions(), "python -m md3d.eval.diagnose", "")
+    assert list(args.size) == [128, 128] and args.vae_only is True

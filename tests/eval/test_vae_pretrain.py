@@ -115,3 +115,38 @@ def test_region_weighted_reconstruction_weights_the_parts_pixels():
     report = pretrain_vae(vae, frames, VaePretrainConfig(steps=2, batch_size=1, clip_frames=2, region_weight=4.0),
                           all_masks)
     assert report["steps"] == 2 and report["config"]["region_weight"] == 4.0
+
+
+def test_crops_stay_inside_the_frame_and_follow_the_parts_when_asked():
+    from md3d.models.vae_pretrain import crop_window
+
+    rng = np.random.default_rng(0)
+    parts = np.zeros((3, 32, 32), bool)
+    parts[1, 28, 2] = True   # one part pixel near a corner: the window is clamped into the frame around it
+    for _ in range(20):
+        y, x = crop_window((32, 32), 8, rng)
+        assert 0 <= y <= 24 and 0 <= x <= 24
+        assert crop_window((32, 32), 8, rng, parts, on_parts=1.0) == (24, 0)
+    starts = {crop_window((32, 32), 8, rng, np.zeros_like(parts), on_parts=1.0) for _ in range(20)}
+    assert len(starts) > 1 and all(0 <= y <= 24 and 0 <= x <= 24 for y, x in starts)   # no part pixel: uniform
+
+
+def test_crop_training_runs_on_windows_and_checks_the_crop():
+    from md3d.errors import InputError
+    from md3d.models.components import SVD_COMPONENTS, build_tiny
+    from md3d.models.vae_pretrain import _batches, part_masks
+
+    eps = [make_episode(f"d-{i}", num_frames=4, seed=i) for i in range(3)]
+    frames = np.stack([resize_video(ep.frames, (16, 16)) for ep in eps])
+    masks = np.stack([part_masks(ep, 16, 16) for ep in eps])
+    cfg = VaePretrainConfig(steps=2, batch_size=2, clip_frames=2, crop=8, crop_on_parts=1.0, region_weight=4.0)
+    clips, parts = next(_batches(frames, cfg, np.random.default_rng(0), masks))
+    assert clips.shape == (2, 2, 8, 8, 3) and parts.shape == (2, 2, 8, 8) and parts.any()
+    vae = build_tiny(SVD_COMPONENTS, _tiny_svd_cfg()["tiny"])["vae"]
+    report = pretrain_vae(vae, frames, cfg, masks)
+    assert report["steps"] == 2 and report["config"]["crop"] == 8
+    for bad in (20, 5):   # larger than the frames; not a multiple of the VAE's factor (2)
+        with pytest.raises(InputError, match="crop"):
+            pretrain_vae(vae, frames, VaePretrainConfig(steps=1, batch_size=1, clip_frames=2, crop=bad))
+    with pytest.raises(InputError, match="crop_on_parts"):
+        pretrain_vae(vae, frames, VaePretrainConfig(steps=1, batch_size=1, clip_frames=2, crop=8, crop_on_parts=0.5))
