@@ -31,7 +31,9 @@
 # memory), INIT (a folder with demo_<backbone>/ exports: both conditions start from the same weights),
 # SIZE (frame height and width of the data and the models: the networks are convolutional, so 64x64
 # weights fine-tune at 128; INIT's demo_<backbone>_<SIZE> export is used where there is one), CKPT_EVERY
-# and CKPT_KEEP (steps between resumable checkpoints, and how many are kept besides last.ckpt), VAE_PART (the decoder stage fine-tunes
+# and CKPT_KEEP (steps between resumable checkpoints, and how many are kept besides last.ckpt), RESUME=1 (each
+# model from its run folder's last.ckpt, else from INIT's demo_<backbone>[_<SIZE>]_train/<condition>.ckpt where
+# there is one: a checkpoint committed with the start weights), VAE_PART (the decoder stage fine-tunes
 # the decoder, or with `all` the encoder too: a new latent space, so it is not installed in trained exports).
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -117,6 +119,8 @@ if has train; then
       resume=""
       if [ "$RESUME" = 1 ] && [ -f "$out/checkpoints/last.ckpt" ]; then
         resume="ckpt_path=$out/checkpoints/last.ckpt"
+      elif [ "$RESUME" = 1 ] && [ -n "$INIT" ] && [ -f "$(init_export "$b")_train/$cond.ckpt" ]; then
+        resume="ckpt_path=$(init_export "$b")_train/$cond.ckpt"   # a committed checkpoint, into a new run folder
       elif [ -f "$out/export/md3d.json" ]; then
         continue
       fi
