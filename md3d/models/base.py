@@ -442,6 +442,10 @@ class VideoBackboneModule(L.LightningModule):
 
     def on_train_batch_end(self, outputs: Any, batch: Any, batch_idx: int) -> None:
         """Update the EMA once per optimizer step (not per accumulated micro-batch)."""
+        self._follow_optimizer_step()
+
+    def _follow_optimizer_step(self) -> None:
+        """The EMA update of an optimizer step not yet followed (once per step, whoever calls first)."""
         if self.ema is not None and int(self.global_step) > self._ema_step:
             self.ema.update()
             self._ema_step = int(self.global_step)
@@ -522,6 +526,9 @@ class VideoBackboneModule(L.LightningModule):
         if "state_dict" in checkpoint:
             checkpoint["state_dict"] = {k: v for k, v in checkpoint["state_dict"].items() if clean_name(k) in keep}
         if self.ema is not None:
+            # ModelCheckpoint saves in its on_train_batch_end, which runs before this module's: the step's EMA
+            # update goes in first, so a resumed run's EMA is the uninterrupted one's.
+            self._follow_optimizer_step()
             checkpoint["md3d_ema"] = self.ema.state_dict()
             checkpoint["md3d_ema_step"] = self._ema_step
         checkpoint["md3d_train_fps"] = list(self.train_fps)

@@ -95,8 +95,11 @@ def _sample_and_evaluate(export: Path, env: dict, tmp_path: Path, evaluate: bool
     assert (tmp_path / "eval" / "results.csv").is_file()
 
 
-def test_resume_gives_the_same_next_loss(env, tmp_path):
-    common = ["experiment=smoke_svd", "trainer.max_steps=4", "data.generate.num_episodes=6"]
+def test_resume_gives_the_same_next_loss_and_ema(env, tmp_path):
+    """A checkpoint every step (ModelCheckpoint saves mid-epoch, before the module's own batch-end hook):
+    the resumed run's losses and EMA are those of the uninterrupted run."""
+    common = ["experiment=smoke_svd", "trainer.max_steps=4", "data.generate.num_episodes=6",
+              "backbone.train.ema_decay=0.9", "callbacks.checkpoint.every_n_train_steps=1"]
     full, part = tmp_path / "full", tmp_path / "part"
     _train([*common, f"hydra.run.dir={full}"], env)
     _train([*common, "trainer.max_steps=2", f"hydra.run.dir={part}"], env)
@@ -106,6 +109,10 @@ def test_resume_gives_the_same_next_loss(env, tmp_path):
     assert set(a) == {0, 1, 2, 3} and {2, 3} <= set(b)
     for step in (2, 3):
         assert b[step] == pytest.approx(a[step], rel=1e-5, abs=1e-7)
+    ema = [torch.load(run / "checkpoints" / "last.ckpt", map_location="cpu", weights_only=True) for run in (full, part)]
+    assert ema[0]["md3d_ema_step"] == ema[1]["md3d_ema_step"] == 4
+    for name, value in ema[0]["md3d_ema"].items():
+        torch.testing.assert_close(ema[1]["md3d_ema"][name], value, rtol=1e-5, atol=1e-7)
 
 
 def test_multirun_runs_separate_jobs(env, tmp_path):
