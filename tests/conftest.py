@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -9,6 +12,15 @@ from typing import Any
 import pytest
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Each test process (every pytest-xdist worker) gets its own Gradio file cache: Gradio names a cached
+    file by its content's hash, so two app servers sending the same seeded video would rewrite one file under
+    each other's download."""
+    cache = tempfile.mkdtemp(prefix="md3d-test-gradio-")
+    os.environ["GRADIO_TEMP_DIR"] = cache
+    config.add_cleanup(lambda: shutil.rmtree(cache, ignore_errors=True))
 
 
 def compose_config(name: str, overrides: Sequence[str] = (), group: str | None = None,
