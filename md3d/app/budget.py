@@ -6,10 +6,11 @@ entry cannot make one run take hours of the server's CPU; the server raises a bo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
 from md3d.errors import InputError
 from md3d.pipeline.config import SampleConfig
+from md3d.utils.limits import require_positive_integers
 
 
 @dataclass(frozen=True)
@@ -23,10 +24,7 @@ class ClientBudget:
     max_grid_cells: int = 128**3  # occupancy voxels (the shipped grid has 64^3)
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f"{f.name}: expected a positive integer, got {value!r}")
+        require_positive_integers(self)
 
     def check(self, cfg: SampleConfig) -> None:
         """InputError naming the first setting of `cfg` over its bound, and the option that raises it."""

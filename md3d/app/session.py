@@ -16,6 +16,7 @@ from md3d.app.budget import ClientBudget
 from md3d.errors import InputError
 from md3d.pipeline.config import SampleConfig, sample_config
 from md3d.pipeline.generator import LazyGenerator
+from md3d.utils.plain import to_plain
 from md3d.utils.trust import integer, number
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
@@ -157,15 +158,10 @@ def run_config(fields: RunFields) -> SampleConfig:
     for key, value in fields.values:
         group, dot, setting = key.partition(".")
         if dot:
-            mapping[group] = {**mapping[group], setting: _as_config(value)}
+            mapping[group] = {**mapping[group], setting: to_plain(value)}
         else:
-            mapping[key] = _as_config(value)
+            mapping[key] = to_plain(value)
     return sample_config(mapping)
-
-
-def _as_config(value: Any) -> Any:
-    """Tuples of the typed fields as the lists a config holds."""
-    return [_as_config(v) for v in value] if isinstance(value, (tuple, list)) else value
 
 
 class AppSession:

@@ -110,6 +110,7 @@ class VideoBackboneModule(L.LightningModule):
         decay = self.config.train.ema_decay
         self.ema = EMA(self._trainable_named(), float(decay)) if decay else None
         self._ema_step = 0  # the optimizer step count the EMA last followed (it updates when it grows)
+        self._decoder_offloaded = False  # train.offload_vae_decoder moved the VAE decoder to the CPU
         self._micro = (-1, 0)  # (global step, micro-batch index within it) of the last training batch
         self.train_fps: list[float] = []  # the clip frame rates seen in training (the export's sampling fps)
         self.train_sources: set[str] = set()  # the data sources of the training clips (the export's `data` block)
@@ -414,7 +415,7 @@ class VideoBackboneModule(L.LightningModule):
 
     def on_fit_end(self) -> None:
         """The offloaded VAE decoder returns to the model's device, where sampling after training expects it."""
-        if getattr(self, "_decoder_offloaded", False):
+        if self._decoder_offloaded:
             for part in self.vae_decoder_parts():
                 part.to(self.device)
             self._decoder_offloaded = False
@@ -428,7 +429,7 @@ class VideoBackboneModule(L.LightningModule):
     @contextlib.contextmanager
     def vae_decoder_on_device(self) -> Iterator[None]:
         """The offloaded VAE decoder on the model's device for the duration, then back on the CPU."""
-        parts = self.vae_decoder_parts() if getattr(self, "_decoder_offloaded", False) else []
+        parts = self.vae_decoder_parts() if self._decoder_offloaded else []
         for part in parts:
             part.to(self.device)
         try:

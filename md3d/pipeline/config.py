@@ -10,6 +10,7 @@ checks that the field sets are the YAML's key sets).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -72,9 +73,10 @@ class SampleConfig:
     run: RunSettings = flat()
     batch: BatchSettings = flat()
 
-    @property
+    @functools.cached_property
     def plan(self) -> PlannerConfig:
-        """The planner's settings (md3d.planning.make_config of the planner and velocity groups)."""
+        """The planner's settings (md3d.planning.make_config of the planner and velocity groups), built once:
+        validation, the app's budget and the plan stage all read it."""
         return make_config(self.planner, self.velocity)
 
     @property

@@ -9,6 +9,14 @@ from typing import Any
 from md3d.errors import InputError
 
 
+def require_positive_integers(bounds: Any, prefix: str = "") -> None:
+    """InputError naming the first field of the dataclass `bounds` that is not a positive integer."""
+    for f in fields(bounds):
+        value = getattr(bounds, f.name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise InputError(f"{prefix}{f.name}: expected a positive integer, got {value!r}")
+
+
 @dataclass(frozen=True)
 class Limits:
     """Upper bounds on input sizes (config `limits.*`, valued in conf/perception.yaml); each refusal names the
@@ -19,10 +27,7 @@ class Limits:
     max_frames: int  # frames to generate / in a trajectory file
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise InputError(f"limits.{f.name}: expected a positive integer, got {value!r}")
+        require_positive_integers(self, "limits.")
 
     @classmethod
     def from_config(cls, cfg: Any) -> Limits:

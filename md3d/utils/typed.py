@@ -14,6 +14,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from md3d.errors import InputError
+from md3d.utils.plain import to_plain
 
 FLAT = "md3d.flat"
 
@@ -114,11 +115,8 @@ def as_mapping(obj: Any) -> dict[str, Any]:
         elif dataclasses.is_dataclass(value) and not isinstance(value, type):
             out[f.name] = as_mapping(value)
         elif isinstance(value, tuple):
-            out[f.name] = _listed(value)
+            out[f.name] = to_plain(value)
         else:
             out[f.name] = value
     return out
 
-
-def _listed(value: Any) -> Any:
-    return [_listed(v) for v in value] if isinstance(value, (tuple, list)) else value
