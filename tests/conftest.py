@@ -15,9 +15,9 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
 def pytest_configure(config: pytest.Config) -> None:
-    """Each test process (every pytest-xdist worker) gets its own Gradio file cache: Gradio names a cached
-    file by its content's hash, so two app servers sending the same seeded video would rewrite one file under
-    each other's download."""
+    """Each test process (every pytest-xdist worker) gets its own Gradio file cache, removed at exit: Gradio
+    names a cached file by its content's hash and saves an array's copy in place, so app servers sharing one
+    cache could rewrite a file under each other's download."""
     cache = tempfile.mkdtemp(prefix="md3d-test-gradio-")
     os.environ["GRADIO_TEMP_DIR"] = cache
     config.add_cleanup(lambda: shutil.rmtree(cache, ignore_errors=True))

@@ -97,8 +97,9 @@ def main(argv: list[str] | None = None) -> None:
     if warning:
         print(f"warning: {warning}", file=sys.stderr, flush=True)
 
-    # Gradio names a cached file by its content's hash; two apps on one machine sharing /tmp/gradio would
-    # rewrite one file under each other's download, so each app's cache lives under its own run folders.
+    # Gradio names a cached file by its content's hash and saves an array's copy in place; two apps on one
+    # machine sharing /tmp/gradio could rewrite one file under each other's download, so each app's cache
+    # lives under its own run folders.
     os.environ.setdefault("GRADIO_TEMP_DIR", str(Path(args.out_root).resolve() / ".gradio_cache"))
     from md3d.app.session import AppSession
     from md3d.app.ui import build_app

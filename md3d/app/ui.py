@@ -1,5 +1,6 @@
 """The app's page (Gradio Blocks): inputs and clicks on the left, each stage's result on the right as it ends."""
 
+import hashlib
 import json
 import queue
 import shlex
@@ -150,16 +151,26 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
     `run_demo_on_load` every page load also generates the demo scene (for screenshots)."""
     import gradio as gr
 
-    from md3d.io import write_video
+    from md3d.io import write_image, write_video
     from md3d.viz.occupancy import render_overlay
 
     session = session or AppSession()
     previews = session.out_root / ".previews"
 
+    def picture(image: np.ndarray | None) -> str | None:
+        """`image` as a PNG under out_root named by its content, written once, atomically. Gradio would save an
+        array into its cache under a content-hash name in place, so a second page or update sending the same
+        picture rewrote the file under the first one's download."""
+        if image is None:
+            return None
+        image = np.ascontiguousarray(image)
+        path = previews / f"{hashlib.sha256(image.tobytes() + str(image.shape).encode()).hexdigest()[:24]}.png"
+        return str(path if path.is_file() else write_image(path, image))
+
     def load_demo() -> tuple:
         rgb, choices = demo_choices()
         text = json.dumps(choices.clicks)
-        return "demo", rgb, mark_clicks(rgb, choices.clicks), text, choices.prompt
+        return "demo", rgb, picture(mark_clicks(rgb, choices.clicks)), text, choices.prompt
 
     def load_image(path: str | None, clicks_text: str, current: str) -> tuple:
         from md3d.io import read_image
@@ -167,7 +178,7 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
         if not path:
             return None, None, clicks_text, current
         rgb = read_image(path)  # a new image: its own clicks, and its 3D from a depth file unless chosen otherwise
-        return rgb, mark_clicks(rgb, {}), "{}", "depth" if current == "demo" else current
+        return rgb, picture(mark_clicks(rgb, {})), "{}", "depth" if current == "demo" else current
 
     def on_select(base: np.ndarray | None, clicks_text: str, mode: str, height: float, source: str,
                   image: str | None, depth: Any, intrinsics: str, depth_scale: float, evt: gr.SelectData) -> tuple:
@@ -178,7 +189,7 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
         shown = base
         if mode in (ADD_MODE, REMOVE_MODE, "object"):  # the mask so far, redrawn from the cached label map
             shown = preview(base, source, image, depth, intrinsics, depth_scale, clicks)
-        return mark_clicks(shown, clicks), json.dumps(clicks)
+        return picture(mark_clicks(shown, clicks)), json.dumps(clicks)
 
     def preview(base: np.ndarray, source: str, image: str | None, depth: Any, intrinsics: str,
                 depth_scale: float, clicks: dict[str, Any]) -> np.ndarray:
@@ -195,7 +206,7 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
 
     def redraw(base: np.ndarray | None, clicks_text: str) -> Any:
         try:
-            return mark_clicks(base, parse_clicks(clicks_text))
+            return picture(mark_clicks(base, parse_clicks(clicks_text)))
         except Exception:  # noqa: BLE001 - a half-typed box keeps the last picture
             return gr.update()
 
@@ -261,7 +272,8 @@ def build_app(session: AppSession | None = None, run_demo_on_load: bool = False,
                 elif name == "perceive":
                     scene = data
                     base = choices_image(choices, session)
-                    out["mask"] = render_overlay(base, scene.object_mask, scene.clicks) if base is not None else None
+                    out["mask"] = picture(render_overlay(base, scene.object_mask, scene.clicks)
+                                          if base is not None else None)
                 elif name == "plan":
                     motion = data
                     out["plan3d"] = plan_figure(report_scene(scene, motion))

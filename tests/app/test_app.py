@@ -143,6 +143,22 @@ def test_stages_stream_into_the_page_as_they_end_with_true_times(served):
     assert "finished" in final and "perception" in final and " s in all" not in final.split("finished")[1]
 
 
+def test_a_run_never_rewrites_a_cached_file_the_page_may_be_fetching(served, monkeypatch):
+    """Every update of a run re-sends all panels; an array would be re-encoded into Gradio's cache under the same
+    content-hash name, in place, while the page is still downloading the previous update's copy (a short read:
+    'Too little data for declared Content-Length'). The run's pictures go out as files written once."""
+    import gradio.processing_utils as pu
+
+    client, _ = served
+    clicks = json.loads(client.predict(api_name="/demo")[2])
+    rewrites: list[str] = []
+    original = pu.save_pil_to_cache
+    monkeypatch.setattr(pu, "save_pil_to_cache", lambda *a, **k: rewrites.append(original(*a, **k)) or rewrites[-1])
+    out = _run(client, clicks, "")
+    assert "finished" in out["message"] and out["mask"] is not None and out["video"] is not None
+    assert rewrites == []
+
+
 def test_no_clicks_and_no_instruction_is_a_message_never_the_demos_clicks(served):
     client, session = served
     runs = session.runs
