@@ -49,6 +49,7 @@ grid:                   # md3d.perception.GridConfig; lengths in voxels
   up_tie_ratio: 0.6
   clear_gripper: true   # with a gripper click: its connected component (gripper + arm) is not an obstacle
   round_fit: true       # a sphere or upright cylinder fitting the object's visible points gives its centre and size
+  half_turn: true       # any other object: centred where its visible side, turned half about the vertical, hides behind the surface
   poisson_depth: 8
   poisson_density_quantile: 0.05
   seed: 0

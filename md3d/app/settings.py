@@ -45,7 +45,8 @@ MORE_SETTINGS: tuple[Field, ...] = (
 # Dotted keys: `<group>.<setting>` where the setting is one of the chosen preset's own keys.
 PRESET_GROUPS = ("scene", "segmenter", "planner", "velocity")
 GRID_KEYS = ("shape", "bounds", "fit", "margin", "workspace_margin", "workspace_min_margin", "percentile", "densify",
-             "extrude", "edge_threshold", "min_confidence", "plane_band", "clear_gripper", "round_fit", "seed")
+             "extrude", "edge_threshold", "min_confidence", "plane_band", "clear_gripper", "round_fit", "half_turn",
+             "seed")
 _SAFE_BARE = re.compile(r"^[A-Za-z0-9_./:@%+-]+$")
 
 

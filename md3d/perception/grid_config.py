@@ -46,6 +46,7 @@ class GridConfig:
     up_tie_ratio: float  # ... when the runner-up has at least this share of the most common one
     clear_gripper: bool  # remove the clicked gripper's (and arm's) voxels from the obstacles
     round_fit: bool  # a sphere or upright cylinder that fits the object's points gives its box
+    half_turn: bool  # otherwise the box's centre is where a half turn hides the visible side behind the surface
     poisson_depth: int
     poisson_density_quantile: float
     seed: int

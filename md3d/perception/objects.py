@@ -181,6 +181,47 @@ def object_box(points: np.ndarray, plane: Plane, percentile: float = 1.0, bottom
                      axes=np.stack([axis_a, axis_b, up]))
 
 
+def half_turn_box(box: ObjectBox, points: np.ndarray, plane: Plane, depth: np.ndarray, K: np.ndarray,
+                  tolerance: float, reach: float = 0.5, share: float = 0.02, margin: float = 0.01,
+                  steps: int = 25) -> ObjectBox:
+    """`box` moved back along the horizontal view ray to the centre about which a half turn of the object
+    (about the vertical axis through that centre) carries the fewest visible `points` (N, 3) in front of the
+    measured surface (`depth` (H, W), 0 = no reading, seen through `K`) by more than `tolerance`.
+
+    Boxes, cans and bottles look the same after a half turn about their vertical axis, so their hidden back
+    is their visible front turned about the centre: turned about a centre too near the camera, the visible
+    side lands where the camera sees free space (a bottle's silhouette rim, seen from the side, lands in
+    front of its own near side), while a box whose top shows its whole footprint turns onto itself. Seen
+    from an elevation e above the plane, a rounded object hides a crescent of its footprint about (1 - sin e)
+    x its radius deep, so shifts up to `reach` x (1 - sin e) x the object's width across the view are tried
+    (none from straight above); the nearest whose share of such points is within `margin` of the least (or
+    at most `share`) is kept. The sides stay the visible footprint's (a guess widens no grid)."""
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    up = plane.normal
+    ray = box.centre - (box.centre @ up) * up
+    if len(pts) < 30 or np.linalg.norm(ray) < 1e-9:
+        return box
+    sin_e = abs(float(box.centre @ up)) / float(np.linalg.norm(box.centre))
+    ray /= np.linalg.norm(ray)
+    pts = pts[:: max(1, len(pts) // 1500)]
+    lo, hi = np.percentile(pts @ np.cross(up, ray), [2, 98])
+    h, w = depth.shape
+    shifts = np.linspace(0.0, reach * (1.0 - sin_e) * float(hi - lo), steps)
+    wrong = np.empty(steps)
+    for k, s in enumerate(shifts):
+        arm = box.centre + s * ray - pts
+        turned = pts + 2 * (arm - np.outer(arm @ up, up))  # the half turn keeps each point's height
+        z = np.maximum(turned[:, 2], 1e-9)
+        u = np.round(K[0, 0] * turned[:, 0] / z + K[0, 2]).astype(np.int64)
+        v = np.round(K[1, 1] * turned[:, 1] / z + K[1, 2]).astype(np.int64)
+        seen = (u >= 0) & (u < w) & (v >= 0) & (v < h) & (turned[:, 2] > 0)
+        measured = np.zeros(len(pts))
+        measured[seen] = depth[v[seen], u[seen]]
+        wrong[k] = float(np.mean((measured > 0) & (turned[:, 2] < measured - tolerance)))
+    s = float(shifts[int(np.flatnonzero(wrong <= max(wrong.min() + margin, share))[0])])
+    return ObjectBox(centre=box.centre + s * ray, sides=box.sides, axes=box.axes)
+
+
 def footprint_axis(ab: np.ndarray, percentile: float = 1.0) -> np.ndarray:
     """Unit 2D direction (2,) of the long side of the smallest-area rectangle around in-plane points (N, 2),
     sides trimmed at `percentile`: the sides of a box however much of it is hidden (the principal axis of a

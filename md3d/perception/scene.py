@@ -14,7 +14,14 @@ import numpy as np
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception.filtering import filter_pointmap
-from md3d.perception.objects import Clicks, object_box, resting_height, round_box, surface_point
+from md3d.perception.objects import (
+    Clicks,
+    half_turn_box,
+    object_box,
+    resting_height,
+    round_box,
+    surface_point,
+)
 from md3d.perception.occupancy import (
     GridConfig,
     complete_to_plane,
@@ -32,6 +39,8 @@ if TYPE_CHECKING:
     from md3d.planning import OccupancyGrid
 
 DEFAULT_SEGMENTER = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
+# the half turn's depth tolerance where the sensor's noise is unknown or nil (a render): a fraction of the depth
+HALF_TURN_FLOOR = 0.003
 
 
 @dataclass
@@ -173,14 +182,20 @@ def perceive(
     bottom = resting_height(obj_pts, _surroundings(pm, valid, mask, plane, cfg.plane_band), plane,
                             cfg.plane_band * float(np.median(obj_pts[:, 2])))
     box = object_box(obj_pts, plane, bottom=bottom)
-    if cfg.round_fit:  # a ball or a can: its visible surface fixes the whole, however much of it is hidden
-        box = round_box(pm.points[on_object & valid], plane, bottom, plane.noise) or box
+    rounded = round_box(pm.points[on_object & valid], plane, bottom, plane.noise) if cfg.round_fit else None
+    if rounded is not None:  # a ball or a can: its visible surface fixes the whole, however much of it is hidden
+        box = rounded
+    spanned = box  # the grid spans the box of what is seen
+    if rounded is None and cfg.half_turn:  # a box, a bottle: its hidden back is its front turned about the vertical
+        z = float(np.median(obj_pts[:, 2]))
+        box = half_turn_box(box, obj_pts, plane, np.where(valid, pm.points[..., 2], 0.0), pm.K,
+                            max(3 * plane.noise * z**2, HALF_TURN_FLOOR * z))
     rest = Plane(plane.normal, plane.offset - bottom)  # the object is solid down to what it stands on
     t["completion"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     if workspace:
-        frame = workspace_frame(np.concatenate([np.stack(fixed), box.corners()]), plane, box.radius, cfg)
+        frame = workspace_frame(np.concatenate([np.stack(fixed), spanned.corners()]), plane, box.radius, cfg)
     else:
         frame = scene_frame(pm, valid, cfg)
     occ = occupancy_from_pointmap(pm, valid, cfg, frame, plane)

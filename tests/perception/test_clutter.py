@@ -580,7 +580,7 @@ def test_round_fit_centres_a_ball_and_a_can_in_the_pipeline():
         clicks = {"object": obj.click, "target": scene.table_click, "gripper": scene.table_click,
                   "gripper_height": 0.2}
         fitted = perceive(scene.rgb, src, clicks)
-        footprint = perceive(scene.rgb, src, clicks, {"round_fit": False})
+        footprint = perceive(scene.rgb, src, clicks, {"round_fit": False, "half_turn": False})
         err = np.linalg.norm(fitted.object_centre - obj.centre)
         assert err < 2e-3 and err < 0.5 * np.linalg.norm(footprint.object_centre - obj.centre), obj.name
         assert fitted.object_sides[0] == pytest.approx(fitted.object_sides[1])  # round: one diameter
