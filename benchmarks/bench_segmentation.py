@@ -14,6 +14,8 @@ Rows, all in this run on the same scenes and clicks (a click at each object's mo
              as deep as it is wide, the grid over the whole scene
   geometric  the old segmenter on the new plane, amodal box and workspace grid
   convexity  the new default: depth-jump + concave-fold label map
+  box-centre the same masks, the centre that of the visible footprint's box (grid.half_turn=false): the
+             baseline of the half-turn completion of hidden backs
   +colour    the new segmenter with the optional colour-edge cue
   true-mask  each object's exact visible mask through the same completion (plane, amodal box): the error
              left when segmentation is perfect (not a method; it shows what the completion costs)
@@ -55,8 +57,10 @@ ELEVATIONS = (30.0, 45.0, 60.0, 75.0, 85.0)
 GEOMETRIC = {"_target_": "md3d.perception.segmenters.GeometricSegmenter"}
 CONVEXITY = {"_target_": "md3d.perception.segmenters.ConvexitySegmenter"}
 COLOUR = {**CONVEXITY, "colour_edge": 40.0}
-METHODS = ("old", "geometric", "convexity", "+colour", "true-mask")
-REAL_METHODS = ("old", "convexity", "true-mask")
+METHODS = ("old", "geometric", "convexity", "box-centre", "+colour", "true-mask")
+REAL_METHODS = ("old", "convexity", "box-centre", "true-mask")
+# the row whose centre is the visible footprint's box (no half-turn completion): the baseline of the centres
+GRIDS = {"box-centre": {"half_turn": False}}
 # Frames of ../shared/data/real_clutter the segmenter was tuned on (whole scenes / sequences, so no near
 # duplicate of a development frame is held out); every other frame is held out.
 DEV_FRAMES = ("ycbv0001_000001", "ycbv0001_000020", "ycbv0049_000001", "ycbv0049_000020",
@@ -138,7 +142,7 @@ def evaluate(scene, method: str):  # noqa: ANN001, ANN201 - list of (layout, iou
             else:
                 est = perceive(scene.rgb, source, {"object": obj.click, "target": scene.table_click,
                                                    "gripper": scene.table_click, "gripper_height": 0.2},
-                               segmenter_cfg=TruthMask(truth) if method == "true-mask" else seg)
+                               GRIDS.get(method), segmenter_cfg=TruthMask(truth) if method == "true-mask" else seg)
                 mask, centre = est.object_mask, est.object_centre
         except (PerceptionError, InputError):  # e.g. the click on a hole of the depth (--holes): a miss
             rows.append((obj.layout, 0.0, np.inf))
@@ -321,7 +325,7 @@ def evaluate_real(frame, method: str, sam_dir: str | None = None, void_px: int =
             else:
                 seg = TruthMask(truth) if method == "true-mask" else real_segmenter(method, sam_dir)
                 est = perceive(frame.rgb, source, {"object": obj.click, "target": obj.click, "gripper": obj.click,
-                                                   "gripper_height": 0.2}, segmenter_cfg=seg)
+                                                   "gripper_height": 0.2}, GRIDS.get(method), segmenter_cfg=seg)
                 mask, centre = est.object_mask, est.object_centre
         except (PerceptionError, InputError):
             mask, centre = np.zeros_like(truth), None
