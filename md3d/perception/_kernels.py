@@ -278,12 +278,22 @@ def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: 
 
 @numba.njit(cache=True, nogil=True)
 def content_hash(words: np.ndarray) -> np.uint64:
-    """A 64-bit FNV-1a style digest of a flat uint32 array (for cache keys, not for security)."""
-    h = np.uint64(14695981039346656037)
+    """A 64-bit FNV-1a style digest of a flat uint32 array (for cache keys, not for security): four
+    interleaved lanes (independent multiply chains the CPU runs side by side), then the lanes and the length."""
     prime = np.uint64(1099511628211)
-    for i in range(words.shape[0]):
-        h = (h ^ np.uint64(words[i])) * prime
-    return h
+    h0 = h1 = h2 = h3 = np.uint64(14695981039346656037)
+    n = words.shape[0]
+    full = n - n % 4
+    for i in range(0, full, 4):
+        h0 = (h0 ^ np.uint64(words[i])) * prime
+        h1 = (h1 ^ np.uint64(words[i + 1])) * prime
+        h2 = (h2 ^ np.uint64(words[i + 2])) * prime
+        h3 = (h3 ^ np.uint64(words[i + 3])) * prime
+    for i in range(full, n):
+        h0 = (h0 ^ np.uint64(words[i])) * prime
+    for lane in (h1, h2, h3, np.uint64(n)):
+        h0 = (h0 ^ lane) * prime
+    return h0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -297,6 +307,19 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
     h, w = labels.shape
     c = values.shape[2]
     out = labels.copy()
+    # surface of every pixel (0 = none: not clean, or unlabelled foreground) and where its run along the row
+    # ends: the window scan below steps over runs of one surface, each judged by its pixel nearest (u, v)
+    surface = np.zeros((h, w), dtype=np.int64)
+    run_end = np.empty((h, w), dtype=np.int32)
+    for v in range(h):
+        for u in range(w):
+            if clean[v, u]:
+                surface[v, u] = labels[v, u] if foreground[v, u] else -1
+        end = w - 1
+        for u in range(w - 1, -1, -1):
+            if u < w - 1 and surface[v, u] != surface[v, u + 1]:
+                end = u
+            run_end[v, u] = end
     cand = np.empty(16, dtype=np.int64)
     best_d2 = np.empty(16, dtype=np.int64)
     best_at = np.empty(16, dtype=np.int64)
@@ -305,27 +328,28 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
             if not pending[v, u]:
                 continue
             n = 0
+            u0, u1 = max(u - radius, 0), min(u + radius, w - 1)
             for qv in range(max(v - radius, 0), min(v + radius + 1, h)):
-                for qu in range(max(u - radius, 0), min(u + radius + 1, w)):
-                    if not clean[qv, qu]:
-                        continue
-                    lab = labels[qv, qu] if foreground[qv, qu] else -1
-                    if lab == 0:
-                        continue
-                    d2 = (qv - v) * (qv - v) + (qu - u) * (qu - u)
-                    k = 0
-                    while k < n and cand[k] != lab:
-                        k += 1
-                    if k == n:
-                        if n == 16:
-                            continue
-                        cand[n] = lab
-                        best_d2[n] = d2
-                        best_at[n] = qv * w + qu
-                        n += 1
-                    elif d2 < best_d2[k]:
-                        best_d2[k] = d2
-                        best_at[k] = qv * w + qu
+                qu = u0
+                while qu <= u1:
+                    lab = surface[qv, qu]
+                    end = min(run_end[qv, qu], u1)
+                    if lab != 0:
+                        nu = min(max(u, qu), end)  # the run's pixel nearest (u, v): its first to beat all others
+                        d2 = (qv - v) * (qv - v) + (nu - u) * (nu - u)
+                        k = 0
+                        while k < n and cand[k] != lab:
+                            k += 1
+                        if k == n:
+                            if n < 16:
+                                cand[n] = lab
+                                best_d2[n] = d2
+                                best_at[n] = qv * w + nu
+                                n += 1
+                        elif d2 < best_d2[k]:
+                            best_d2[k] = d2
+                            best_at[k] = qv * w + nu
+                    qu = end + 1
             best, best_dist = -2, max_dist
             for k in range(n):
                 qv, qu = best_at[k] // w, best_at[k] % w
@@ -337,3 +361,89 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
             if best != -2:
                 out[v, u] = best
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_push(keys: np.ndarray, items: np.ndarray, size: int, key: float, item: int) -> int:
+    """Push onto the binary min-heap (`keys`, `items`) of `size` entries; returns the new size."""
+    i = size
+    while i > 0:
+        parent = (i - 1) // 2
+        if keys[parent] <= key:
+            break
+        keys[i], items[i] = keys[parent], items[parent]
+        i = parent
+    keys[i], items[i] = key, item
+    return size + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_pop(keys: np.ndarray, items: np.ndarray, size: int) -> int:
+    """Remove the root of the binary min-heap of `size` entries (read it first); returns the new size."""
+    size -= 1
+    key, item = keys[size], items[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and keys[child + 1] < keys[child]:
+            child += 1
+        if keys[child] >= key:
+            break
+        keys[i], items[i] = keys[child], items[child]
+        i = child
+    keys[i], items[i] = key, item
+    return size
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_seed(inside: np.ndarray, weight_u: np.ndarray, weight_v: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """The seed (flat pixel index among `seeds`) whose shortest path over the 4-connected `inside` pixels
+    (H, W) reaches each pixel first, -1 where none does (Dijkstra from all seeds at once). `weight_u` (H,
+    W - 1) is the cost of the step from (v, u) to (v, u + 1), `weight_v` (H - 1, W) from (v, u) to (v + 1, u),
+    both ways."""
+    h, w = inside.shape
+    dist = np.full(h * w, np.inf)
+    source = np.full(h * w, -1, dtype=np.int64)
+    done = np.zeros(h * w, dtype=np.bool_)
+    keys = np.empty(4 * h * w + len(seeds) + 1)
+    items = np.empty(4 * h * w + len(seeds) + 1, dtype=np.int64)
+    size = 0
+    for s in seeds:
+        if dist[s] > 0.0:
+            dist[s] = 0.0
+            source[s] = s
+            size = _heap_push(keys, items, size, 0.0, s)
+    while size:
+        d, p = keys[0], items[0]
+        size = _heap_pop(keys, items, size)
+        if done[p]:
+            continue
+        done[p] = True
+        v, u = p // w, p % w
+        for k in range(4):
+            if k == 0:
+                if u + 1 >= w:
+                    continue
+                q, step = p + 1, weight_u[v, u]
+            elif k == 1:
+                if u == 0:
+                    continue
+                q, step = p - 1, weight_u[v, u - 1]
+            elif k == 2:
+                if v + 1 >= h:
+                    continue
+                q, step = p + w, weight_v[v, u]
+            else:
+                if v == 0:
+                    continue
+                q, step = p - w, weight_v[v - 1, u]
+            if done[q] or not inside[q // w, q % w]:
+                continue
+            nd = d + step
+            if nd < dist[q]:
+                dist[q] = nd
+                source[q] = source[p]
+                size = _heap_push(keys, items, size, nd, q)
+    return source.reshape(h, w)

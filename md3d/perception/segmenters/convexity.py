@@ -121,11 +121,18 @@ class ConvexitySegmenter:
 
     def _label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
                    walls: list[Plane], key: str) -> np.ndarray:
-        from md3d.perception.surface import array_key, cached
+        from md3d.perception.surface import cached
+
+        return cached(self._labels_key(image, plane, walls, key),
+                      lambda: self._labels(image, pointmap, valid, plane, walls, key))
+
+    def _labels_key(self, image: np.ndarray, plane: Plane, walls: list[Plane], key: str) -> tuple:
+        """The label map's cache key: the point map's content `key`, the planes and the settings (and the
+        image where a colour cue reads it)."""
+        from md3d.perception.surface import array_key
 
         img_key = array_key(image) if self.settings.colour_edge is not None else None
-        return cached(("labels", key, img_key, _plane_key([plane, *walls]), self.params()),
-                      lambda: self._labels(image, pointmap, valid, plane, walls, key))
+        return ("labels", key, img_key, _plane_key([plane, *walls]), self.params())
 
     def _support(self, pointmap: PointMap, valid: np.ndarray, plane: Plane, key: str
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -236,13 +243,21 @@ class ConvexitySegmenter:
     ) -> np.ndarray:
         """Mask (H, W) of the object under `click`, corrected by the prompts `points` (u, v, 1 | 0; see
         segmenters.prompts); PerceptionError if the click is on the table."""
+        from scipy.ndimage import find_objects
+
+        from md3d.perception.surface import cached
+
         key = self._key(pointmap, valid)
-        labels = self._label_map(image, pointmap, valid, plane, background_planes(plane, planes), key)
+        walls = background_planes(plane, planes)
+        labels = self._label_map(image, pointmap, valid, plane, walls, key)
         heights, ground, table = self._support(pointmap, valid, plane, key)  # table: never a hole of the mask
         merge = self.settings.container_merge
+        boxes = cached(("boxes", *self._labels_key(image, plane, walls, key)), lambda: find_objects(labels)) \
+            if merge else None
+        measured = cached(("measured", key), lambda: pointmap.valid)
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.settings.click_radius), box, self.settings.fill_holes,
                            merge, heights if merge else None, pointmap.points[..., 2], ground if merge else None,
-                           table)
+                           table, boxes=boxes)
         if points:  # a positive prompt off every label may add pixels without depth, never table-coloured table
             addable = ~table
             if any(p[2] and table[int(round(p[1])), int(round(p[0]))] for p in points):  # a low rim, a foot
@@ -255,8 +270,8 @@ class ConvexitySegmenter:
                                  pixel_radius(labels.shape[1], self.settings.click_radius),
                                  pixel_radius(labels.shape[1], PROMPT_REACH), self.settings.hole_colour, addable,
                                  pixel_radius(labels.shape[1], PROMPT_EDGE))
-        if self.settings.hole_radius > 0 and not pointmap.valid.all() and mask.any():
-            mask |= colour_fill(mask, labels, image, pointmap.valid, valid,
+        if self.settings.hole_radius > 0 and not measured.all() and mask.any():
+            mask |= colour_fill(mask, labels, image, measured, valid,
                                 pixel_radius(labels.shape[1], self.settings.hole_radius), self.settings.hole_colour)
             if points:  # the negative prompts hold against the fill too
                 mask = apply_prompts(mask, labels, click, [p for p in points if not p[2]], pointmap.points, image,
@@ -357,12 +372,13 @@ def object_mask(
     depth: np.ndarray | None = None,
     ground: np.ndarray | None = None,
     table: np.ndarray | None = None,
+    boxes: list | None = None,
 ) -> np.ndarray:
     """The clicked object's mask from a label map: the label at (or within `radius` px of) the click, else the
     object whose outline encloses the click (inside a cup); a low component inside another one (a container's
     inner bottom) is that container. `ground` (H, W, 2): in-plane coordinates of every pixel, for the
     footprint test of a container. The mask's holes join it, except the pixels of `table` (clean table seen
-    through a ring, a tape roll's inside)."""
+    through a ring, a tape roll's inside). `boxes`: scipy's find_objects of `labels`, if at hand."""
     from md3d.perception.segmenters.geometric import _box_mask
 
     h, w = labels.shape
@@ -383,13 +399,17 @@ def object_mask(
         )
     mask = labels == lab
     if container_merge and heights is not None and depth is not None:
+        if boxes is None:
+            from scipy.ndimage import find_objects
+
+            boxes = find_objects(labels)
         for _ in range(4):  # a container seen in pieces (a rim occluding its own inside) merges piece by piece
-            outer = _container_of(labels, mask, heights, depth, ground)
+            outer = _container_of(labels, mask, heights, depth, ground, boxes=boxes)
             if not outer:
                 break
             mask |= labels == outer
             if ground is not None:  # the container's other pieces: neighbours standing within its footprint
-                mask |= _pieces_within(labels, mask, heights, ground)
+                mask |= _pieces_within(labels, mask, heights, ground, boxes=boxes)
     if box is not None:
         mask &= _box_mask(box, mask.shape)
     if fill_holes and mask.any():
@@ -463,48 +483,53 @@ def _in_hull(mask: np.ndarray, u: int, v: int) -> bool:
 
 
 def _container_of(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, depth: np.ndarray,
-                  ground: np.ndarray | None = None, share: float = 0.5, inside: float = 0.9) -> int:
+                  ground: np.ndarray | None = None, share: float = 0.5, inside: float = 0.9,
+                  boxes: list | None = None) -> int:
     """The object around `mask` that stands higher than all of it (its container: the wall of a cup around
     its inner bottom), or 0. Around means it holds at least `share` of the pixels bordering the mask, not
     counting what is in front of it (a robot arm hiding part of the rim) or other low pieces inside; the
     table counts against. Failing that, with `ground`, a neighbour whose rim stands above the mask's median
     height and whose footprint on the table (convex hull) holds `inside` of the mask's is its container (a cup's inside cut off from
-    its near rim, which the sensor blurs into the table)."""
+    its near rim, which the sensor blurs into the table). `boxes`: find_objects of `labels`."""
     sl, ring = _ring(mask)
     around, z = labels[sl][ring], depth[sl][ring]
-    top = float(np.percentile(heights[mask], 95))
-    z_in = float(np.median(depth[mask]))
+    at, mine = _Pieces(labels, boxes=boxes), mask[sl]  # per-label pixels read in their boxes
+    top = float(np.percentile(heights[sl][mine], 95))
+    z_in = float(np.median(depth[sl][mine]))
     ids = np.unique(around[around > 0])
-    high = {int(i) for i in ids if float(np.median(heights[labels == i])) > top}
+    high = {int(i) for i in ids if float(np.median(at.values(heights, i))) > top}
     counted = (around == 0) | (np.isin(around, list(high)) & (z > 0.95 * z_in))
     if counted.sum() and high:
         lab = max(high, key=lambda i: int(((around == i) & counted).sum()))
         # and, with `ground`, the inside stands within the container's footprint (a box in front of a taller
         # one borders it on one side only and stands beside it)
         if ((around == lab) & counted).sum() >= share * counted.sum() and (
-                ground is None or footprint_share(ground[mask], ground[labels == lab]) >= share):
+                ground is None or footprint_share(ground[sl][mine], at.values(ground, lab)) >= share):
             return lab
     if ground is None:
         return 0
-    low = float(np.median(heights[mask]))
+    low = float(np.median(heights[sl][mine]))
     for i in sorted(ids, key=lambda i: -int((around == i).sum())):
-        piece = labels == i
-        if float(np.percentile(heights[piece], 99)) > low and footprint_share(ground[mask], ground[piece]) >= inside:
+        if float(np.percentile(at.values(heights, i), 99)) > low and \
+                footprint_share(ground[sl][mine], at.values(ground, i)) >= inside:
             return int(i)
     return 0
 
 
 def _pieces_within(labels: np.ndarray, mask: np.ndarray, heights: np.ndarray, ground: np.ndarray,
-                   inside: float = 0.9) -> np.ndarray:
+                   inside: float = 0.9, boxes: list | None = None) -> np.ndarray:
     """Pixels of the objects bordering `mask` (a container) that are no higher than its rim and stand within
-    its footprint (`inside` of their in-plane points in its convex hull): the rest of a cup seen in pieces."""
+    its footprint (`inside` of their in-plane points in its convex hull): the rest of a cup seen in pieces.
+    `boxes`: find_objects of `labels`."""
     sl, ring = _ring(mask)
-    rim = float(np.percentile(heights[mask], 99))
+    at, mine = _Pieces(labels, boxes=boxes), mask[sl]  # per-label pixels read in their boxes
+    rim = float(np.percentile(heights[sl][mine], 99))
     out = np.zeros_like(mask)
     for i in np.unique(labels[sl][ring]):
-        piece = labels == i
-        if i and float(np.median(heights[piece])) <= rim and footprint_share(ground[piece], ground[mask]) >= inside:
-            out |= piece
+        if i and float(np.median(at.values(heights, i))) <= rim and \
+                footprint_share(at.values(ground, i), ground[sl][mine]) >= inside:
+            box, piece = at.mask(i)
+            out[box] |= piece
     return out
 
 
@@ -728,15 +753,17 @@ def _pad(sl: tuple[slice, slice], r: int, shape: tuple[int, ...]) -> tuple[slice
 
 
 class _Pieces:
-    """Per-label lookups of a label map by bounding box (each label's pixels without a full-image pass)."""
+    """Per-label lookups of a label map by bounding box (each label's pixels without a full-image pass, in
+    the order `arr[labels == i]` gives them); `boxes`: find_objects of `labels`, if at hand."""
 
-    def __init__(self, labels: np.ndarray, top_px: np.ndarray) -> None:
+    def __init__(self, labels: np.ndarray, top_px: np.ndarray | None = None, boxes: list | None = None) -> None:
         from scipy.ndimage import find_objects
 
         self.labels, self.top_px = labels, top_px
-        self.n = int(labels.max())
-        self.boxes = find_objects(labels, max_label=self.n)
-        self.counts = np.bincount(labels[top_px], minlength=self.n + 1)  # upward-facing pixels per label
+        self.n = int(labels.max()) if boxes is None else len(boxes)
+        self.boxes = find_objects(labels, max_label=self.n) if boxes is None else boxes
+        if top_px is not None:
+            self.counts = np.bincount(labels[top_px], minlength=self.n + 1)  # upward-facing pixels per label
 
     def mask(self, i: int, top: bool = False) -> tuple[tuple[slice, slice], np.ndarray]:
         """The box of label `i` and its pixels (only the upward-facing ones with `top`) in that box."""
