@@ -245,27 +245,48 @@ def fill_columns(
 
 
 @numba.njit(cache=True, nogil=True)
-def _smooth_pass(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float, along_rows: bool) -> np.ndarray:
-    """One pass of `smooth_points`: along each row (`along_rows`) or each column."""
-    h, w = valid.shape
-    out = points.copy()
-    length = w if along_rows else h
+def _add_taps(sx: np.ndarray, sy: np.ndarray, sz: np.ndarray, sn: np.ndarray, x: np.ndarray, y: np.ndarray,
+              z: np.ndarray, ok: np.ndarray, zc: np.ndarray, lim: np.ndarray, scale: float) -> None:
+    """Add to the sums (sx, sy, sz) and counts `sn` of a row of pixels (centre depths `zc`) the taps (x, y, z)
+    at one offset that are `ok` and within `lim` x `scale` of the centre's depth (a tap that does not count
+    adds 0: no branch, so the loop runs in SIMD)."""
+    for i in range(len(sx)):
+        take = ok[i] & (np.abs(z[i] - zc[i]) <= lim[i] * scale)
+        sx[i] += x[i] if take else 0.0
+        sy[i] += y[i] if take else 0.0
+        sz[i] += z[i] if take else 0.0
+        sn[i] += 1.0 if take else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth_pass(planes: np.ndarray, valid: np.ndarray, radius: int, max_jump: float, along_rows: bool) -> np.ndarray:
+    """One pass of `smooth_points` on planar points (3, H, W): along each row (`along_rows`) or each column.
+    Offsets run in the outer loop and a row's pixels in the inner one, so each pixel still sums its taps in
+    order of position, as a loop over its window would."""
+    _, h, w = planes.shape
+    out = planes.copy()
+    ok = valid.view(np.uint8)
+    sums = np.empty((4, w))
+    lim = np.empty(w)
     for v in range(h):
+        sums[:] = 0.0
+        zc = planes[2, v]
         for u in range(w):
-            if not valid[v, u]:
-                continue
-            z = points[v, u, 2]
-            c = u if along_rows else v
-            sx, sy, sz, n = 0.0, 0.0, 0.0, 0
-            for k in range(max(0, c - radius), min(length, c + radius + 1)):
-                kv = v if along_rows else k
-                ku = k if along_rows else u
-                if valid[kv, ku] and abs(points[kv, ku, 2] - z) <= max_jump * z * (abs(k - c) + 1):
-                    sx += points[kv, ku, 0]
-                    sy += points[kv, ku, 1]
-                    sz += points[kv, ku, 2]
-                    n += 1
-            out[v, u, 0], out[v, u, 1], out[v, u, 2] = sx / n, sy / n, sz / n
+            lim[u] = max_jump * zc[u]
+        for d in range(-radius, radius + 1):
+            if along_rows:
+                kv, lo, hi, du = v, max(0, -d), min(w, w - d), d
+            else:
+                kv, lo, hi, du = v + d, 0, w, 0
+                if kv < 0 or kv >= h:
+                    continue
+            a, b = lo + du, hi + du
+            _add_taps(sums[0, lo:hi], sums[1, lo:hi], sums[2, lo:hi], sums[3, lo:hi], planes[0, kv, a:b],
+                      planes[1, kv, a:b], planes[2, kv, a:b], ok[kv, a:b], zc[lo:hi], lim[lo:hi], abs(d) + 1)
+        for u in range(w):
+            if valid[v, u]:
+                n = sums[3, u]
+                out[0, v, u], out[1, v, u], out[2, v, u] = sums[0, u] / n, sums[1, u] / n, sums[2, u] / n
     return out
 
 
@@ -273,7 +294,15 @@ def _smooth_pass(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: f
 def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float) -> np.ndarray:
     """Edge-aware separable box filter of an organised point map: each valid point becomes the mean of the
     valid points within `radius` px (rows, then columns) whose depth is within `max_jump` x px x depth of it."""
-    return _smooth_pass(_smooth_pass(points, valid, radius, max_jump, True), valid, radius, max_jump, False)
+    h, w = valid.shape
+    planes = np.empty((3, h, w), dtype=points.dtype)
+    for c in range(3):
+        planes[c] = points[:, :, c]
+    planes = _smooth_pass(_smooth_pass(planes, valid, radius, max_jump, True), valid, radius, max_jump, False)
+    out = np.empty_like(points)
+    for c in range(3):
+        out[:, :, c] = planes[c]
+    return out
 
 
 @numba.njit(cache=True, nogil=True)

@@ -163,8 +163,8 @@ def split_piece(piece: np.ndarray, points3d: np.ndarray, keep: Sequence[tuple[in
     Steps between 4-neighbours cost their 3D length times 1 + `fold_cost` x (1 - cos) of the angle between
     the two pixels' normals, so the cut runs along a fold (where two objects meet) if there is one."""
     from scipy.ndimage import uniform_filter
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
+
+    from md3d.perception._kernels import nearest_seed
 
     vv, uu = np.nonzero(piece)
     sl = (slice(vv.min(), vv.max() + 1), slice(uu.min(), uu.max() + 1))
@@ -174,20 +174,12 @@ def split_piece(piece: np.ndarray, points3d: np.ndarray, keep: Sequence[tuple[in
     n = np.cross(du, dv)
     n = np.stack([uniform_filter(n[..., i], 5) for i in range(3)], axis=-1)
     n /= np.linalg.norm(n, axis=-1, keepdims=True) + 1e-12
-    index = np.full(m.shape, -1, dtype=np.int64)
-    index[m] = np.arange(int(m.sum()))
-    rows, cols, weights = [], [], []
+    weights = []  # of the steps to the right and down, on the whole box (Dijkstra reads those inside the piece)
     for a, b in (((slice(None), slice(None, -1)), (slice(None), slice(1, None))),
                  ((slice(None, -1), slice(None)), (slice(1, None), slice(None)))):
-        both = m[a] & m[b]
-        step = np.linalg.norm(p[a][both] - p[b][both], axis=-1)
-        cos = np.einsum("ij,ij->i", n[a][both], n[b][both])
-        rows.append(index[a][both])
-        cols.append(index[b][both])
+        step = np.linalg.norm(p[a] - p[b], axis=-1)
+        cos = np.einsum("ij,ij->i", n[a].reshape(-1, 3), n[b].reshape(-1, 3)).reshape(step.shape)
         weights.append(step * (1.0 + fold_cost * (1.0 - np.clip(cos, -1.0, 1.0))) + 1e-9)
-    size = int(m.sum())
-    graph = coo_matrix((np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))),
-                       shape=(size, size)).tocsr()
     seeds = [(u - sl[1].start, v - sl[0].start) for u, v in (*keep, *drop)]
     ids = []
     for u, v in seeds:
@@ -195,8 +187,8 @@ def split_piece(piece: np.ndarray, points3d: np.ndarray, keep: Sequence[tuple[in
             mv, mu = np.nonzero(m)
             k = int(np.argmin((mv - v) ** 2 + (mu - u) ** 2))
             v, u = int(mv[k]), int(mu[k])
-        ids.append(int(index[v, u]))
-    _, _, sources = dijkstra(graph, directed=False, indices=ids, min_only=True, return_predecessors=True)
+        ids.append(v * m.shape[1] + u)
+    sources = nearest_seed(m, weights[0], weights[1], np.array(ids, dtype=np.int64))[m]
     kept = np.isin(sources, ids[: len(keep)]) | (sources < 0)  # pixels no seed reaches stay as they were
     out = np.zeros_like(piece)
     out[sl][m] = kept
