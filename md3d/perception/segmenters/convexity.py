@@ -111,7 +111,7 @@ class ConvexitySegmenter:
                   walls: list[Plane] | None = None) -> np.ndarray:
         """Object labels (H, W) int32 of the whole frame (0 = table, walls, background or no depth), cached by
         content: the point map, the support plane and the `walls` (background planes)."""
-        return self._label_map(image, pointmap, valid, plane, list(walls or []), self._key(pointmap, valid))
+        return self._label_map(image, pointmap, valid, plane, list(walls or []), self._key(pointmap, valid))[0]
 
     @staticmethod
     def _key(pointmap: PointMap, valid: np.ndarray) -> str:
@@ -120,19 +120,18 @@ class ConvexitySegmenter:
         return array_key(pointmap.points, pointmap.confidence, valid)
 
     def _label_map(self, image: np.ndarray, pointmap: PointMap, valid: np.ndarray, plane: Plane,
-                   walls: list[Plane], key: str) -> np.ndarray:
-        from md3d.perception.surface import cached
+                   walls: list[Plane], key: str) -> tuple[np.ndarray, list]:
+        """The label map and its labels' boxes (scipy's find_objects), cached together."""
+        from scipy.ndimage import find_objects
 
-        return cached(self._labels_key(image, plane, walls, key),
-                      lambda: self._labels(image, pointmap, valid, plane, walls, key))
+        from md3d.perception.surface import array_key, cached
 
-    def _labels_key(self, image: np.ndarray, plane: Plane, walls: list[Plane], key: str) -> tuple:
-        """The label map's cache key: the point map's content `key`, the planes and the settings (and the
-        image where a colour cue reads it)."""
-        from md3d.perception.surface import array_key
+        def compute() -> tuple[np.ndarray, list]:
+            labels = self._labels(image, pointmap, valid, plane, walls, key)
+            return labels, find_objects(labels)
 
         img_key = array_key(image) if self.settings.colour_edge is not None else None
-        return ("labels", key, img_key, _plane_key([plane, *walls]), self.params())
+        return cached(("labels", key, img_key, _plane_key([plane, *walls]), self.params()), compute)
 
     def _support(self, pointmap: PointMap, valid: np.ndarray, plane: Plane, key: str
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,13 +184,11 @@ class ConvexitySegmenter:
             edges |= fg & colour_edges(image, self.settings.colour_edge) & smooth_surface(normals, step, 0.94)
         four = np.array([[0, 1, 0], [1, 1, 1], [0, 1, 0]], dtype=bool)
         if self.settings.close_gaps > 0:  # bridge gaps of a pixel or two between boundary pieces so they do not leak
-            from scipy.ndimage import binary_closing
-
             r = pixel_step(w, self.settings.close_gaps)
             # flying pixels (measured, filtered out as depth-edge mixtures) are boundary pieces too: the neck
             # left between the edge bands of two objects in contact is bridged like any other gap
             pieces = edges | (measured & ~valid) if self.settings.close_flying else edges
-            edges = binary_closing(np.pad(pieces, r), np.ones((3, 3), bool), iterations=r)[r:-r, r:-r] & fg | edges
+            edges = close_square(pieces, r) & fg | edges
         labels, n = label(fg & ~edges, structure=four)
         if n:
             sizes = np.bincount(labels.reshape(-1), minlength=n + 1)
@@ -215,8 +212,11 @@ class ConvexitySegmenter:
             labels = np.where(rest > 0, rest + offset, labels).astype(np.int32)
         if self.settings.split_tops:  # several tops joined through faces the cues cannot part: one object per top
             up_cos = normals @ plane.normal.astype(np.float32)
-            e1, e2 = (e.astype(np.float32) for e in plane.basis())
-            ground = np.stack([pts @ e1, pts @ e2], axis=-1)
+            if pts is pm.points:  # the click's in-plane coordinates, computed once per frame
+                ground = self._support(pm, valid, plane, key)[1]
+            else:
+                e1, e2 = (e.astype(np.float32) for e in plane.basis())
+                ground = np.stack([pts @ e1, pts @ e2], axis=-1)
             cell = z_ref / float(pm.K[0, 0]) * pixel_step(w, 1.0)
             min_pixels = max(4, int(self.settings.min_component * h * w))
             labels = split_by_tops(labels, above, ground, up_cos, depth, cell, min_pixels, fold,
@@ -243,17 +243,12 @@ class ConvexitySegmenter:
     ) -> np.ndarray:
         """Mask (H, W) of the object under `click`, corrected by the prompts `points` (u, v, 1 | 0; see
         segmenters.prompts); PerceptionError if the click is on the table."""
-        from scipy.ndimage import find_objects
-
         from md3d.perception.surface import cached
 
         key = self._key(pointmap, valid)
-        walls = background_planes(plane, planes)
-        labels = self._label_map(image, pointmap, valid, plane, walls, key)
+        labels, boxes = self._label_map(image, pointmap, valid, plane, background_planes(plane, planes), key)
         heights, ground, table = self._support(pointmap, valid, plane, key)  # table: never a hole of the mask
         merge = self.settings.container_merge
-        boxes = cached(("boxes", *self._labels_key(image, plane, walls, key)), lambda: find_objects(labels)) \
-            if merge else None
         measured = cached(("measured", key), lambda: pointmap.valid)
         mask = object_mask(labels, click, pixel_radius(labels.shape[1], self.settings.click_radius), box, self.settings.fill_holes,
                            merge, heights if merge else None, pointmap.points[..., 2], ground if merge else None,
@@ -337,6 +332,15 @@ def _walled_by(holes: np.ndarray, mask: np.ndarray, solid: np.ndarray, share: fl
     walled = inside > share * np.maximum(total, 1)
     walled[0] = False
     return walled[parts]
+
+
+def close_square(mask: np.ndarray, r: int) -> np.ndarray:
+    """The closing of `mask` by a (2 `r` + 1) px square on the image padded by `r` (r closings by 3x3, as
+    separable max / min filters)."""
+    from scipy.ndimage import maximum_filter, minimum_filter
+
+    grown = maximum_filter(np.pad(mask, r).view(np.uint8), size=2 * r + 1, mode="constant")
+    return minimum_filter(grown, size=2 * r + 1, mode="constant").view(bool)[r:-r, r:-r]
 
 
 def grow_boundary(labels: np.ndarray, measured: np.ndarray, every: np.ndarray, depth: np.ndarray,
