@@ -89,6 +89,40 @@ def extrude_rays(surface: np.ndarray, origin: np.ndarray, voxel: float, steps: i
 
 
 @numba.njit(cache=True, nogil=True)
+def _normal_at(points: np.ndarray, valid: np.ndarray, v: int, u: int, step: int,
+               max_jump: float) -> tuple[bool, np.float32, np.float32, np.float32]:
+    """organised_normals at the valid pixel (v, u): whether it has one, and the normal."""
+    h, w = valid.shape
+    zero = np.float32(0.0)
+    z = points[v, u, 2]
+    lim = max_jump * z * step
+    ua, ub, va, vb = u, u, v, v
+    if u - step >= 0 and valid[v, u - step] and abs(points[v, u - step, 2] - z) <= lim:
+        ua = u - step
+    if u + step < w and valid[v, u + step] and abs(points[v, u + step, 2] - z) <= lim:
+        ub = u + step
+    if v - step >= 0 and valid[v - step, u] and abs(points[v - step, u, 2] - z) <= lim:
+        va = v - step
+    if v + step < h and valid[v + step, u] and abs(points[v + step, u, 2] - z) <= lim:
+        vb = v + step
+    if ua == ub or va == vb:
+        return False, zero, zero, zero
+    ax = points[v, ub, 0] - points[v, ua, 0]
+    ay = points[v, ub, 1] - points[v, ua, 1]
+    az = points[v, ub, 2] - points[v, ua, 2]
+    bx = points[vb, u, 0] - points[va, u, 0]
+    by = points[vb, u, 1] - points[va, u, 1]
+    bz = points[vb, u, 2] - points[va, u, 2]
+    nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-12:
+        return False, zero, zero, zero
+    if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * z > 0:  # face the camera
+        norm = -norm
+    return True, nx / norm, ny / norm, nz / norm
+
+
+@numba.njit(cache=True, nogil=True)
 def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump: float) -> np.ndarray:
     """Unit normals (H, W, 3) of an organised point map from central differences `step` px apart, turned
     towards the camera; one-sided where a neighbour is missing or across a relative depth jump above
@@ -97,34 +131,84 @@ def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump
     out = np.zeros((h, w, 3), dtype=np.float32)
     for v in range(h):
         for u in range(w):
-            if not valid[v, u]:
+            if valid[v, u]:
+                ok, nx, ny, nz = _normal_at(points, valid, v, u, step, max_jump)
+                if ok:
+                    out[v, u, 0], out[v, u, 1], out[v, u, 2] = nx, ny, nz
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_mean(points: np.ndarray, valid: np.ndarray, v: int, u: int, radius: int, max_jump: float,
+              out: np.ndarray) -> None:
+    """smooth_points' row pass at pixel (v, u), into `out` (3,)."""
+    w = valid.shape[1]
+    if not valid[v, u]:
+        out[0], out[1], out[2] = points[v, u, 0], points[v, u, 1], points[v, u, 2]
+        return
+    z = points[v, u, 2]
+    sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+    for k in range(max(0, u - radius), min(w, u + radius + 1)):
+        if valid[v, k] and abs(points[v, k, 2] - z) <= max_jump * z * (abs(k - u) + 1):
+            sx += points[v, k, 0]
+            sy += points[v, k, 1]
+            sz += points[v, k, 2]
+            n += 1
+    out[0], out[1], out[2] = sx / n, sy / n, sz / n
+
+
+@numba.njit(cache=True, nogil=True)
+def _smoothed_at(points: np.ndarray, valid: np.ndarray, v: int, u: int, radius: int, max_jump: float,
+                 out: np.ndarray, rows: np.ndarray) -> None:
+    """smooth_points at pixel (v, u) (its column pass over the row pass around it), into `out` (3,);
+    `rows` (2 radius + 1, 3): room for the row pass."""
+    h = valid.shape[0]
+    _row_mean(points, valid, v, u, radius, max_jump, out)
+    if not valid[v, u]:
+        return
+    z = out[2]
+    sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+    for k in range(max(0, v - radius), min(h, v + radius + 1)):
+        row = rows[k - v + radius]
+        _row_mean(points, valid, k, u, radius, max_jump, row)
+        if valid[k, u] and abs(row[2] - z) <= max_jump * z * (abs(k - v) + 1):
+            sx += row[0]
+            sy += row[1]
+            sz += row[2]
+            n += 1
+    out[0], out[1], out[2] = sx / n, sy / n, sz / n
+
+
+@numba.njit(cache=True, nogil=True)
+def normals_at(points: np.ndarray, valid: np.ndarray, pixels: np.ndarray, step: int, smooth: int,
+               max_jump: float) -> np.ndarray:
+    """organised_normals of smooth_points (`smooth` px; 0 = none) at the flat pixel indices `pixels` only,
+    (N, 3): each from the smoothed points it reads, computed there alone."""
+    h, w = valid.shape
+    out = np.zeros((len(pixels), 3), dtype=np.float32)
+    size = 2 * step + 1
+    patch = np.zeros((size, size, 3), dtype=np.float32)  # the smoothed points around a pixel, on its cross
+    seen = np.zeros((size, size), dtype=np.bool_)
+    rows = np.empty((2 * smooth + 1, 3), dtype=np.float32)
+    cross_v = (0, 0, -step, step, 0)
+    cross_u = (0, -step, 0, 0, step)
+    for i in range(len(pixels)):
+        v, u = pixels[i] // w, pixels[i] % w
+        if not valid[v, u]:
+            continue
+        for k in range(5):
+            qv, qu = v + cross_v[k], u + cross_u[k]
+            pv, pu = step + cross_v[k], step + cross_u[k]
+            seen[pv, pu] = 0 <= qv < h and 0 <= qu < w and valid[qv, qu]
+            if not seen[pv, pu]:
                 continue
-            z = points[v, u, 2]
-            lim = max_jump * z * step
-            ua, ub, va, vb = u, u, v, v
-            if u - step >= 0 and valid[v, u - step] and abs(points[v, u - step, 2] - z) <= lim:
-                ua = u - step
-            if u + step < w and valid[v, u + step] and abs(points[v, u + step, 2] - z) <= lim:
-                ub = u + step
-            if v - step >= 0 and valid[v - step, u] and abs(points[v - step, u, 2] - z) <= lim:
-                va = v - step
-            if v + step < h and valid[v + step, u] and abs(points[v + step, u, 2] - z) <= lim:
-                vb = v + step
-            if ua == ub or va == vb:
-                continue
-            ax = points[v, ub, 0] - points[v, ua, 0]
-            ay = points[v, ub, 1] - points[v, ua, 1]
-            az = points[v, ub, 2] - points[v, ua, 2]
-            bx = points[vb, u, 0] - points[va, u, 0]
-            by = points[vb, u, 1] - points[va, u, 1]
-            bz = points[vb, u, 2] - points[va, u, 2]
-            nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-            if norm < 1e-12:
-                continue
-            if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * z > 0:  # face the camera
-                norm = -norm
-            out[v, u, 0], out[v, u, 1], out[v, u, 2] = nx / norm, ny / norm, nz / norm
+            if smooth > 0:
+                _smoothed_at(points, valid, qv, qu, smooth, max_jump, patch[pv, pu], rows)
+            else:
+                patch[pv, pu, 0], patch[pv, pu, 1], patch[pv, pu, 2] = points[qv, qu, 0], points[qv, qu, 1], points[qv, qu, 2]
+        ok, nx, ny, nz = _normal_at(patch, seen, step, step, step, max_jump)
+        if ok:
+            out[i, 0], out[i, 1], out[i, 2] = nx, ny, nz
     return out
 
 

@@ -13,6 +13,8 @@ from md3d.perception.pointmap import PointMap
 if TYPE_CHECKING:
     from md3d.perception.grid_config import GridConfig
 
+ROW_BLOCK = 32  # rows of a point map per block in Plane.distance
+
 
 @dataclass(frozen=True)
 class Plane:
@@ -24,8 +26,19 @@ class Plane:
     noise: float = 0.0  # sensor noise of its inliers: robust std of the residual / depth^2 (0 = unknown)
 
     def distance(self, points: np.ndarray) -> np.ndarray:
-        """Signed distance of points (..., 3) to the plane, positive on the camera's side."""
-        return np.asarray(points, dtype=np.float64) @ self.normal + self.offset
+        """Signed distance of points (..., 3) to the plane, positive on the camera's side. A point map
+        (H, W, 3) goes in blocks of rows (the same products, without a float64 copy of the whole map)."""
+        pts = np.asarray(points)
+        if pts.ndim != 3 or pts.shape[0] <= ROW_BLOCK:
+            return np.asarray(points, dtype=np.float64) @ self.normal + self.offset
+        out = np.empty(pts.shape[:-1])
+        block = np.empty((ROW_BLOCK, *pts.shape[1:]))
+        for i in range(0, pts.shape[0], ROW_BLOCK):
+            rows = block[: min(ROW_BLOCK, pts.shape[0] - i)]
+            rows[...] = pts[i:i + len(rows)]
+            np.matmul(rows, self.normal, out=out[i:i + len(rows)])
+        out += self.offset
+        return out
 
     def basis(self) -> tuple[np.ndarray, np.ndarray]:
         """Two unit vectors spanning the plane, with the normal a right-handed frame."""
@@ -257,20 +270,21 @@ def support_plane(
     planes along it are the histogram peaks of their offsets with an inlier band of `cfg.plane_band` x
     depth; the support is the one the click's point `above` rests on (`pick_support`).
     """
-    from md3d.perception.surface import NORMAL_SMOOTH, NORMAL_STEP, array_key, pixel_step, surface_normals
+    from md3d.perception.surface import NORMAL_SMOOTH, NORMAL_STEP, pixel_step, sampled_normals
 
     h, w = valid.shape
-    if normals is None:
-        normals = surface_normals(pm.points, valid, pixel_step(w, NORMAL_STEP), pixel_step(w, NORMAL_SMOOTH),
-                                  key=array_key(pm.points, pm.confidence, valid))
-    flat_n = normals.reshape(-1, 3)
     idx = np.flatnonzero(valid)
     if len(idx) > cfg.plane_samples:
         idx = idx[:: int(np.ceil(len(idx) / cfg.plane_samples))]
-    idx = idx[np.abs(flat_n[idx]).sum(axis=1) > 0]  # pixels with a surface normal
+    if normals is None:  # the sampled pixels' normals only
+        at = sampled_normals(pm.points, valid, idx, pixel_step(w, NORMAL_STEP), pixel_step(w, NORMAL_SMOOTH))
+    else:
+        at = normals.reshape(-1, 3)[idx]
+    has = np.abs(at).sum(axis=1) > 0  # pixels with a surface normal
+    idx = idx[has]
     if len(idx) < 10:
         raise PerceptionError("support plane: fewer than 10 valid points with a surface normal in the scene")
-    nrm = flat_n[idx].astype(np.float64)
+    nrm = at[has].astype(np.float64)
     up, _ = dominant_direction(nrm, np.asarray(cfg.up_hint), cfg.normal_tolerance_deg, cfg.plane_iterations,
                                cfg.up_tie_ratio, cfg.seed)
     facing = (nrm @ up) > np.cos(np.deg2rad(cfg.normal_tolerance_deg))

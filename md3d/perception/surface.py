@@ -70,3 +70,13 @@ def surface_normals(points: np.ndarray, valid: np.ndarray, step: int, smooth: in
     if key is None:
         return compute()
     return cached(("normals", key, int(step), int(smooth), float(max_jump)), compute)
+
+
+def sampled_normals(points: np.ndarray, valid: np.ndarray, pixels: np.ndarray, step: int, smooth: int,
+                    max_jump: float = 0.02) -> np.ndarray:
+    """surface_normals at the flat pixel indices `pixels` only (N, 3): the same values, each computed from
+    the points around it (a plane search that looks at a sample of pixels needs no whole map)."""
+    from md3d.perception._kernels import normals_at
+
+    return normals_at(np.ascontiguousarray(points, dtype=np.float32), np.ascontiguousarray(valid),
+                      np.asarray(pixels, dtype=np.int64), int(step), int(smooth), float(max_jump))

@@ -168,3 +168,30 @@ def test_clicks_with_warm_caches_give_the_cold_cache_masks():
     for case in order:
         warm = mask(*case)
         assert (warm is None) == (cold[case] is None) and (warm is None or np.array_equal(warm, cold[case])), case
+
+
+def test_sampled_normals_are_the_whole_maps_normals_at_those_pixels_bitwise():
+    from md3d.perception.surface import sampled_normals, surface_normals
+
+    rng = np.random.default_rng(3)
+    h, w = 40, 60
+    v, u = np.mgrid[0:h, 0:w].astype(np.float32)
+    z = 1.0 + 0.002 * u + 0.05 * (u > 30) + 0.003 * rng.random((h, w)).astype(np.float32)
+    points = np.stack([(u - 30) * z / 50, (v - 20) * z / 50, z], axis=-1).astype(np.float32)
+    valid = rng.random((h, w)) < 0.9
+    pixels = np.concatenate([np.arange(0, h * w, 7), [0, w - 1, h * w - 1]])
+    for step, smooth in ((4, 2), (2, 0), (3, 5)):
+        full = surface_normals(points, valid, step, smooth).reshape(-1, 3)[pixels]
+        assert np.array_equal(sampled_normals(points, valid, pixels, step, smooth).view(np.uint32), full.view(np.uint32))
+
+
+def test_plane_distance_of_a_point_map_in_blocks_is_the_plain_product_bitwise():
+    from md3d.perception.plane import Plane
+
+    rng = np.random.default_rng(4)
+    normal = rng.normal(size=3)
+    plane = Plane(normal / np.linalg.norm(normal), 0.37)
+    for shape in ((100, 61, 3), (33, 8, 3), (5, 3)):
+        points = rng.normal(size=shape).astype(np.float32)
+        plain = np.asarray(points, dtype=np.float64) @ plane.normal + plane.offset
+        assert np.array_equal(plane.distance(points).view(np.uint64), plain.view(np.uint64))

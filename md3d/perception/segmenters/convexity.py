@@ -154,11 +154,11 @@ class ConvexitySegmenter:
         from scipy.ndimage import label
 
         from md3d.perception._kernels import boundary_pixels
-        from md3d.perception.surface import pixel_step, surface_normals
+        from md3d.perception.surface import cached, pixel_step, surface_normals
 
         h, w = valid.shape
         pts = np.ascontiguousarray(pm.points, dtype=np.float32)
-        measured = pm.valid
+        measured = cached(("measured", key), lambda: pm.valid)
         depth = np.where(measured, pts[..., 2], np.float32(0.0))
         above = (pts.reshape(-1, 3) @ plane.normal.astype(np.float32) + np.float32(plane.offset)).reshape(h, w)
         # Foreground: above the plane by a fraction of the depth, and clear of the measured sensor noise.
