@@ -89,6 +89,40 @@ def extrude_rays(surface: np.ndarray, origin: np.ndarray, voxel: float, steps: i
 
 
 @numba.njit(cache=True, nogil=True)
+def _normal_at(points: np.ndarray, valid: np.ndarray, v: int, u: int, step: int,
+               max_jump: float) -> tuple[bool, np.float32, np.float32, np.float32]:
+    """organised_normals at the valid pixel (v, u): whether it has one, and the normal."""
+    h, w = valid.shape
+    zero = np.float32(0.0)
+    z = points[v, u, 2]
+    lim = max_jump * z * step
+    ua, ub, va, vb = u, u, v, v
+    if u - step >= 0 and valid[v, u - step] and abs(points[v, u - step, 2] - z) <= lim:
+        ua = u - step
+    if u + step < w and valid[v, u + step] and abs(points[v, u + step, 2] - z) <= lim:
+        ub = u + step
+    if v - step >= 0 and valid[v - step, u] and abs(points[v - step, u, 2] - z) <= lim:
+        va = v - step
+    if v + step < h and valid[v + step, u] and abs(points[v + step, u, 2] - z) <= lim:
+        vb = v + step
+    if ua == ub or va == vb:
+        return False, zero, zero, zero
+    ax = points[v, ub, 0] - points[v, ua, 0]
+    ay = points[v, ub, 1] - points[v, ua, 1]
+    az = points[v, ub, 2] - points[v, ua, 2]
+    bx = points[vb, u, 0] - points[va, u, 0]
+    by = points[vb, u, 1] - points[va, u, 1]
+    bz = points[vb, u, 2] - points[va, u, 2]
+    nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    norm = np.sqrt(nx * nx + ny * ny + nz * nz)
+    if norm < 1e-12:
+        return False, zero, zero, zero
+    if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * z > 0:  # face the camera
+        norm = -norm
+    return True, nx / norm, ny / norm, nz / norm
+
+
+@numba.njit(cache=True, nogil=True)
 def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump: float) -> np.ndarray:
     """Unit normals (H, W, 3) of an organised point map from central differences `step` px apart, turned
     towards the camera; one-sided where a neighbour is missing or across a relative depth jump above
@@ -97,34 +131,84 @@ def organised_normals(points: np.ndarray, valid: np.ndarray, step: int, max_jump
     out = np.zeros((h, w, 3), dtype=np.float32)
     for v in range(h):
         for u in range(w):
-            if not valid[v, u]:
+            if valid[v, u]:
+                ok, nx, ny, nz = _normal_at(points, valid, v, u, step, max_jump)
+                if ok:
+                    out[v, u, 0], out[v, u, 1], out[v, u, 2] = nx, ny, nz
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _row_mean(points: np.ndarray, valid: np.ndarray, v: int, u: int, radius: int, max_jump: float,
+              out: np.ndarray) -> None:
+    """smooth_points' row pass at pixel (v, u), into `out` (3,)."""
+    w = valid.shape[1]
+    if not valid[v, u]:
+        out[0], out[1], out[2] = points[v, u, 0], points[v, u, 1], points[v, u, 2]
+        return
+    z = points[v, u, 2]
+    sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+    for k in range(max(0, u - radius), min(w, u + radius + 1)):
+        if valid[v, k] and abs(points[v, k, 2] - z) <= max_jump * z * (abs(k - u) + 1):
+            sx += points[v, k, 0]
+            sy += points[v, k, 1]
+            sz += points[v, k, 2]
+            n += 1
+    out[0], out[1], out[2] = sx / n, sy / n, sz / n
+
+
+@numba.njit(cache=True, nogil=True)
+def _smoothed_at(points: np.ndarray, valid: np.ndarray, v: int, u: int, radius: int, max_jump: float,
+                 out: np.ndarray, rows: np.ndarray) -> None:
+    """smooth_points at pixel (v, u) (its column pass over the row pass around it), into `out` (3,);
+    `rows` (2 radius + 1, 3): room for the row pass."""
+    h = valid.shape[0]
+    _row_mean(points, valid, v, u, radius, max_jump, out)
+    if not valid[v, u]:
+        return
+    z = out[2]
+    sx, sy, sz, n = 0.0, 0.0, 0.0, 0
+    for k in range(max(0, v - radius), min(h, v + radius + 1)):
+        row = rows[k - v + radius]
+        _row_mean(points, valid, k, u, radius, max_jump, row)
+        if valid[k, u] and abs(row[2] - z) <= max_jump * z * (abs(k - v) + 1):
+            sx += row[0]
+            sy += row[1]
+            sz += row[2]
+            n += 1
+    out[0], out[1], out[2] = sx / n, sy / n, sz / n
+
+
+@numba.njit(cache=True, nogil=True)
+def normals_at(points: np.ndarray, valid: np.ndarray, pixels: np.ndarray, step: int, smooth: int,
+               max_jump: float) -> np.ndarray:
+    """organised_normals of smooth_points (`smooth` px; 0 = none) at the flat pixel indices `pixels` only,
+    (N, 3): each from the smoothed points it reads, computed there alone."""
+    h, w = valid.shape
+    out = np.zeros((len(pixels), 3), dtype=np.float32)
+    size = 2 * step + 1
+    patch = np.zeros((size, size, 3), dtype=np.float32)  # the smoothed points around a pixel, on its cross
+    seen = np.zeros((size, size), dtype=np.bool_)
+    rows = np.empty((2 * smooth + 1, 3), dtype=np.float32)
+    cross_v = (0, 0, -step, step, 0)
+    cross_u = (0, -step, 0, 0, step)
+    for i in range(len(pixels)):
+        v, u = pixels[i] // w, pixels[i] % w
+        if not valid[v, u]:
+            continue
+        for k in range(5):
+            qv, qu = v + cross_v[k], u + cross_u[k]
+            pv, pu = step + cross_v[k], step + cross_u[k]
+            seen[pv, pu] = 0 <= qv < h and 0 <= qu < w and valid[qv, qu]
+            if not seen[pv, pu]:
                 continue
-            z = points[v, u, 2]
-            lim = max_jump * z * step
-            ua, ub, va, vb = u, u, v, v
-            if u - step >= 0 and valid[v, u - step] and abs(points[v, u - step, 2] - z) <= lim:
-                ua = u - step
-            if u + step < w and valid[v, u + step] and abs(points[v, u + step, 2] - z) <= lim:
-                ub = u + step
-            if v - step >= 0 and valid[v - step, u] and abs(points[v - step, u, 2] - z) <= lim:
-                va = v - step
-            if v + step < h and valid[v + step, u] and abs(points[v + step, u, 2] - z) <= lim:
-                vb = v + step
-            if ua == ub or va == vb:
-                continue
-            ax = points[v, ub, 0] - points[v, ua, 0]
-            ay = points[v, ub, 1] - points[v, ua, 1]
-            az = points[v, ub, 2] - points[v, ua, 2]
-            bx = points[vb, u, 0] - points[va, u, 0]
-            by = points[vb, u, 1] - points[va, u, 1]
-            bz = points[vb, u, 2] - points[va, u, 2]
-            nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-            norm = np.sqrt(nx * nx + ny * ny + nz * nz)
-            if norm < 1e-12:
-                continue
-            if nx * points[v, u, 0] + ny * points[v, u, 1] + nz * z > 0:  # face the camera
-                norm = -norm
-            out[v, u, 0], out[v, u, 1], out[v, u, 2] = nx / norm, ny / norm, nz / norm
+            if smooth > 0:
+                _smoothed_at(points, valid, qv, qu, smooth, max_jump, patch[pv, pu], rows)
+            else:
+                patch[pv, pu, 0], patch[pv, pu, 1], patch[pv, pu, 2] = points[qv, qu, 0], points[qv, qu, 1], points[qv, qu, 2]
+        ok, nx, ny, nz = _normal_at(patch, seen, step, step, step, max_jump)
+        if ok:
+            out[i, 0], out[i, 1], out[i, 2] = nx, ny, nz
     return out
 
 
@@ -245,27 +329,48 @@ def fill_columns(
 
 
 @numba.njit(cache=True, nogil=True)
-def _smooth_pass(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float, along_rows: bool) -> np.ndarray:
-    """One pass of `smooth_points`: along each row (`along_rows`) or each column."""
-    h, w = valid.shape
-    out = points.copy()
-    length = w if along_rows else h
+def _add_taps(sx: np.ndarray, sy: np.ndarray, sz: np.ndarray, sn: np.ndarray, x: np.ndarray, y: np.ndarray,
+              z: np.ndarray, ok: np.ndarray, zc: np.ndarray, lim: np.ndarray, scale: float) -> None:
+    """Add to the sums (sx, sy, sz) and counts `sn` of a row of pixels (centre depths `zc`) the taps (x, y, z)
+    at one offset that are `ok` and within `lim` x `scale` of the centre's depth (a tap that does not count
+    adds 0: no branch, so the loop runs in SIMD)."""
+    for i in range(len(sx)):
+        take = ok[i] & (np.abs(z[i] - zc[i]) <= lim[i] * scale)
+        sx[i] += x[i] if take else 0.0
+        sy[i] += y[i] if take else 0.0
+        sz[i] += z[i] if take else 0.0
+        sn[i] += 1.0 if take else 0.0
+
+
+@numba.njit(cache=True, nogil=True)
+def _smooth_pass(planes: np.ndarray, valid: np.ndarray, radius: int, max_jump: float, along_rows: bool) -> np.ndarray:
+    """One pass of `smooth_points` on planar points (3, H, W): along each row (`along_rows`) or each column.
+    Offsets run in the outer loop and a row's pixels in the inner one, so each pixel still sums its taps in
+    order of position, as a loop over its window would."""
+    _, h, w = planes.shape
+    out = planes.copy()
+    ok = valid.view(np.uint8)
+    sums = np.empty((4, w))
+    lim = np.empty(w)
     for v in range(h):
+        sums[:] = 0.0
+        zc = planes[2, v]
         for u in range(w):
-            if not valid[v, u]:
-                continue
-            z = points[v, u, 2]
-            c = u if along_rows else v
-            sx, sy, sz, n = 0.0, 0.0, 0.0, 0
-            for k in range(max(0, c - radius), min(length, c + radius + 1)):
-                kv = v if along_rows else k
-                ku = k if along_rows else u
-                if valid[kv, ku] and abs(points[kv, ku, 2] - z) <= max_jump * z * (abs(k - c) + 1):
-                    sx += points[kv, ku, 0]
-                    sy += points[kv, ku, 1]
-                    sz += points[kv, ku, 2]
-                    n += 1
-            out[v, u, 0], out[v, u, 1], out[v, u, 2] = sx / n, sy / n, sz / n
+            lim[u] = max_jump * zc[u]
+        for d in range(-radius, radius + 1):
+            if along_rows:
+                kv, lo, hi, du = v, max(0, -d), min(w, w - d), d
+            else:
+                kv, lo, hi, du = v + d, 0, w, 0
+                if kv < 0 or kv >= h:
+                    continue
+            a, b = lo + du, hi + du
+            _add_taps(sums[0, lo:hi], sums[1, lo:hi], sums[2, lo:hi], sums[3, lo:hi], planes[0, kv, a:b],
+                      planes[1, kv, a:b], planes[2, kv, a:b], ok[kv, a:b], zc[lo:hi], lim[lo:hi], abs(d) + 1)
+        for u in range(w):
+            if valid[v, u]:
+                n = sums[3, u]
+                out[0, v, u], out[1, v, u], out[2, v, u] = sums[0, u] / n, sums[1, u] / n, sums[2, u] / n
     return out
 
 
@@ -273,17 +378,35 @@ def _smooth_pass(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: f
 def smooth_points(points: np.ndarray, valid: np.ndarray, radius: int, max_jump: float) -> np.ndarray:
     """Edge-aware separable box filter of an organised point map: each valid point becomes the mean of the
     valid points within `radius` px (rows, then columns) whose depth is within `max_jump` x px x depth of it."""
-    return _smooth_pass(_smooth_pass(points, valid, radius, max_jump, True), valid, radius, max_jump, False)
+    h, w = valid.shape
+    planes = np.empty((3, h, w), dtype=points.dtype)
+    for c in range(3):
+        planes[c] = points[:, :, c]
+    planes = _smooth_pass(_smooth_pass(planes, valid, radius, max_jump, True), valid, radius, max_jump, False)
+    out = np.empty_like(points)
+    for c in range(3):
+        out[:, :, c] = planes[c]
+    return out
 
 
 @numba.njit(cache=True, nogil=True)
 def content_hash(words: np.ndarray) -> np.uint64:
-    """A 64-bit FNV-1a style digest of a flat uint32 array (for cache keys, not for security)."""
-    h = np.uint64(14695981039346656037)
+    """A 64-bit FNV-1a style digest of a flat uint32 array (for cache keys, not for security): four
+    interleaved lanes (independent multiply chains the CPU runs side by side), then the lanes and the length."""
     prime = np.uint64(1099511628211)
-    for i in range(words.shape[0]):
-        h = (h ^ np.uint64(words[i])) * prime
-    return h
+    h0 = h1 = h2 = h3 = np.uint64(14695981039346656037)
+    n = words.shape[0]
+    full = n - n % 4
+    for i in range(0, full, 4):
+        h0 = (h0 ^ np.uint64(words[i])) * prime
+        h1 = (h1 ^ np.uint64(words[i + 1])) * prime
+        h2 = (h2 ^ np.uint64(words[i + 2])) * prime
+        h3 = (h3 ^ np.uint64(words[i + 3])) * prime
+    for i in range(full, n):
+        h0 = (h0 ^ np.uint64(words[i])) * prime
+    for lane in (h1, h2, h3, np.uint64(n)):
+        h0 = (h0 ^ lane) * prime
+    return h0
 
 
 @numba.njit(cache=True, nogil=True)
@@ -297,6 +420,19 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
     h, w = labels.shape
     c = values.shape[2]
     out = labels.copy()
+    # surface of every pixel (0 = none: not clean, or unlabelled foreground) and where its run along the row
+    # ends: the window scan below steps over runs of one surface, each judged by its pixel nearest (u, v)
+    surface = np.zeros((h, w), dtype=np.int64)
+    run_end = np.empty((h, w), dtype=np.int32)
+    for v in range(h):
+        for u in range(w):
+            if clean[v, u]:
+                surface[v, u] = labels[v, u] if foreground[v, u] else -1
+        end = w - 1
+        for u in range(w - 1, -1, -1):
+            if u < w - 1 and surface[v, u] != surface[v, u + 1]:
+                end = u
+            run_end[v, u] = end
     cand = np.empty(16, dtype=np.int64)
     best_d2 = np.empty(16, dtype=np.int64)
     best_at = np.empty(16, dtype=np.int64)
@@ -305,27 +441,28 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
             if not pending[v, u]:
                 continue
             n = 0
+            u0, u1 = max(u - radius, 0), min(u + radius, w - 1)
             for qv in range(max(v - radius, 0), min(v + radius + 1, h)):
-                for qu in range(max(u - radius, 0), min(u + radius + 1, w)):
-                    if not clean[qv, qu]:
-                        continue
-                    lab = labels[qv, qu] if foreground[qv, qu] else -1
-                    if lab == 0:
-                        continue
-                    d2 = (qv - v) * (qv - v) + (qu - u) * (qu - u)
-                    k = 0
-                    while k < n and cand[k] != lab:
-                        k += 1
-                    if k == n:
-                        if n == 16:
-                            continue
-                        cand[n] = lab
-                        best_d2[n] = d2
-                        best_at[n] = qv * w + qu
-                        n += 1
-                    elif d2 < best_d2[k]:
-                        best_d2[k] = d2
-                        best_at[k] = qv * w + qu
+                qu = u0
+                while qu <= u1:
+                    lab = surface[qv, qu]
+                    end = min(run_end[qv, qu], u1)
+                    if lab != 0:
+                        nu = min(max(u, qu), end)  # the run's pixel nearest (u, v): its first to beat all others
+                        d2 = (qv - v) * (qv - v) + (nu - u) * (nu - u)
+                        k = 0
+                        while k < n and cand[k] != lab:
+                            k += 1
+                        if k == n:
+                            if n < 16:
+                                cand[n] = lab
+                                best_d2[n] = d2
+                                best_at[n] = qv * w + nu
+                                n += 1
+                        elif d2 < best_d2[k]:
+                            best_d2[k] = d2
+                            best_at[k] = qv * w + nu
+                    qu = end + 1
             best, best_dist = -2, max_dist
             for k in range(n):
                 qv, qu = best_at[k] // w, best_at[k] % w
@@ -337,3 +474,89 @@ def nearest_surface_owner(labels: np.ndarray, values: np.ndarray, pending: np.nd
             if best != -2:
                 out[v, u] = best
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_push(keys: np.ndarray, items: np.ndarray, size: int, key: float, item: int) -> int:
+    """Push onto the binary min-heap (`keys`, `items`) of `size` entries; returns the new size."""
+    i = size
+    while i > 0:
+        parent = (i - 1) // 2
+        if keys[parent] <= key:
+            break
+        keys[i], items[i] = keys[parent], items[parent]
+        i = parent
+    keys[i], items[i] = key, item
+    return size + 1
+
+
+@numba.njit(cache=True, nogil=True)
+def _heap_pop(keys: np.ndarray, items: np.ndarray, size: int) -> int:
+    """Remove the root of the binary min-heap of `size` entries (read it first); returns the new size."""
+    size -= 1
+    key, item = keys[size], items[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and keys[child + 1] < keys[child]:
+            child += 1
+        if keys[child] >= key:
+            break
+        keys[i], items[i] = keys[child], items[child]
+        i = child
+    keys[i], items[i] = key, item
+    return size
+
+
+@numba.njit(cache=True, nogil=True)
+def nearest_seed(inside: np.ndarray, weight_u: np.ndarray, weight_v: np.ndarray, seeds: np.ndarray) -> np.ndarray:
+    """The seed (flat pixel index among `seeds`) whose shortest path over the 4-connected `inside` pixels
+    (H, W) reaches each pixel first, -1 where none does (Dijkstra from all seeds at once). `weight_u` (H,
+    W - 1) is the cost of the step from (v, u) to (v, u + 1), `weight_v` (H - 1, W) from (v, u) to (v + 1, u),
+    both ways."""
+    h, w = inside.shape
+    dist = np.full(h * w, np.inf)
+    source = np.full(h * w, -1, dtype=np.int64)
+    done = np.zeros(h * w, dtype=np.bool_)
+    keys = np.empty(4 * h * w + len(seeds) + 1)
+    items = np.empty(4 * h * w + len(seeds) + 1, dtype=np.int64)
+    size = 0
+    for s in seeds:
+        if dist[s] > 0.0:
+            dist[s] = 0.0
+            source[s] = s
+            size = _heap_push(keys, items, size, 0.0, s)
+    while size:
+        d, p = keys[0], items[0]
+        size = _heap_pop(keys, items, size)
+        if done[p]:
+            continue
+        done[p] = True
+        v, u = p // w, p % w
+        for k in range(4):
+            if k == 0:
+                if u + 1 >= w:
+                    continue
+                q, step = p + 1, weight_u[v, u]
+            elif k == 1:
+                if u == 0:
+                    continue
+                q, step = p - 1, weight_u[v, u - 1]
+            elif k == 2:
+                if v + 1 >= h:
+                    continue
+                q, step = p + w, weight_v[v, u]
+            else:
+                if v == 0:
+                    continue
+                q, step = p - w, weight_v[v - 1, u]
+            if done[q] or not inside[q // w, q % w]:
+                continue
+            nd = d + step
+            if nd < dist[q]:
+                dist[q] = nd
+                source[q] = source[p]
+                size = _heap_push(keys, items, size, nd, q)
+    return source.reshape(h, w)
