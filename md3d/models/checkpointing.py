@@ -5,6 +5,7 @@
   `weights_only=True` and turns an unreadable or unsafe file into one CheckpointError line.
 - `AppendingCSVLogger` keeps the rows of a run that is resumed into the same folder (Lightning's CSVLogger
   deletes them); rows after the checkpoint's step appear again for the resumed steps, later rows last.
+- `RunCheckpoint` is Lightning's ModelCheckpoint whose `last.ckpt` always holds the run's final step.
 - `check_checkpoint` refuses a `ckpt_path` that is not a torch checkpoint before any model is built.
 """
 
@@ -16,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from lightning.fabric.plugins.io.torch_io import TorchCheckpointIO
+from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.loggers import CSVLogger
 from lightning.pytorch.loggers.csv_logs import ExperimentWriter
 from lightning.pytorch.loggers.logger import rank_zero_experiment
@@ -25,6 +27,18 @@ from md3d.errors import CheckpointError
 # Test-only fault hook: seconds to pause halfway through writing each checkpoint (so a test can kill mid-save).
 SLOW_SAVE_ENV = "MD3D_TEST_SLOW_CHECKPOINT_S"
 TRAIN_KIND = "train"
+
+
+class RunCheckpoint(ModelCheckpoint):
+    """ModelCheckpoint whose `last.ckpt` holds the final step. Lightning saves `last` at the end of training
+    only when no `last` was saved during the run, so a run stopped by max_steps or max_time between two
+    `every_n_train_steps` saves left last.ckpt behind the export, and a resume trained those steps again."""
+
+    def on_train_end(self, trainer: Any, pl_module: Any) -> None:
+        if self.save_last and trainer.global_step != self._last_global_step_saved:
+            self._save_last_checkpoint(trainer, self._monitor_candidates(trainer))
+        else:
+            super().on_train_end(trainer, pl_module)
 
 
 def check_checkpoint(path: str | os.PathLike, what: str = "ckpt_path") -> Path:

@@ -115,6 +115,18 @@ def test_resume_gives_the_same_next_loss_and_ema(env, tmp_path):
         torch.testing.assert_close(ema[1]["md3d_ema"][name], value, rtol=1e-5, atol=1e-7)
 
 
+def test_a_run_resumed_with_other_checkpoint_settings_keeps_last_ckpt_the_newest(env, tmp_path):
+    """ModelCheckpoint restores its state only when its settings are the same; otherwise it found the earlier
+    run's last.ckpt and wrote last-v1.ckpt beside it, and the next resume (from last.ckpt) went back in time."""
+    common = ["experiment=smoke_svd", "data.generate.num_episodes=6", f"hydra.run.dir={tmp_path / 'run'}"]
+    ckpts = tmp_path / "run" / "checkpoints"
+    _train([*common, "trainer.max_steps=2", "callbacks.checkpoint.every_n_train_steps=1"], env)
+    _train([*common, "trainer.max_steps=4", "callbacks.checkpoint.every_n_train_steps=3",
+            f"ckpt_path={ckpts / 'last.ckpt'}"], env)
+    assert not list(ckpts.glob("last-v*.ckpt"))
+    assert torch.load(ckpts / "last.ckpt", map_location="cpu", weights_only=True)["global_step"] == 4
+
+
 def test_multirun_runs_separate_jobs(env, tmp_path):
     sweep = tmp_path / "sweep"
     res = _train(["experiment=smoke_svd", "trainer.max_steps=2", "logger=wandb", "backbone.train.lr=1e-3,2e-3",
