@@ -10,7 +10,10 @@ All settings: conf/sample.yaml. The work is done in md3d.pipeline.
 
 import hydra
 
+from md3d.pipeline.config import register_schemas
 from md3d.utils.cli import run_hydra
+
+register_schemas()  # conf/sample.yaml composes against md3d.pipeline.config.SampleConfig's schema
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="sample")

@@ -2,9 +2,11 @@
 
 import hydra
 
+from md3d.models.config import register_schemas
 from md3d.utils.cli import register_resolvers, reports_errors, run_hydra
 
 register_resolvers()  # conf/train.yaml's hydra.run.dir resumes into the checkpoint's own run folder
+register_schemas()  # the backbone and planner groups compose against their typed configs' schemas
 
 
 @hydra.main(config_path="conf", config_name="train", version_base="1.3")

@@ -85,6 +85,9 @@ def _svd_tiny_rate(batch: dict, repeats: int) -> float | None:
         from hydra import compose, initialize_config_dir
 
         from md3d.models import load_backbone
+        from md3d.models.config import register_schemas
+
+        register_schemas()
 
         conf = Path(__file__).resolve().parents[1] / "conf"
         with initialize_config_dir(str(conf), version_base="1.3"):

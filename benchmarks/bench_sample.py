@@ -40,8 +40,9 @@ def compose(*overrides: str):
     from hydra import compose as hydra_compose
     from hydra import initialize_config_dir
 
-    from md3d.pipeline.config import sample_config
+    from md3d.pipeline.config import register_schemas, sample_config
 
+    register_schemas()
     with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
         return sample_config(hydra_compose("sample", overrides=list(overrides)))
 

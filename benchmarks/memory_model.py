@@ -72,6 +72,9 @@ def _compose(name: str, overrides: list[str]) -> dict:
     from hydra import compose, initialize_config_dir
     from omegaconf import OmegaConf
 
+    from md3d.models.config import register_schemas
+
+    register_schemas()  # conf/backbone/*.yaml extend their typed configs' schemas
     with initialize_config_dir(config_dir=str(ROOT / "conf" / "backbone"), version_base="1.3"):
         return OmegaConf.to_container(compose(config_name=name, overrides=overrides), resolve=True)
 

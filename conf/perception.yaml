@@ -2,6 +2,7 @@
 #   python -m md3d.perception image=IMG scene=depth scene.depth=D scene.depth_scale=1000 \
 #     scene.intrinsics=[fx,fy,cx,cy] object=[u,v] target=[u,v] gripper=[u,v] out_dir=DIR
 defaults:
+  - perception_schema       # md3d.perception.config.PerceptionCommand's keys and types
   - scene: depth          # depth | vggt | depth_model | synthetic  (where the point map comes from)
   - segmenter: convexity  # convexity | geometric (old: height-only 3D components) | sam
   - override hydra/job_logging: none

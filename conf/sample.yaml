@@ -8,6 +8,7 @@
 # The perception keys (image, clicks, grid, scene/, segmenter/) come from perception.yaml, unchanged.
 defaults:
   - perception               # image, object, target, gripper, gripper_xyz, grasp, box, grid; scene/ segmenter/
+  - sample_schema            # md3d.pipeline.config.SampleConfig's keys and types (extends perception's)
   - planner: astar_chomp     # astar_chomp (the paper) | astar | linear
   - velocity: sine           # sine (the paper) | trapezoid | minjerk | constant
   - backbone: demo           # demo (tiny SVD, 14 frames) | svd_tiny | cogvideox_tiny | svd | cogvideox (pretrained dirs)

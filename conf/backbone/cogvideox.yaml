@@ -1,6 +1,9 @@
 # CogVideoX-5B image-to-video with the edited, temporally pooled latent in place of the zero-padded image latent.
 # pretrained: a local folder in the Hugging Face layout of THUDM/CogVideoX-5b-I2V (or CogVideoX1.5-5B-I2V):
 #   transformer/ vae/ text_encoder/ tokenizer/ (scheduler/ is not read: the settings are below).
+defaults:
+  - /schema/backbone/cogvideox@_here_   # md3d.models.config.CogVideoXConfig's keys and types
+  - _self_
 name: cogvideox
 pretrained: ???
 tiny: null

@@ -1,6 +1,9 @@
 # Stable Video Diffusion (img2vid) with the edited latent video in place of the repeated first-frame latent.
 # pretrained: a local folder in the Hugging Face layout of stabilityai/stable-video-diffusion-img2vid(-xt):
 #   unet/ vae/ image_encoder/ feature_extractor/ (scheduler/ is not read: EDM settings are below).
+defaults:
+  - /schema/backbone/svd@_here_   # md3d.models.config.SVDConfig's keys and types
+  - _self_
 name: svd
 pretrained: ???
 tiny: null

@@ -1,5 +1,8 @@
 # The paper's planner: A* per stage, then the Eq. 1-5 optimisation (Adam, lr 0.1, fixed iterations).
 # Sizes are in voxels. Read by md3d.planning.make_config(planner_cfg, velocity_cfg).
+defaults:
+  - /schema/planner/astar_chomp@_here_   # md3d.planning.PlannerConfig's types (md3d.utils.schema)
+  - _self_
 name: astar_chomp          # astar_chomp | astar (no optimisation) | linear (straight lines)
 clearance_vox: 2.0         # A* keeps the gripper point farther than this from occupied voxel centres
 safe_distance_vox: 2.0     # d_safe of the collision hinge max(0, d_safe - SDF)

@@ -14,7 +14,7 @@ import numpy as np
 
 from md3d.app.budget import ClientBudget
 from md3d.errors import InputError
-from md3d.pipeline.config import SampleConfig, sample_config
+from md3d.pipeline.config import SampleConfig, register_schemas, sample_config
 from md3d.pipeline.generator import LazyGenerator
 from md3d.utils.plain import to_plain
 from md3d.utils.trust import integer, number
@@ -140,6 +140,7 @@ def compose_presets(groups: tuple[tuple[str, str], ...]) -> dict[str, Any]:
     from omegaconf import OmegaConf
     from omegaconf.errors import OmegaConfBaseException
 
+    register_schemas()
     GlobalHydra.instance().clear()
     try:
         with initialize_config_dir(config_dir=str(CONF_DIR), version_base="1.3"):

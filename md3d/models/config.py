@@ -192,6 +192,17 @@ class CogVideoXConfig(BackboneConfig):
 CONFIG_CLASSES: dict[str, type[BackboneConfig]] = {"svd": SVDConfig, "cogvideox": CogVideoXConfig}
 
 
+def register_schemas() -> None:
+    """Hydra's ConfigStore gets `schema/backbone/svd` and `schema/backbone/cogvideox` (each conf/backbone/ file
+    extends one through its defaults list) and the planner and velocity groups' schemas."""
+    from md3d.planning.planner import register_schemas as register_planning
+    from md3d.utils.schema import store
+
+    for name, cls in CONFIG_CLASSES.items():
+        store(name, cls, "schema/backbone")
+    register_planning()
+
+
 def backbone_config(cfg: Any) -> BackboneConfig:
     """Validate a plain backbone dict into its typed config (SVDConfig or CogVideoXConfig)."""
     if not isinstance(cfg, typing.Mapping):

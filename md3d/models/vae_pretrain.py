@@ -320,7 +320,10 @@ def _main() -> None:
     import hydra
     from omegaconf import DictConfig
 
+    from md3d.models.config import register_schemas
     from md3d.utils.cli import reports_errors, run_hydra
+
+    register_schemas()  # the backbone, planner and velocity groups compose against their schemas
 
     @hydra.main(version_base="1.3", config_path="../../conf", config_name="vae_pretrain")
     @reports_errors

@@ -42,4 +42,7 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    from md3d.perception.config import register_schemas
+
+    register_schemas()  # conf/perception.yaml composes against PerceptionCommand's schema
     run_hydra(main)

@@ -21,6 +21,7 @@ from md3d.utils.limits import Limits
 from md3d.utils.typed import build_dataclass, flat
 
 CLICK_KEYS = CLICK_FIELDS
+GROUPS = ("scene", "segmenter")  # config groups: each option names its own schema (or none)
 
 
 @dataclass(frozen=True)
@@ -52,8 +53,17 @@ class PerceptionCommand:
     """`python -m md3d.perception`: perception's keys and where the outputs go."""
 
     perception: PerceptionConfig = flat()
-    out_dir: str
+    out_dir: str | None  # typed as sample.yaml's (whose schema extends this one); None is refused
     overwrite: bool
+
+
+def register_schemas() -> None:
+    """Hydra's ConfigStore gets `perception_schema` (PerceptionCommand's keys), which conf/perception.yaml
+    names first in its defaults list."""
+    from md3d.utils.schema import store
+
+    store("perception_schema", PerceptionCommand, groups=GROUPS)
+
 
 
 def perception_command(cfg: Any) -> PerceptionCommand:
@@ -61,6 +71,8 @@ def perception_command(cfg: Any) -> PerceptionCommand:
     command = build_dataclass(PerceptionCommand, cfg, "")
     if command.perception.image in (None, "???"):
         raise InputError("image: give the RGB image file, image=IMG")
+    if not command.out_dir:
+        raise InputError("out_dir: give the output folder, out_dir=DIR")
     return command
 
 

@@ -4,7 +4,8 @@ Built once at the boundary (`sample_config`) from conf/sample.yaml as composed (
 app's composition, a jobs line laid over the batch's config); after it no stage reads the raw config. The
 dataclasses declare the keys and their types but no values: a missing or unknown key is one InputError
 (`error: ...`, exit 2), and the YAML stays the only place a value is written (tests/pipeline/test_config.py
-checks that the field sets are the YAML's key sets).
+checks that the field sets are the YAML's key sets). The same dataclasses are Hydra's schema
+(`register_schemas`): sample.yaml composes against it, so a mistyped value fails while Hydra composes.
 """
 
 from __future__ import annotations
@@ -112,6 +113,21 @@ def _yaml_safe(value: Any) -> Any:
     if isinstance(value, np.generic):
         return value.item()
     return value
+
+
+def register_schemas() -> None:
+    """Hydra's ConfigStore gets every schema conf/sample.yaml composes against: `sample_schema` (named first in
+    its defaults list), perception's, the backbones', the planners' and the velocity profiles'."""
+    from md3d.models.config import register_schemas as register_models
+    from md3d.perception.config import GROUPS, PerceptionCommand
+    from md3d.perception.config import register_schemas as register_perception
+    from md3d.utils.schema import schema_of, store
+
+    register_perception()
+    register_models()
+    # It extends perception's: sample.yaml composes perception.yaml (against that schema) first.
+    store("sample_schema", SampleConfig, groups=(*GROUPS, "planner", "velocity", "backbone"),
+          base=schema_of(PerceptionCommand, groups=GROUPS))
 
 
 def sample_config(cfg: Any) -> SampleConfig:

@@ -135,6 +135,20 @@ def make_config(planner_cfg: Any = None, velocity_cfg: Any = None) -> PlannerCon
     return PlannerConfig(**values)
 
 
+def register_schemas() -> None:
+    """Hydra's ConfigStore gets `schema/planner/<name>` and `schema/velocity/<name>` for every preset: its keys,
+    typed as PlannerConfig's fields (each conf/planner/ and conf/velocity/ file names its schema first)."""
+    from md3d.utils.registry import names, settable_keys
+    from md3d.utils.schema import store
+
+    for name in names("planner"):
+        store(name, PlannerConfig, "schema/planner", keys=settable_keys("planner", name),
+              rename=(("name", "method"),))
+    for name in names("velocity"):
+        store(name, PlannerConfig, "schema/velocity", keys=settable_keys("velocity", name),
+              rename=(("name", "velocity"), ("ramp", "velocity_ramp")))
+
+
 @dataclass(eq=False)
 class Plan(PickPlaceTracks):
     """A planned pick-and-place: per-frame gripper/object tracks plus the paths and speeds behind them.

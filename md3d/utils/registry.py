@@ -34,7 +34,9 @@ def choose(group: str, value: Any, where: str | None = None) -> str:
 def _preset(group: str, name: str) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=False)
+    loaded = OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=False)
+    loaded.pop("defaults", None)  # Hydra's defaults list (a schema, a base preset), not a setting
+    return loaded
 
 
 def preset(group: str, name: str) -> dict[str, Any]:

@@ -111,7 +111,6 @@ def test_the_typed_config_round_trips_through_its_mapping():
     ("+colour=red", "unknown key(s) colour"),
     ("~gripper_radius", "missing key(s) gripper_radius"),
     ("+grid.voxels=3", "grid: unknown key(s) voxels"),
-    ("~limits.max_frames", "limits: missing key(s) max_frames"),
     ("frame_fit=squash", "frame_fit: expected one of crop"),
 ])
 def test_a_missing_or_unknown_key_is_one_error_line_and_exit_2(override, match, tmp_path, capsys):
@@ -123,6 +122,47 @@ def test_a_missing_or_unknown_key_is_one_error_line_and_exit_2(override, match, 
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("error: ") and match in err[0], err
     assert not (tmp_path / "out").exists()
+
+
+# Hydra composes conf/ against the typed configs' schemas (md3d.utils.schema): these fail before sample.py runs.
+COMPOSE_REFUSALS = [
+    ("planner.iterations=abc", "planner.iterations"),
+    ("cpu_offload=maybe", "cpu_offload"),
+    ("grid.clear_gripper=maybe", "grid.clear_gripper"),
+    ("backbone.sampling.guidance_scale=high", "backbone.sampling.guidance_scale"),
+    ("velocity=trapezoid velocity.ramp=steep", "velocity.ramp"),
+    ("~limits.max_frames", "limits.max_frames"),
+]
+
+
+@pytest.mark.parametrize(("override", "key"), COMPOSE_REFUSALS)
+def test_hydra_composes_against_the_typed_schema(override, key):
+    from hydra.errors import ConfigCompositionException
+
+    with pytest.raises(ConfigCompositionException, match=key.replace(".", r"\.")):
+        compose_raw(*override.split())
+
+
+@pytest.mark.parametrize(("override", "key"), [COMPOSE_REFUSALS[0], COMPOSE_REFUSALS[1]])
+def test_sample_py_refuses_a_mistyped_key_in_one_line_and_writes_nothing(override, key, tmp_path):
+    out = tmp_path / "out"
+    proc = subprocess.run([sys.executable, "sample.py", *override.split(), f"out_dir={out}"], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: config: ") and key in lines[0]
+    assert not out.exists() and proc.stdout == ""
+
+
+def test_every_shipped_group_option_names_its_schema():
+    """Each backbone, planner and velocity preset extends its typed config's schema, so no option of these
+    groups composes unchecked."""
+    from omegaconf import OmegaConf
+
+    for group in ("backbone", "planner", "velocity"):
+        for name in names(group):
+            cfg = compose_raw(f"{group}={name}")
+            assert OmegaConf.get_type(cfg[group]).__name__.endswith("Schema"), (group, name)
 
 
 def test_the_perception_cli_refuses_an_unknown_key_in_one_line(tmp_path):

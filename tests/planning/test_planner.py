@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from md3d.errors import InputError, PlanningError
 from md3d.planning import OccupancyGrid, Plan, PlannerConfig, compute_sdf, make_config, plan_pick_and_place
@@ -15,6 +14,7 @@ from md3d.planning.polyline import path_length, resample_polyline
 from md3d.planning.scenes import cluttered_scene, tabletop_scene
 from md3d.planning.sdf import sample_sdf
 from md3d.planning.velocity import get_profile
+from tests.conftest import compose_config
 
 UNIT = dict(w_len=1.0, w_acc=1.0, w_cur=1.0, w_col=1.0, eps=1e-6)  # only the unweighted terms are read
 
@@ -229,8 +229,8 @@ def test_other_bad_inputs():
 @pytest.mark.parametrize("planner", ["astar_chomp", "astar", "linear"])
 @pytest.mark.parametrize("velocity", ["sine", "trapezoid", "minjerk", "constant"])
 def test_config_groups_build_and_plan(planner, velocity):
-    cfg = make_config(OmegaConf.load(CONF / "planner" / f"{planner}.yaml"),
-                      OmegaConf.load(CONF / "velocity" / f"{velocity}.yaml"))
+    cfg = make_config(compose_config(planner, group="planner"),
+                      compose_config(velocity, group="velocity"))
     assert cfg.method == planner and cfg.velocity == velocity
     grid = _box_world()
     plan = plan_pick_and_place(grid, [0.2, 0.2, 0.5], [0.5, 0.5, 0.3], [0.8, 0.8, 0.3], num_frames=13, config=cfg)
@@ -259,8 +259,8 @@ def test_default_config_is_the_paper():
     cfg = make_config(None, None)
     assert cfg == PlannerConfig.shipped()
     assert (cfg.method, cfg.velocity, cfg.lr, cfg.curvature_eps) == ("astar_chomp", "sine", 0.1, 1e-6)
-    yaml_cfg = make_config(OmegaConf.load(CONF / "planner" / "astar_chomp.yaml"),
-                           OmegaConf.load(CONF / "velocity" / "sine.yaml"))
+    yaml_cfg = make_config(compose_config("astar_chomp", group="planner"),
+                           compose_config("sine", group="velocity"))
     assert yaml_cfg == cfg
 
 
