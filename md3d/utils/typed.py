@@ -120,3 +120,18 @@ def as_mapping(obj: Any) -> dict[str, Any]:
             out[f.name] = value
     return out
 
+
+
+def preset_settings(cls: type, group: str, name: str, base: Any = None, changes: Mapping[str, Any] | None = None
+                    ) -> Any:
+    """A component's typed settings: `base` (None: md3d's preset conf/<group>/<name>.yaml) with `changes` laid
+    over it, built as `cls`; InputError names a bad key as `<group>.<key>`. A component's constructor calls it
+    once with the keys Hydra's `_target_` instantiation passes."""
+    if base is None:
+        from md3d.utils.registry import preset, settable_keys
+
+        shipped = preset(group, name)
+        base = build_dataclass(cls, {k: shipped[k] for k in settable_keys(group, name)}, group)
+    if not changes:
+        return base
+    return build_dataclass(cls, {**as_mapping(base), **changes}, group)

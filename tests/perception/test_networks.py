@@ -176,7 +176,7 @@ def test_sam_segmenter_returns_an_image_sized_mask(tiny_sam):
     from md3d.perception.segmenters import SamSegmenter
 
     image = np.random.default_rng(1).integers(0, 255, (48, 64, 3), dtype=np.uint8)
-    seg = SamSegmenter(tiny_sam)
+    seg = SamSegmenter(model_dir=tiny_sam)
     mask = seg(image, (30, 20))  # the seeded random model predicts a non-empty mask
     assert mask.shape == (48, 64) and mask.dtype == bool and mask.any()
     np.testing.assert_array_equal(seg(image, (30, 20)), mask)  # deterministic
@@ -188,7 +188,7 @@ def test_sam_missing_dir(tmp_path):
     from md3d.perception.segmenters import SamSegmenter
 
     with pytest.raises(CheckpointError, match="segmenter=sam: checkpoint directory .* not found"):
-        SamSegmenter(tmp_path / "x")(np.zeros((8, 8, 3), np.uint8), (1, 1))
+        SamSegmenter(model_dir=tmp_path / "x")(np.zeros((8, 8, 3), np.uint8), (1, 1))
 
 
 def test_sam_segmenter_takes_the_prompts_as_point_labels(tiny_sam):
@@ -199,7 +199,7 @@ def test_sam_segmenter_takes_the_prompts_as_point_labels(tiny_sam):
         "input_points": [[[[30.0, 20.0], [5.0, 6.0], [7.0, 8.0]]]], "input_labels": [[[1, 0, 1]]],
         "input_boxes": [[[1.0, 2.0, 3.0, 4.0]]]}
     image = np.random.default_rng(1).integers(0, 255, (48, 64, 3), dtype=np.uint8)
-    seg = SamSegmenter(tiny_sam)
+    seg = SamSegmenter(model_dir=tiny_sam)
     plain = seg(image, (30, 20))
     prompted = seg(image, (30, 20), points=[(5, 6, 0), (50, 40, 1)], box=(2, 2, 60, 45))
     assert prompted.shape == (48, 64) and prompted.dtype == bool

@@ -3,12 +3,41 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from md3d.errors import InputError, PerceptionError
 from md3d.perception.plane import Plane
 from md3d.perception.pointmap import PointMap
+from md3d.utils.typed import preset_settings
+
+
+@dataclass(frozen=True)
+class GeometricSettings:
+    """Every setting of `segmenter=geometric` (conf/segmenter/geometric.yaml, where each is documented and
+    valued; no value is written here)."""
+
+    cell_size: float  # connectivity cell, in grid voxels
+    min_height: float  # cells: points closer to the table are the table
+    click_radius: int  # pixels searched around the click
+    close_holes: bool
+    background_share: float  # other planes this large relative to the support are background
+
+    def __post_init__(self) -> None:
+        for key in ("cell_size", "min_height", "background_share"):
+            object.__setattr__(self, key, _number(key, getattr(self, key), positive=key == "cell_size"))
+        if isinstance(self.click_radius, bool) or not isinstance(self.click_radius, int) or self.click_radius < 0:
+            raise InputError(f"segmenter.click_radius: expected an integer >= 0, got {self.click_radius!r}")
+        if not isinstance(self.close_holes, bool):
+            raise InputError(f"segmenter.close_holes: expected true or false, got {self.close_holes!r}")
+
+
+def _number(key: str, value: Any, positive: bool) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not (value > 0 if positive else value >= 0):
+        raise InputError(f"segmenter.{key}: expected a number {'> 0' if positive else '>= 0'}, got {value!r}")
+    return float(value)
 
 
 class GeometricSegmenter:
@@ -19,19 +48,11 @@ class GeometricSegmenter:
     the object leans against) are background too, so objects touching them stay separate.
     """
 
-    def __init__(
-        self,
-        cell_size: float = 0.25,
-        min_height: float = 1.5,
-        click_radius: int = 4,
-        close_holes: bool = True,
-        background_share: float = 0.5,
-    ) -> None:
-        self.cell_size = float(cell_size)
-        self.min_height = float(min_height)
-        self.click_radius = int(click_radius)
-        self.close_holes = close_holes
-        self.background_share = float(background_share)
+    def __init__(self, settings: GeometricSettings | None = None, **changes: Any) -> None:
+        """`settings` (default: conf/segmenter/geometric.yaml's) with `changes` laid over them; Hydra's
+        `_target_` instantiation passes every key of the YAML as a change."""
+        self.settings: GeometricSettings = preset_settings(GeometricSettings, "segmenter", "geometric",
+                                                           settings, changes)
 
     def __call__(
         self,
@@ -53,16 +74,16 @@ class GeometricSegmenter:
         from scipy.sparse.csgraph import connected_components
         from scipy.spatial import cKDTree
 
-        cell = self.cell_size * voxel_size
+        cell = self.settings.cell_size * voxel_size
         height = plane.distance(pointmap.points)
-        region = height > self.min_height * cell
+        region = height > self.settings.min_height * cell
         for other in planes or ():
-            if other is not plane and other.inliers >= self.background_share * plane.inliers:
-                region &= np.abs(other.distance(pointmap.points)) > self.min_height * cell
+            if other is not plane and other.inliers >= self.settings.background_share * plane.inliers:
+                region &= np.abs(other.distance(pointmap.points)) > self.settings.min_height * cell
         if box is not None:
             region &= _box_mask(box, region.shape)
         above = valid & region
-        seed = _seed_pixel(above, click, self.click_radius)
+        seed = _seed_pixel(above, click, self.settings.click_radius)
         if seed is None:
             raise PerceptionError(
                 f"segmenter: nothing above the support plane at click ({click[0]:g}, {click[1]:g}); "
@@ -94,7 +115,7 @@ class GeometricSegmenter:
             hit = (cells[at] == rlin) & in_object[at]
             mask[rim[hit]] = True
         mask = mask.reshape(above.shape)
-        return _close(mask) if self.close_holes else mask
+        return _close(mask) if self.settings.close_holes else mask
 
 
 def _linear(keys: np.ndarray, lo: np.ndarray, span: np.ndarray) -> np.ndarray:

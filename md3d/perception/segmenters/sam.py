@@ -5,15 +5,34 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from md3d.errors import PerceptionError
+from md3d.errors import InputError, PerceptionError
 from md3d.perception.weights import checkpoint_dir, from_pretrained, torch_device
+from md3d.utils.typed import preset_settings
 
 HOW = "save a SAM model and processor there with save_pretrained, e.g. facebook/sam-vit-base"
+
+
+@dataclass(frozen=True)
+class SamSettings:
+    """Every setting of `segmenter=sam` (conf/segmenter/sam.yaml, where each is documented and valued)."""
+
+    model_dir: str | os.PathLike | None  # a local SAM / SAM 2 folder (save_pretrained layout); `???` until given
+    device: str
+    multimask: bool  # best of SAM's three masks by predicted IoU
+
+    def __post_init__(self) -> None:
+        if self.model_dir is not None:
+            object.__setattr__(self, "model_dir", str(self.model_dir))
+        if not isinstance(self.device, str):
+            raise InputError(f"segmenter.device: expected a device name (cpu, cuda, cuda:N), got {self.device!r}")
+        if not isinstance(self.multimask, bool):
+            raise InputError(f"segmenter.multimask: expected true or false, got {self.multimask!r}")
 
 
 class SamSegmenter:
@@ -23,20 +42,20 @@ class SamSegmenter:
     The folder's config picks the classes: SamModel + SamProcessor, or Sam2Model + Sam2Processor for a
     SAM 2 checkpoint (model_type "sam2")."""
 
-    def __init__(self, model_dir: str | os.PathLike | None, device: str = "cpu", multimask: bool = True) -> None:
-        self.model_dir = model_dir
-        self.device = device
-        self.multimask = bool(multimask)
+    def __init__(self, settings: SamSettings | None = None, **changes: Any) -> None:
+        """`settings` (default: conf/segmenter/sam.yaml's) with `changes` laid over them (`model_dir=DIR`);
+        Hydra's `_target_` instantiation passes every key of the YAML as a change."""
+        self.settings: SamSettings = preset_settings(SamSettings, "segmenter", "sam", settings, changes)
         self._loaded: tuple[Any, Any] | None = None
 
     def load(self) -> tuple[Any, Any]:
         """(processor, model), loaded on first use."""
         if self._loaded is None:
-            path = checkpoint_dir(self.model_dir, "segmenter=sam", HOW)
+            path = checkpoint_dir(self.settings.model_dir, "segmenter=sam", HOW)
             processor_cls, model_cls = sam_classes(path)
             processor = from_pretrained(processor_cls, path, "segmenter=sam")
             model = from_pretrained(model_cls, path, "segmenter=sam")
-            self._loaded = (processor, model.to(torch_device(self.device)).eval())
+            self._loaded = (processor, model.to(torch_device(self.settings.device)).eval())
         return self._loaded
 
     def __call__(
@@ -56,7 +75,7 @@ class SamSegmenter:
         inputs = processor(images=image, return_tensors="pt", **kwargs).to(next(model.parameters()).device)
         with torch.inference_mode():
             out = model(**{k: v for k, v in inputs.items() if k not in ("original_sizes", "reshaped_input_sizes")},
-                        multimask_output=self.multimask)
+                        multimask_output=self.settings.multimask)
         sizes = [inputs["original_sizes"].cpu()]
         if "reshaped_input_sizes" in inputs:  # SAM; SAM 2's processor resizes without padding
             sizes.append(inputs["reshaped_input_sizes"].cpu())
