@@ -6,6 +6,7 @@ defaults:
   - source: synthetic      # synthetic | bridge_rlds | bridge_raw | bridge_numpy (the Bridge curation issue)
   - planner: astar_chomp   # md3d.planning method for synthetic episodes
   - velocity: sine
+  - gripper_radius         # gripper_radius: metres, the synthetic world's and the Bridge labeller's (meta.gripper_radius)
   # Bridge labelling components (conf/curate/, used by the bridge_* sources), e.g. curate/pointmap=depth
   - curate/pointmap: vggt      # vggt | depth | synthetic
   - curate/gripper: yolo       # yolo | color
@@ -16,8 +17,6 @@ defaults:
 out_dir: ???               # shard folder (train-%06d.tar, val-%06d.tar, manifest.json)
 num_episodes: 100          # episodes to make (synthetic) or to read at most (readers)
 seed: 0                    # fixes every episode and the shard shuffle
-gripper_radius: 0.03       # gripper sphere radius in metres (the synthetic world's and the Bridge labeller's;
-                           #   stored as meta.gripper_radius)
 val_fraction: 0.1          # evenly spread share of episodes written to the val split
 workers: 1                 # processes producing episodes (same shards for any count)
 progress: true

@@ -9,6 +9,7 @@
 defaults:
   - perception               # image, object, target, gripper, gripper_xyz, grasp, box, grid; scene/ segmenter/
   - sample_schema            # md3d.pipeline.config.SampleConfig's keys and types (extends perception's)
+  - gripper_radius           # gripper_radius: the gripper sphere's radius in metres (as in the training data)
   - planner: astar_chomp     # astar_chomp (the paper) | astar | linear
   - velocity: sine           # sine (the paper) | trapezoid | minjerk | constant
   - backbone: demo           # demo (tiny SVD, 14 frames) | svd_tiny | cogvideox_tiny | svd | cogvideox (pretrained dirs)
@@ -39,7 +40,6 @@ num_inference_steps: null  # null = backbone.sampling.num_inference_steps
 guidance_scale: null     # null = backbone.sampling.guidance_scale
 frame_fit: crop          # an image of another aspect ratio than the model's frame: crop (centred, slid to keep the
                          #   object and tracks) | pad (edges repeated) | stretch; K follows, plan.json records it
-gripper_radius: 0.03     # gripper sphere radius in metres, as in the training data (meta.gripper_radius)
 nominal_depth: 0.75      # up-to-scale scenes (scene=vggt): the radius is scaled by median depth / nominal_depth
 fps: null                # frame rate of the written videos; null = backbone.sampling.fps (else 8)
 seed: 0

@@ -46,6 +46,15 @@ def preset(group: str, name: str) -> dict[str, Any]:
     return copy.deepcopy(_preset(group, choose(group, name)))
 
 
+@functools.cache
+def gripper_radius() -> float:
+    """The gripper sphere's radius in metres: conf/gripper_radius.yaml, the one place it is set (sample.yaml and
+    curate.yaml compose it; library code without a config takes it from here)."""
+    from omegaconf import OmegaConf
+
+    return float(OmegaConf.load(CONF_DIR / "gripper_radius.yaml").gripper_radius)
+
+
 def settable_keys(group: str, name: str) -> tuple[str, ...]:
     """The keys of a preset an untrusted source may set (all but `_target_` and the other `_..._` keys)."""
     return tuple(k for k in preset(group, name) if not k.startswith("_"))

@@ -32,6 +32,7 @@ from md3d.data.synthetic.scene_gen import (
 )
 from md3d.errors import DataError, InputError, PlanningError
 from md3d.utils.plain import to_plain
+from md3d.utils.registry import gripper_radius as shipped_gripper_radius
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +49,7 @@ class SyntheticConfig:
     num_frames: int = 14
     fps: float = 5.0
     grid_size: int = 64
-    gripper_radius: float = 0.03
+    gripper_radius: float = field(default_factory=shipped_gripper_radius)  # conf/gripper_radius.yaml's
     max_attempts: int = 8
     nthreads: int = 0
     planner: dict | None = None

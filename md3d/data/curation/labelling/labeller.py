@@ -22,6 +22,7 @@ from md3d.data.episodes.schema import Episode, make_key
 from md3d.errors import PerceptionError
 from md3d.geometry import project
 from md3d.tracks import relatively_static_track
+from md3d.utils.registry import gripper_radius as shipped_gripper_radius
 
 if TYPE_CHECKING:
     from md3d.data.curation.bridge import BridgeEpisode
@@ -59,10 +60,11 @@ class BridgeLabeller:
     Each stage is a swappable component (Hydra groups under conf/curate/): `pointmap` (ClipGeometry from an
     episode), `gripper` (finger detector), `grounding` (object box near a hint), `segmenter` (md3d.perception's
     segmenter protocol: click + box + point map -> mask). Rejections raise `Rejected` with a counted reason.
+    `gripper_radius` is in metres (None: conf/gripper_radius.yaml's).
     """
 
     def __init__(self, pointmap: Any, gripper: Any, grounding: Any, segmenter: Any,
-                 quality: QualityConfig | Mapping[str, Any] | None = None, gripper_radius: float = 0.03,
+                 quality: QualityConfig | Mapping[str, Any] | None = None, gripper_radius: float | None = None,
                  lift_window: int = 2, grid_size: int = 64,
                  nominal_depth: float = 0.75, min_plane_share: float = 0.25) -> None:
         self.pointmap = pointmap
@@ -70,7 +72,7 @@ class BridgeLabeller:
         self.grounding = grounding
         self.segmenter = segmenter
         self.quality = quality if isinstance(quality, QualityConfig) else QualityConfig(**dict(quality or {}))
-        self.gripper_radius = float(gripper_radius)
+        self.gripper_radius = float(shipped_gripper_radius() if gripper_radius is None else gripper_radius)
         self.lift_window = int(lift_window)
         self.grid_size = int(grid_size)
         self.nominal_depth = float(nominal_depth)
