@@ -3,7 +3,10 @@
 import hydra
 from omegaconf import DictConfig
 
+from md3d.eval.config import register_schemas
 from md3d.utils.cli import reports_errors, run_hydra
+
+register_schemas()  # conf/evaluate.yaml composes against md3d.eval.config.EvaluateConfig's schema
 
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="evaluate")

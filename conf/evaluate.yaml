@@ -2,6 +2,7 @@
 # generated: a folder (<key>.mp4, <key>/video.mp4 from `sample.py batch=...`, or episode shards), a list of
 # folders, or {method_name: folder, ...}; one results row per method.
 defaults:
+  - evaluate_schema         # md3d.eval.config.EvaluateConfig's keys and types
   - tracker: color
   - override hydra/job_logging: stdout   # log to the console, leave no evaluate.log in the working dir
   - _self_

@@ -29,9 +29,11 @@ def compose_config(name: str, overrides: Sequence[str] = (), group: str | None =
     point would compose it; `hydra=True` keeps the `hydra:` node (launchers, run folders)."""
     from hydra import compose, initialize_config_dir
 
+    from md3d.eval.config import register_schemas as register_evaluate
     from md3d.pipeline.config import register_schemas
 
     register_schemas()  # the typed configs' schemas the YAML names in its defaults lists
+    register_evaluate()
     with initialize_config_dir(config_dir=str(CONF / group if group else CONF), version_base="1.3"):
         return compose(config_name=name, overrides=list(overrides), return_hydra_config=hydra)
 

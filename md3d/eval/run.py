@@ -6,8 +6,9 @@ import logging
 from pathlib import Path
 from typing import Any
 
-from md3d.errors import CheckpointError, InputError
+from md3d.errors import CheckpointError
 from md3d.eval import pipeline
+from md3d.eval.config import FVDSettings, evaluate_config
 from md3d.eval.report import markdown_table, write_report
 from md3d.utils.atomic import atomic_dir, prepare_out_dir
 
@@ -16,41 +17,36 @@ log = logging.getLogger(__name__)
 EVALUATION_KIND = "evaluation"  # out_dir marker kind (md3d.utils.atomic's shared out_dir policy)
 
 
-def build_fvd_features(fvd_cfg: Any) -> tuple[Any, str]:
+def build_fvd_features(fvd: FVDSettings) -> tuple[Any, str]:
     """The I3D feature extractor named by `fvd.i3d`, or (None, why FVD is skipped)."""
     from md3d.eval.metrics import I3DFeatures
 
-    path = None if fvd_cfg is None else fvd_cfg.get("i3d")
-    if not path:
+    if not fvd.i3d:
         return None, "FVD skipped: no I3D network given (fvd.i3d=PATH to i3d_torchscript.pt)"
-    if not Path(path).is_file():
-        if fvd_cfg.get("required", False):
-            raise CheckpointError(f"fvd.i3d: no I3D network at {path}")
-        return None, f"FVD skipped: no I3D network at {path}"
-    return I3DFeatures(path, device=fvd_cfg.get("device", "cpu"), batch_size=int(fvd_cfg.get("batch_size", 4))), ""
+    if not Path(fvd.i3d).is_file():
+        if fvd.required:
+            raise CheckpointError(f"fvd.i3d: no I3D network at {fvd.i3d}")
+        return None, f"FVD skipped: no I3D network at {fvd.i3d}"
+    return I3DFeatures(fvd.i3d, device=fvd.device, batch_size=fvd.batch_size), ""
 
 
-def run(cfg: Any) -> Path:
-    """Evaluate `cfg.generated` (one or more folders) against `cfg.reference` shards into `cfg.out_dir`."""
+def run(composed: Any) -> Path:
+    """Evaluate `generated` (one or more folders) against the `reference` shards into `out_dir`; `composed` is
+    conf/evaluate.yaml as composed (typed here, once) or an EvaluateConfig."""
     from hydra.utils import instantiate
 
-    out = prepare_out_dir(cfg.out_dir, EVALUATION_KIND, overwrite=bool(cfg.get("overwrite", False)))
-    tracker = instantiate(cfg.tracker)
-    features, fvd_note = build_fvd_features(cfg.get("fvd"))
+    cfg = evaluate_config(composed)
+    out = prepare_out_dir(cfg.out_dir, EVALUATION_KIND, overwrite=cfg.overwrite)
+    tracker = instantiate(dict(cfg.tracker))
+    features, fvd_note = build_fvd_features(cfg.fvd)
     if fvd_note:
         log.warning(fvd_note)
     sources = pipeline.method_sources(cfg.generated)
-    fmt = cfg.get("generated_format", "auto")
-    generated = {method: pipeline.load_generated(folder, fmt) for method, folder in sources.items()}
-    refs = pipeline.load_references(cfg.reference, cfg.get("max_episodes"), bool(cfg.get("allow_partial", False)),
-                                    split=cfg.get("split"))
-    min_frames = int(cfg.get("min_frames", 2))
-    if min_frames < 1:
-        raise InputError(f"min_frames: expected an integer >= 1, got {min_frames}")
-    cap = float(cfg.get("psnr_cap_db", 100.0))
-    progress = bool(cfg.get("progress", True))
+    generated = {method: pipeline.load_generated(folder, cfg.generated_format) for method, folder in sources.items()}
+    refs = pipeline.load_references(cfg.reference, cfg.max_episodes, cfg.allow_partial, split=cfg.split)
+    min_frames, cap, progress = cfg.min_frames, cfg.psnr_cap_db, cfg.progress
     results = []
-    if cfg.get("include_reference", True):
+    if cfg.include_reference:
         res = pipeline.evaluate_method("reference (tracker floor)", pipeline.reference_as_generated(refs), refs,
                                        tracker, None, cfg.against, str(cfg.reference), cap, progress, min_frames)
         res.fvd_note = ""  # comparing the reference set with itself: FVD is 0 by definition

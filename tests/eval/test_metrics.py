@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from omegaconf import OmegaConf
 
 from md3d.errors import CheckpointError, InputError
 from md3d.eval import metrics
@@ -67,13 +66,18 @@ def test_frechet_distance_from_samples_converges():
     assert d == pytest.approx(9.0 + 1.0, rel=0.05)
 
 
-def test_fvd_skipped_with_a_clear_message_when_no_i3d(tmp_path):
-    feats, note = build_fvd_features(OmegaConf.create({"i3d": None}))
+def test_fvd_skipped_with_a_clear_message_when_no_i3d(tmp_path, hydra_compose):
+    import dataclasses
+
+    from md3d.eval.config import evaluate_config
+
+    shipped = evaluate_config(hydra_compose("evaluate", ["generated=g", "reference=r"])).fvd
+    feats, note = build_fvd_features(dataclasses.replace(shipped, i3d=None))
     assert feats is None and "FVD skipped" in note and "fvd.i3d" in note
-    feats, note = build_fvd_features(OmegaConf.create({"i3d": str(tmp_path / "nope.pt")}))
+    feats, note = build_fvd_features(dataclasses.replace(shipped, i3d=str(tmp_path / "nope.pt"), required=False))
     assert feats is None and "nope.pt" in note
     with pytest.raises(CheckpointError, match="nope.pt"):
-        build_fvd_features(OmegaConf.create({"i3d": str(tmp_path / "nope.pt"), "required": True}))
+        build_fvd_features(dataclasses.replace(shipped, i3d=str(tmp_path / "nope.pt"), required=True))
     with pytest.raises(CheckpointError, match="fvd.i3d"):
         metrics.I3DFeatures(tmp_path / "nope.pt")
 
