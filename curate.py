@@ -5,7 +5,7 @@ All settings: conf/curate.yaml (sources in conf/source/). The work is done in md
 
 import hydra
 
-from md3d.planning.planner import register_schemas
+from md3d.planning.config import register_schemas
 from md3d.utils.cli import reports_errors, run_hydra
 
 register_schemas()  # the planner and velocity groups compose against md3d.planning.PlannerConfig's schema

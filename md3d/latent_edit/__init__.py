@@ -5,22 +5,38 @@ vectors are painted into those circles on top of the first-frame latent, and the
 with the backbone's latent layout (identity for SVD, 49 -> 13 pooling for CogVideoX).
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
 from md3d.latent_edit.condition import TrajectoryCondition
-from md3d.latent_edit.edit import (
-    GripperLatentConfig,
-    LatentVectors,
-    ObjectLatentConfig,
-    build_edited_latent,
-    build_pooled_edited_latent,
-    condition_masks,
-    gripper_vectors,
-    latent_vectors,
-    source_fill,
-    trajectory_masks,
-)
-from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
-from md3d.latent_edit.projection import circle_masks, project_spheres
-from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames, unpad_latent_frames
+from md3d.latent_edit.settings import GripperLatentConfig, ObjectLatentConfig
+
+if TYPE_CHECKING:  # for type checkers and the API reference
+    from md3d.latent_edit.edit import (
+        LatentVectors,
+        build_edited_latent,
+        build_pooled_edited_latent,
+        condition_masks,
+        gripper_vectors,
+        latent_vectors,
+        source_fill,
+        trajectory_masks,
+    )
+    from md3d.latent_edit.pooling import pool_object_vector, pool_region_vector, resize_mask
+    from md3d.latent_edit.projection import circle_masks, project_spheres
+    from md3d.latent_edit.temporal import cogvideox_temporal_pool, pad_latent_frames, unpad_latent_frames
+
+# The torch code is imported on first use, so the settings (and the typed configs built on them) import fast.
+_LAZY = {
+    "edit": ("LatentVectors", "build_edited_latent", "build_pooled_edited_latent", "condition_masks",
+             "gripper_vectors", "latent_vectors", "source_fill", "trajectory_masks"),
+    "pooling": ("pool_object_vector", "pool_region_vector", "resize_mask"),
+    "projection": ("circle_masks", "project_spheres"),
+    "temporal": ("cogvideox_temporal_pool", "pad_latent_frames", "unpad_latent_frames"),
+}
+_MODULE_OF = {name: module for module, names in _LAZY.items() for name in names}
 
 __all__ = [
     "GripperLatentConfig",
@@ -43,3 +59,9 @@ __all__ = [
     "trajectory_masks",
     "unpad_latent_frames",
 ]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _MODULE_OF:
+        return getattr(importlib.import_module(f"md3d.latent_edit.{_MODULE_OF[name]}"), name)
+    raise AttributeError(name)

@@ -195,7 +195,7 @@ CONFIG_CLASSES: dict[str, type[BackboneConfig]] = {"svd": SVDConfig, "cogvideox"
 def register_schemas() -> None:
     """Hydra's ConfigStore gets `schema/backbone/svd` and `schema/backbone/cogvideox` (each conf/backbone/ file
     extends one through its defaults list) and the planner and velocity groups' schemas."""
-    from md3d.planning.planner import register_schemas as register_planning
+    from md3d.planning.config import register_schemas as register_planning
     from md3d.utils.schema import store
 
     for name, cls in CONFIG_CLASSES.items():

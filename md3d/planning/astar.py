@@ -6,6 +6,7 @@ import numba as nb
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.planning.config import HEURISTICS
 
 # A heuristic a hair above the admissible one breaks ties toward deeper nodes (far fewer expansions on
 # open ground); the path stays within 1e-6 (relative) of the optimum.
@@ -174,7 +175,6 @@ def _astar(
     return path, expanded
 
 
-HEURISTICS = ("euclidean", "octile")
 
 
 def astar(

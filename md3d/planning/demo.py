@@ -29,7 +29,7 @@ class DemoOptions:
 @reports_errors
 def main(argv: list[str] | None = None) -> Path:
     """Run the demo and print the output folder as the last line."""
-    from md3d.planning.planner import METHODS
+    from md3d.planning.config import METHODS
     from md3d.planning.velocity import PROFILES
 
     args = parse_overrides(argv, DemoOptions(), "python -m md3d.planning.demo", ABOUT)
