@@ -57,3 +57,18 @@ def test_keys_rename_groups_and_base():
     only.ratio = "anything"  # a group's key: its options check it
     base = schema_of(Part)
     assert issubclass(schema_of(Outer, base=base), base)
+
+
+def test_registering_the_schemas_imports_no_heavy_library():
+    """Every entry point registers its schemas before Hydra composes (even for --help): no torch, numba or
+    scipy for that."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    code = ("import sys; from md3d.pipeline.config import register_schemas; register_schemas(); "
+            "from md3d.eval.config import register_schemas as r; r(); "
+            "print(sorted(m for m in ('torch', 'numba', 'scipy', 'open3d') if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=Path(__file__).resolve().parents[2],
+                          capture_output=True, text=True, timeout=300, check=True)
+    assert proc.stdout.strip() == "[]"
