@@ -34,7 +34,9 @@ def choose(group: str, value: Any, where: str | None = None) -> str:
 def _preset(group: str, name: str) -> dict[str, Any]:
     from omegaconf import OmegaConf
 
-    return OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=False)
+    loaded = OmegaConf.to_container(OmegaConf.load(CONF_DIR / group / f"{name}.yaml"), resolve=False)
+    loaded.pop("defaults", None)  # Hydra's defaults list (a schema, a base preset), not a setting
+    return loaded
 
 
 def preset(group: str, name: str) -> dict[str, Any]:
@@ -42,6 +44,15 @@ def preset(group: str, name: str) -> dict[str, Any]:
     import copy
 
     return copy.deepcopy(_preset(group, choose(group, name)))
+
+
+@functools.cache
+def gripper_radius() -> float:
+    """The gripper sphere's radius in metres: conf/gripper_radius.yaml, the one place it is set (sample.yaml and
+    curate.yaml compose it; library code without a config takes it from here)."""
+    from omegaconf import OmegaConf
+
+    return float(OmegaConf.load(CONF_DIR / "gripper_radius.yaml").gripper_radius)
 
 
 def settable_keys(group: str, name: str) -> tuple[str, ...]:
