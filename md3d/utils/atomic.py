@@ -25,8 +25,10 @@ import logging
 import os
 import re
 import shutil
+import signal
 import socket
 import tempfile
+import threading
 import time
 import zlib
 from collections.abc import Iterator
@@ -246,6 +248,28 @@ def _mkdir(folder: Path) -> None:
 
 
 @contextlib.contextmanager
+def signals_deferred() -> Iterator[None]:
+    """Hold Ctrl-C and SIGTERM until the block ends (main thread): creating a temp and entering the `try`
+    that removes it, or a two-rename swap, is then one step to them. The interrupt arrives just after, where
+    the cleanup runs, never between (where it left a temp behind, or no output at all). A signal mask would
+    not do: the kernel hands a process's signal to any thread that does not block it, and Python runs the
+    handler in the main thread regardless."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    held = (signal.SIGINT, signal.SIGTERM)
+    previous = {s: signal.signal(s, lambda signum, frame: caught.append(signum)) for s in held}
+    try:
+        yield
+    finally:
+        for s, handler in previous.items():
+            signal.signal(s, signal.SIG_DFL if handler is None else handler)
+        for s in dict.fromkeys(caught):
+            signal.raise_signal(s)  # the handler the block put back runs now
+
+
+@contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success it is fsynced and renamed to `path`, on error removed.
 
@@ -258,19 +282,22 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     _mkdir(final.parent)
     clean_stale(final.parent, final.stem)
     ext = suffix if suffix is not None else "".join(final.suffixes)
+    tmp_path: Path | None = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.{_owner_tag()}.", suffix=f".tmp{ext}", dir=final.parent)
-    except OSError as exc:
-        raise _os_error(exc, final.parent) from exc
-    os.close(fd)
-    tmp_path = Path(tmp)
-    os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
-    try:
+        with signals_deferred():
+            try:
+                fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.{_owner_tag()}.", suffix=f".tmp{ext}",
+                                           dir=final.parent)
+            except OSError as exc:
+                raise _os_error(exc, final.parent) from exc
+            tmp_path = Path(tmp)
+            os.close(fd)
+        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
         yield tmp_path
         _fsync(tmp_path)
         os.replace(tmp_path, final)
     finally:
-        if tmp_path.exists():
+        if tmp_path is not None and tmp_path.exists():
             tmp_path.unlink()
 
 
@@ -293,13 +320,16 @@ def atomic_dir(path: str | os.PathLike, kind: str = "output", **marker: Any) -> 
         raise OutputError(reason)
     _mkdir(final.parent)
     clean_stale(final.parent, final.name)
-    try:
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_owner_tag()}.", suffix=".partial", dir=final.parent))
-    except OSError as exc:
-        raise _os_error(exc, final.parent) from exc
-    os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+    tmp: Path | None = None
     keep_tmp = False
     try:
+        with signals_deferred():
+            try:
+                tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_owner_tag()}.", suffix=".partial",
+                                            dir=final.parent))
+            except OSError as exc:
+                raise _os_error(exc, final.parent) from exc
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
         write_marker(tmp, kind, **marker)
         yield tmp
         write_marker(tmp, kind, **marker, files=listing(tmp))  # what a later overwrite may delete
@@ -307,9 +337,10 @@ def atomic_dir(path: str | os.PathLike, kind: str = "output", **marker: Any) -> 
         if reason:
             keep_tmp = True
             raise OutputError(f"{reason}; the finished output is kept in {tmp}")
-        _swap_in(tmp, final)
+        with signals_deferred():
+            _swap_in(tmp, final)
     finally:
-        if tmp.exists() and not keep_tmp:
+        if tmp is not None and tmp.exists() and not keep_tmp:
             shutil.rmtree(tmp, ignore_errors=True)
 
 

@@ -234,3 +234,26 @@ def test_sigterm_is_reported_like_ctrl_c(capsys):
         reports_errors(run)()
     assert exit_info.value.code == 143 and capsys.readouterr().err.startswith("error: terminated")
     assert signal.getsignal(signal.SIGTERM) is previous  # put back after the block
+
+
+@pytest.mark.parametrize("made", ["mkdtemp", "mkstemp"])
+def test_a_sigterm_the_moment_a_temp_is_made_leaves_nothing(made, tmp_path, monkeypatch):
+    """The signal lands right after the temp folder or file exists and before anything else runs (the window
+    the fault matrix's "sample SIGTERM mid-run" can hit under load): it is held until the cleanup is armed."""
+    import tempfile
+
+    from md3d.utils.atomic import atomic_path
+    from md3d.utils.cli import Terminated, interrupt_on_sigterm
+
+    original = getattr(tempfile, made)
+
+    def make_then_signal(*args, **kwargs):
+        made_path = original(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return made_path
+
+    monkeypatch.setattr(tempfile, made, make_then_signal)
+    writer = atomic_dir(tmp_path / "out") if made == "mkdtemp" else atomic_path(tmp_path / "out.txt")
+    with pytest.raises(Terminated), interrupt_on_sigterm(), writer:
+        time.sleep(5)  # never reached unhandled: the held signal arrives as the block starts
+    assert list(tmp_path.iterdir()) == []
