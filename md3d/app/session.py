@@ -18,6 +18,7 @@ from md3d.pipeline.config import SampleConfig, register_schemas, sample_config
 from md3d.pipeline.generator import LazyGenerator
 from md3d.utils.plain import to_plain
 from md3d.utils.trust import integer, number
+from md3d.utils.typed import require_one_of
 
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 SOURCES = ("demo", "depth", "vggt", "depth_model")  # the point-map sources the page offers
@@ -73,8 +74,7 @@ def run_fields(choices: Choices, out_dir: Path) -> RunFields:
     from md3d.utils.registry import choose
 
     c = choices
-    if c.source not in SOURCES:
-        raise InputError(f"source: expected one of {', '.join(SOURCES)}, got {c.source!r}")
+    require_one_of("source", c.source, SOURCES)
     planner, velocity = choose("planner", c.planner, "planner"), choose("velocity", c.velocity, "velocity")
     image, depth, ckpt = (checked_text(v, k).strip() for k, v in (("image", c.image), ("depth", c.depth),
                                                                      ("ckpt", c.ckpt)))

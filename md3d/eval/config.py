@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from md3d.errors import InputError
-from md3d.utils.typed import build_dataclass
+from md3d.utils.typed import build_dataclass, require_one_of
 
 AGAINST = ("reference", "plan")
 FORMATS = ("auto", "videos", "shards")
@@ -53,10 +53,8 @@ class EvaluateConfig:
     min_frames: int
 
     def __post_init__(self) -> None:
-        if self.against not in AGAINST:
-            raise InputError(f"against: expected one of {', '.join(AGAINST)}, got {self.against!r}")
-        if self.generated_format not in FORMATS:
-            raise InputError(f"generated_format: expected one of {', '.join(FORMATS)}, got {self.generated_format!r}")
+        require_one_of("against", self.against, AGAINST)
+        require_one_of("generated_format", self.generated_format, FORMATS)
         if isinstance(self.min_frames, bool) or not isinstance(self.min_frames, int) or self.min_frames < 1:
             raise InputError(f"min_frames: expected an integer >= 1, got {self.min_frames!r}")
 

@@ -22,6 +22,7 @@ import numpy as np
 
 from md3d.data.episodes.schema import Episode
 from md3d.errors import DataError, InputError
+from md3d.utils.typed import require_one_of
 
 log = logging.getLogger(__name__)
 
@@ -190,8 +191,7 @@ def generate_for_references(module: Any, references: Iterable[Episode], out_dir:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = GenerateSummary()
-    if mode not in GENERATE_MODES:
-        raise InputError(f"mode: expected one of {', '.join(GENERATE_MODES)}, got {mode!r}")
+    require_one_of("mode", mode, GENERATE_MODES)
     if mode == "vae" and trajectory != "reference":
         raise InputError("mode=vae re-encodes the reference video, so it needs trajectory=reference")
     for ep in tqdm(list(references), desc="generate", disable=not progress):

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from md3d.errors import InputError
+from md3d.utils.typed import require_one_of
 
 GROUNDINGS = ("words", "qwen", "none")
 GRIPPER_LIFT = 0.15  # metres (scene units up to scale) above the object where an unseen gripper starts
@@ -54,8 +55,7 @@ def missing_parts(clicks: dict[str, Any]) -> list[str]:
 def check_grounding(grounding: str) -> str:
     """The grounding setting, validated."""
     g = str(grounding or "none")
-    if g not in GROUNDINGS:
-        raise InputError(f"grounding: expected one of {', '.join(GROUNDINGS)}, got {g!r}")
+    require_one_of("grounding", g, GROUNDINGS)
     return g
 
 

@@ -22,7 +22,7 @@ from md3d.perception.config import PerceptionConfig
 from md3d.pipeline.framing import FRAME_FITS
 from md3d.pipeline.output_keys import BatchSettings, OutputConfig
 from md3d.planning import PlannerConfig, make_config
-from md3d.utils.typed import as_mapping, build_dataclass, flat, plain
+from md3d.utils.typed import as_mapping, build_dataclass, flat, plain, require_one_of
 
 GROUNDINGS = ("words", "qwen", "none")
 
@@ -49,10 +49,8 @@ class RunSettings:
     cpu_offload: bool
 
     def __post_init__(self) -> None:
-        if self.frame_fit not in FRAME_FITS:
-            raise InputError(f"frame_fit: expected one of {', '.join(FRAME_FITS)}, got {self.frame_fit!r}")
-        if self.grounding not in GROUNDINGS:
-            raise InputError(f"grounding: expected one of {', '.join(GROUNDINGS)}, got {self.grounding!r}")
+        require_one_of("frame_fit", self.frame_fit, FRAME_FITS)
+        require_one_of("grounding", self.grounding, GROUNDINGS)
         for key in ("gripper_radius", "nominal_depth"):
             value = getattr(self, key)
             if isinstance(value, bool) or not isinstance(value, (int, float)) or not value > 0:

@@ -16,6 +16,7 @@ import numpy as np
 
 from md3d.errors import InputError
 from md3d.latent_edit.condition import TrajectoryCondition
+from md3d.utils.typed import require_one_of
 
 FRAME_FITS = ("crop", "pad", "stretch")
 
@@ -65,8 +66,7 @@ def fit_window(image_hw: tuple[int, int], frame_hw: tuple[int, int], mode: str =
                keep: list[np.ndarray] | None = None) -> FrameFit:
     """The window of an (H, W) image with the frame's aspect ratio. `keep`: (N, 2) pixel (u, v) arrays the
     crop should contain, most important first (object mask pixels, then tracks); kept when they fit."""
-    if mode not in FRAME_FITS:
-        raise InputError(f"frame_fit: expected one of {', '.join(FRAME_FITS)}, got {mode!r}")
+    require_one_of("frame_fit", mode, FRAME_FITS)
     H, W = (int(v) for v in image_hw)
     h, w = (int(v) for v in frame_hw)
     if mode == "stretch" or H * w == W * h:

@@ -7,6 +7,7 @@ import numpy as np
 
 from md3d.errors import InputError
 from md3d.planning.config import HEURISTICS
+from md3d.utils.typed import require_one_of
 
 # A heuristic a hair above the admissible one breaks ties toward deeper nodes (far fewer expansions on
 # open ground); the path stays within 1e-6 (relative) of the optimum.
@@ -188,8 +189,7 @@ def astar(
     Inflate obstacles before calling (e.g. `traversable = sdf > clearance`): with a clearance >= 1 voxel
     every straight step then runs through free voxels only.
     """
-    if heuristic not in HEURISTICS:
-        raise InputError(f"heuristic: expected one of {', '.join(HEURISTICS)}, got {heuristic!r}")
+    require_one_of("heuristic", heuristic, HEURISTICS)
     trav = np.ascontiguousarray(traversable, dtype=bool)
     if trav.ndim != 3:
         raise InputError(f"traversable: expected a 3D boolean grid, got shape {trav.shape}")

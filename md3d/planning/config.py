@@ -12,6 +12,7 @@ import numpy as np
 from md3d.errors import InputError
 from md3d.planning.velocity import PROFILES, get_profile
 from md3d.utils.plain import config_group
+from md3d.utils.typed import require_one_of
 
 METHODS = ("astar_chomp", "astar", "linear")
 HEURISTICS = ("euclidean", "octile")  # md3d.planning.astar's
@@ -56,14 +57,9 @@ class PlannerConfig:
     astar_heuristic: str
 
     def __post_init__(self) -> None:
-        if self.method not in METHODS:
-            raise InputError(f"planner.method: expected one of {', '.join(METHODS)}, got {self.method!r}")
-        if self.velocity not in PROFILES:
-            raise InputError(f"velocity.name: expected one of {', '.join(PROFILES)}, got {self.velocity!r}")
-        if self.astar_heuristic not in HEURISTICS:
-            raise InputError(
-                f"planner.astar_heuristic: expected one of {', '.join(HEURISTICS)}, got {self.astar_heuristic!r}"
-            )
+        require_one_of("planner.method", self.method, METHODS)
+        require_one_of("velocity.name", self.velocity, PROFILES)
+        require_one_of("planner.astar_heuristic", self.astar_heuristic, HEURISTICS)
         for name in ("clearance_vox", "safe_distance_vox", "w_len", "w_acc", "w_cur", "w_col", "curvature_eps"):
             object.__setattr__(self, name, _number(f"planner.{name}", getattr(self, name), positive=False))
         object.__setattr__(self, "lr", _number("planner.lr", self.lr, positive=True))

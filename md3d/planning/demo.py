@@ -8,6 +8,7 @@ from pathlib import Path
 
 from md3d.errors import InputError
 from md3d.utils.cli import parse_overrides, reports_errors
+from md3d.utils.typed import require_one_of
 
 ABOUT = ("Plan a pick-and-place in a procedurally generated tabletop scene (a table, an object and a wall "
          "between the object and its target) and write plan_3d.png, velocity.png and plan.npz.")
@@ -35,10 +36,8 @@ def main(argv: list[str] | None = None) -> Path:
     args = parse_overrides(argv, DemoOptions(), "python -m md3d.planning.demo", ABOUT)
     if not 16 <= args.grid <= 256:
         raise InputError(f"grid: expected 16..256 voxels per side, got {args.grid}")
-    if args.method not in METHODS:
-        raise InputError(f"method: expected one of {', '.join(METHODS)}, got {args.method!r}")
-    if args.velocity not in PROFILES:
-        raise InputError(f"velocity: expected one of {', '.join(PROFILES)}, got {args.velocity!r}")
+    require_one_of("method", args.method, METHODS)
+    require_one_of("velocity", args.velocity, PROFILES)
     out = Path(args.out) if args.out else Path("outputs") / "planning_demo" / time.strftime("%Y%m%d-%H%M%S")
     if out.exists():
         raise InputError(f"out: {out} already exists; give a new folder")

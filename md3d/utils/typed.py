@@ -10,13 +10,20 @@ from __future__ import annotations
 import dataclasses
 import types
 import typing
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 from md3d.errors import InputError
 from md3d.utils.plain import to_plain
 
 FLAT = "md3d.flat"
+
+
+def require_one_of(key: str, value: Any, options: Iterable[str]) -> None:
+    """InputError naming `key` when `value` is not one of `options`."""
+    options = tuple(options)
+    if value not in options:
+        raise InputError(f"{key}: expected one of {', '.join(options)}, got {value!r}")
 
 
 def flat() -> Any:

@@ -15,6 +15,7 @@ from md3d.data.curation import bridge
 from md3d.data.curation.labelling.events import grasp_release
 from md3d.errors import InputError
 from md3d.utils.plain import to_plain
+from md3d.utils.typed import require_one_of
 
 READERS = ("rlds", "raw", "numpy", "synthetic")
 
@@ -25,8 +26,7 @@ class BridgeSource:
     def __init__(self, reader: str, path: str | None = None, labeller: Any = None, camera: int = 0,
                  split: str = "train", depth_scale: float = 1000.0, limit: int | None = None,
                  num_episodes: int = 8, seed: int = 0, world: dict | None = None) -> None:
-        if reader not in READERS:
-            raise InputError(f"source.reader: expected one of {', '.join(READERS)}, got {reader!r}")
+        require_one_of("source.reader", reader, READERS)
         if reader != "synthetic" and path in (None, "", "???"):
             raise InputError(f"source.path: give the Bridge {reader} data location, e.g. source.path=/data/bridge")
         self.reader = reader
