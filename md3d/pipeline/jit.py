@@ -81,6 +81,7 @@ def warm() -> float:
 
     from md3d.perception import perceive
     from md3d.perception.plane import ransac_plane
+    from md3d.perception.segmenters.prompts import split_piece
     from md3d.pipeline.inputs import demo_inputs
     from md3d.planning.planner import warmup
     from md3d.planning.sdf import sample_sdf
@@ -97,6 +98,9 @@ def warm() -> float:
     sample_sdf(np.zeros((4, 4, 4), np.float32), np.ones((1, 3)))
     rng = np.random.default_rng(0)  # RANSAC plane fits (fit_planes) are not on the demo's path
     ransac_plane(np.c_[rng.random((32, 2)), np.zeros(32)], 0.01, 4, rng)
+    piece = np.zeros((8, 8), bool)  # a click that splits a piece (its shortest-path kernel)
+    piece[2:6, 1:7] = True
+    split_piece(piece, rng.random((8, 8, 3)).astype(np.float32), [(1, 2)], [(6, 5)])
     return time.perf_counter() - t0
 
 
