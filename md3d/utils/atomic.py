@@ -269,6 +269,24 @@ def signals_deferred() -> Iterator[None]:
             signal.raise_signal(s)  # the handler the block put back runs now
 
 
+def _temp_beside(final: Path, stem: str, suffix: str, folder: bool) -> Path:
+    """A new temp file (or folder) beside `final`, named `.STEM.<owner>.<random>SUFFIX`, with the usual
+    permissions (mkstemp makes 0600, mkdtemp 0700). Call it under `signals_deferred` and keep the result in
+    the variable the cleanup reads, so no interrupt falls between the two."""
+    prefix = f".{stem}.{_owner_tag()}."
+    try:
+        if folder:
+            tmp = Path(tempfile.mkdtemp(prefix=prefix, suffix=suffix, dir=final.parent))
+        else:
+            fd, name = tempfile.mkstemp(prefix=prefix, suffix=suffix, dir=final.parent)
+            os.close(fd)
+            tmp = Path(name)
+    except OSError as exc:
+        raise _os_error(exc, final.parent) from exc
+    os.chmod(tmp, (0o777 if folder else 0o666) & ~_umask())
+    return tmp
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[Path]:
     """Yield a temporary path beside `path`; on success it is fsynced and renamed to `path`, on error removed.
@@ -285,14 +303,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None) -> Iterator[
     tmp_path: Path | None = None
     try:
         with signals_deferred():
-            try:
-                fd, tmp = tempfile.mkstemp(prefix=f".{final.stem}.{_owner_tag()}.", suffix=f".tmp{ext}",
-                                           dir=final.parent)
-            except OSError as exc:
-                raise _os_error(exc, final.parent) from exc
-            tmp_path = Path(tmp)
-            os.close(fd)
-        os.chmod(tmp_path, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
+            tmp_path = _temp_beside(final, final.stem, f".tmp{ext}", folder=False)
         yield tmp_path
         _fsync(tmp_path)
         os.replace(tmp_path, final)
@@ -324,12 +335,7 @@ def atomic_dir(path: str | os.PathLike, kind: str = "output", **marker: Any) -> 
     keep_tmp = False
     try:
         with signals_deferred():
-            try:
-                tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{_owner_tag()}.", suffix=".partial",
-                                            dir=final.parent))
-            except OSError as exc:
-                raise _os_error(exc, final.parent) from exc
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes 0700
+            tmp = _temp_beside(final, final.name, ".partial", folder=True)
         write_marker(tmp, kind, **marker)
         yield tmp
         write_marker(tmp, kind, **marker, files=listing(tmp))  # what a later overwrite may delete
