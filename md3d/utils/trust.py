@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from md3d.errors import InputError
+from md3d.utils.typed import require_one_of
 
 Parser = Callable[[Any, str], Any]  # (value, where) -> typed value; raises InputError naming `where`
 
@@ -131,8 +132,7 @@ def choice(options: Sequence[str]) -> Parser:
     """One of `options` (a name, compared exactly)."""
 
     def parse(value: Any, where: str) -> str:
-        if not isinstance(value, str) or value not in options:
-            raise InputError(f"{where}: expected one of {', '.join(options)}, got {value!r}")
+        require_one_of(where, value, options)  # options are names, so nothing but one of them passes
         return value
 
     return parse
